@@ -1,0 +1,350 @@
+"""Design files: loading and validating ``gains/NAME.toml``.
+
+A design file fixes everything the controller needs: the physical plant
+parameters, the T-S sector bounds, the observer regions (or given gains), the
+disturbance-observer filter, the fixed-time SMC gains and the sample period.
+The format is DESIGN.md section 10; :func:`load_design` checks every key and
+raises :class:`~tsgyro_rt.errors.DesignError` naming the file and the key.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import re
+import tomllib
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import DesignError
+
+PLANT_KEYS = ("m", "w0", "q0", "omega_z", "dxx", "dyy", "dxy", "kxx", "kyy", "kxy", "kx3", "ky3")
+METHODS = ("lmi", "given")
+OBJECTIVES = ("min_gain", "feasibility")
+NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    """Physical parameters of the gyroscope, SI units (DESIGN.md section 1)."""
+
+    m: float
+    w0: float
+    q0: float
+    omega_z: float
+    dxx: float
+    dyy: float
+    dxy: float
+    kxx: float
+    kyy: float
+    kxy: float
+    kx3: float
+    ky3: float
+
+
+@dataclass(frozen=True)
+class ObserverSpec:
+    """Observer section: how the gains L_i are obtained and where they must place eigenvalues."""
+
+    method: str
+    regions: np.ndarray  # (4, 2): a_i, b_i with -b_i < Re < -a_i
+    objective: str = "min_gain"
+    L: np.ndarray | None = None  # (4, 4, 2), standard sign, only for method "given"
+    max_radius: float | None = None
+    min_damping: float | None = None
+    margin: float = 0.01  # required distance of eigenvalues from region boundaries, 1/time
+
+
+@dataclass(frozen=True)
+class DobSpec:
+    """Disturbance observer lhat = delta*eps/(T s + zeta) (y - C xhat)."""
+
+    T: float
+    zeta: float
+    delta: float
+    eps: float
+
+
+@dataclass(frozen=True)
+class SmcSpec:
+    """Fixed-time SMC gains: alpha_i = p_i/q_i in (0,1), beta_i = m_i/n_i > 1."""
+
+    eta: np.ndarray
+    chi: np.ndarray
+    p: np.ndarray
+    q: np.ndarray
+    m: np.ndarray
+    n: np.ndarray
+    u_max: np.ndarray | None = None
+
+    @property
+    def alpha(self) -> np.ndarray:
+        """Exponents of the sig^alpha terms, p/q."""
+        return self.p / self.q
+
+    @property
+    def beta(self) -> np.ndarray:
+        """Exponents of the sig^beta terms, m/n."""
+        return self.m / self.n
+
+
+@dataclass(frozen=True)
+class Design:
+    """A validated design file.
+
+    Attributes
+    ----------
+    name : str
+        C identifier part (``TSG_<NAME>_...``).
+    plant : PlantParams
+    xmax, ymax : float
+        Sector bounds of the premise variables, model units.
+    observer : ObserverSpec
+    dob : DobSpec
+    smc : SmcSpec
+    h : float
+        Sample period, model time.
+    time_scale : float
+        Seconds of wall time per model time unit.
+    source : str
+        File name the design was read from (for banners and messages).
+    sha256 : str
+        SHA-256 of the file's bytes.
+    """
+
+    name: str
+    plant: PlantParams
+    xmax: float
+    ymax: float
+    observer: ObserverSpec
+    dob: DobSpec
+    smc: SmcSpec
+    h: float
+    time_scale: float = 1.0
+    source: str = "<memory>"
+    sha256: str = field(default="", repr=False)
+
+
+class _Reader:
+    """Typed access to a parsed TOML table with messages that name file and key."""
+
+    def __init__(self, path: str, data: dict[str, Any]) -> None:
+        self.path = path
+        self.data = data
+
+    def fail(self, key: str, msg: str) -> DesignError:
+        return DesignError(f"{self.path}: {key}: {msg}")
+
+    def table(self, name: str) -> dict[str, Any]:
+        if name not in self.data:
+            raise self.fail(f"[{name}]", "missing section")
+        t = self.data[name]
+        if not isinstance(t, dict):
+            raise self.fail(f"[{name}]", "must be a table")
+        return t
+
+    def check_keys(self, where: str, t: dict[str, Any], allowed: tuple[str, ...]) -> None:
+        for k in t:
+            if k not in allowed:
+                raise self.fail(f"{where}{k}", f"unknown key (allowed: {', '.join(allowed)})")
+
+    def number(self, t: dict[str, Any], sect: str, key: str, *, default: float | None = None,
+               positive: bool = False, nonneg: bool = False) -> float:
+        where = f"[{sect}].{key}" if sect else key
+        if key not in t:
+            if default is not None:
+                return default
+            raise self.fail(where, "missing key")
+        v = t[key]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise self.fail(where, f"must be a number, got {v!r}")
+        v = float(v)
+        if not math.isfinite(v):
+            raise self.fail(where, f"must be finite, got {v!r}")
+        if positive and not v > 0:
+            raise self.fail(where, f"must be > 0, got {v!r}")
+        if nonneg and v < 0:
+            raise self.fail(where, f"must be >= 0, got {v!r}")
+        return v
+
+    def array(self, t: dict[str, Any], sect: str, key: str, shape: tuple[int, ...]) -> np.ndarray:
+        where = f"[{sect}].{key}"
+        if key not in t:
+            raise self.fail(where, "missing key")
+        v = t[key]
+
+        def walk(x: Any, depth: int, idx: str) -> None:
+            if depth == len(shape):
+                if isinstance(x, bool) or not isinstance(x, (int, float)):
+                    raise self.fail(f"{where}{idx}", f"must be a number, got {x!r}")
+                if not math.isfinite(float(x)):
+                    raise self.fail(f"{where}{idx}", f"must be finite, got {x!r}")
+                return
+            if not isinstance(x, list) or len(x) != shape[depth]:
+                got = f"a list of {len(x)}" if isinstance(x, list) else repr(x)
+                raise self.fail(f"{where}{idx}",
+                                f"wrong shape: expected {'x'.join(map(str, shape))} array "
+                                f"({shape[depth]} entries at this level), got {got}")
+            for i, xi in enumerate(x):
+                walk(xi, depth + 1, f"{idx}[{i}]")
+
+        walk(v, 0, "")
+        return np.array(v, dtype=float)
+
+
+def _sha256(data: bytes) -> str:
+    return hashlib.sha256(data).hexdigest()
+
+
+def parse_design(text: str, source: str = "<memory>") -> Design:
+    """Parse and validate a design from TOML text.
+
+    Parameters
+    ----------
+    text : str
+        The TOML document.
+    source : str
+        Name used in error messages and banners.
+
+    Returns
+    -------
+    Design
+
+    Raises
+    ------
+    DesignError
+        On a TOML syntax error (with line and column), a missing or unknown
+        key, a wrong array shape, a non-numeric or out-of-range value.
+    """
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise DesignError(f"{source}: TOML syntax error: {exc}") from None
+    r = _Reader(source, data)
+    r.check_keys("", data, ("name", "plant", "fuzzy", "observer", "dob", "smc", "timing"))
+
+    if "name" not in data:
+        raise r.fail("name", "missing key")
+    name = data["name"]
+    if not isinstance(name, str) or not NAME_RE.match(name):
+        raise r.fail("name", f"must be a C identifier part (letters, digits, _), got {name!r}")
+
+    t = r.table("plant")
+    r.check_keys("[plant].", t, PLANT_KEYS)
+    pos = {"m", "w0", "q0", "kxx", "kyy"}
+    plant = PlantParams(**{k: r.number(t, "plant", k, positive=k in pos,
+                                       nonneg=k in {"dxx", "dyy", "kx3", "ky3"})
+                           for k in PLANT_KEYS})
+
+    t = r.table("fuzzy")
+    r.check_keys("[fuzzy].", t, ("xmax", "ymax"))
+    xmax = r.number(t, "fuzzy", "xmax", positive=True)
+    ymax = r.number(t, "fuzzy", "ymax", positive=True)
+
+    t = r.table("observer")
+    r.check_keys("[observer].", t, ("method", "regions", "objective", "L", "max_radius",
+                                    "min_damping", "margin"))
+    method = t.get("method")
+    if method is None:
+        raise r.fail("[observer].method", "missing key")
+    if method not in METHODS:
+        raise r.fail("[observer].method", f"unknown method {method!r} (use one of: {', '.join(METHODS)})")
+    regions = r.array(t, "observer", "regions", (4, 2))
+    for i, (a, b) in enumerate(regions):
+        if not a > 0:
+            raise r.fail(f"[observer].regions[{i}]", f"a must be > 0 (strip -b < Re < -a), got a = {a:g}")
+        if not a < b:
+            raise r.fail(f"[observer].regions[{i}]", f"a must be < b, got a = {a:g}, b = {b:g}")
+    objective = t.get("objective", "min_gain")
+    if objective not in OBJECTIVES:
+        raise r.fail("[observer].objective",
+                     f"unknown objective {objective!r} (use one of: {', '.join(OBJECTIVES)})")
+    gains = None
+    if method == "given":
+        gains = r.array(t, "observer", "L", (4, 4, 2))
+    elif "L" in t:
+        raise r.fail("[observer].L", 'given gains are only read with method = "given"')
+    max_radius = r.number(t, "observer", "max_radius", positive=True) if "max_radius" in t else None
+    if max_radius is not None and max_radius <= float(np.min(regions[:, 0])):
+        raise r.fail("[observer].max_radius",
+                     f"{max_radius:g} leaves no room: every strip needs |lambda| > a_i >= {np.min(regions[:, 0]):g}")
+    min_damping = r.number(t, "observer", "min_damping") if "min_damping" in t else None
+    if min_damping is not None and not 0 < min_damping < 1:
+        raise r.fail("[observer].min_damping", f"must be in (0, 1), got {min_damping:g}")
+    margin = r.number(t, "observer", "margin", default=0.01, positive=True)
+    if margin >= 0.5 * float(np.min(regions[:, 1] - regions[:, 0])):
+        raise r.fail("[observer].margin", f"{margin:g} must be < half the narrowest strip width "
+                                          f"({0.5 * float(np.min(regions[:, 1] - regions[:, 0])):g})")
+    observer = ObserverSpec(method=method, regions=regions, objective=objective, L=gains,
+                            max_radius=max_radius, min_damping=min_damping, margin=margin)
+
+    t = r.table("dob")
+    r.check_keys("[dob].", t, ("T", "zeta", "delta", "eps"))
+    dob = DobSpec(T=r.number(t, "dob", "T", positive=True),
+                  zeta=r.number(t, "dob", "zeta", nonneg=True),
+                  delta=r.number(t, "dob", "delta", nonneg=True),
+                  eps=r.number(t, "dob", "eps", nonneg=True))
+
+    t = r.table("smc")
+    r.check_keys("[smc].", t, ("eta", "chi", "p", "q", "m", "n", "u_max"))
+    arr = {k: r.array(t, "smc", k, (4,)) for k in ("eta", "chi", "p", "q", "m", "n")}
+    for k in arr:
+        for j, v in enumerate(arr[k]):
+            if not v > 0:
+                raise r.fail(f"[smc].{k}[{j}]", f"must be > 0, got {v:g}")
+    for j in range(4):
+        if not arr["p"][j] < arr["q"][j]:
+            raise r.fail(f"[smc].p[{j}]", f"alpha = p/q must be in (0, 1), got {arr['p'][j]:g}/{arr['q'][j]:g}")
+        if not arr["m"][j] > arr["n"][j]:
+            raise r.fail(f"[smc].m[{j}]", f"beta = m/n must be > 1, got {arr['m'][j]:g}/{arr['n'][j]:g}")
+    u_max = None
+    if "u_max" in t:
+        u_max = r.array(t, "smc", "u_max", (4,))
+        for j, v in enumerate(u_max):
+            if v < 0:
+                raise r.fail(f"[smc].u_max[{j}]", f"must be >= 0 (0 = no limit), got {v:g}")
+    smc = SmcSpec(u_max=u_max, **arr)
+
+    t = r.table("timing")
+    r.check_keys("[timing].", t, ("h", "time_scale"))
+    h = r.number(t, "timing", "h", positive=True)
+    time_scale = r.number(t, "timing", "time_scale", default=1.0, positive=True)
+
+    return Design(name=name, plant=plant, xmax=xmax, ymax=ymax, observer=observer, dob=dob,
+                  smc=smc, h=h, time_scale=time_scale, source=source,
+                  sha256=_sha256(text.encode("utf-8")))
+
+
+def load_design(path: str | Path) -> Design:
+    """Read and validate a design file.
+
+    Parameters
+    ----------
+    path : str or Path
+        A TOML design file (DESIGN.md section 10).
+
+    Returns
+    -------
+    Design
+
+    Raises
+    ------
+    DesignError
+        If the file cannot be read or does not validate; the message names
+        the file and the key.
+    """
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise DesignError(f"{p}: cannot read design file: {exc.strerror}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise DesignError(f"{p}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    d = parse_design(text, source=str(p))
+    # hash of the exact bytes, so banners match `sha256sum FILE`
+    return replace(d, sha256=_sha256(raw))

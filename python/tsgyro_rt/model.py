@@ -1,0 +1,238 @@
+"""Gyroscope model: nondimensional coefficients and the 4-rule T-S fuzzy model.
+
+DESIGN.md sections 1 and 2. State ``X = [x, y, xd, yd]`` in model units; the
+T-S premises are the measured outputs ``y = C X = [x, y]``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from .design import PlantParams
+
+NX = 4  #: states
+NY = 2  #: measured outputs
+NU = 4  #: inputs (B = I4)
+NR = 4  #: T-S rules
+
+#: Output matrix: positions are measured.
+C = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0]])
+#: Disturbance input matrix: forces enter the velocity rows.
+E = np.array([[0.0, 0.0], [0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+
+#: For each rule, whether its x and y sector is at the bound (1) or at zero (0).
+#: Rule order of DESIGN.md section 2: w = sx*sy, (1-sx)*sy, sx*(1-sy), (1-sx)*(1-sy).
+RULE_CORNERS = ((1, 1), (0, 1), (1, 0), (0, 0))
+
+
+@dataclass(frozen=True)
+class Coefficients:
+    """Nondimensional coefficients of eq. (3): x'' + a1 x' + b1 y' + c1 x + d1 y + e1 x^3 = u3 + dx."""
+
+    a1: float
+    a2: float
+    b1: float
+    b2: float
+    c1: float
+    c2: float
+    d1: float
+    d2: float
+    e1: float
+    e2: float
+
+    def scaled(self, rel: dict[str, float]) -> "Coefficients":
+        """Return the coefficients multiplied by ``1 + rel[name]`` for each named one.
+
+        Parameters
+        ----------
+        rel : dict
+            Relative deviation per coefficient name, e.g. ``{"c1": 0.1}``.
+
+        Returns
+        -------
+        Coefficients
+        """
+        names = {f.name for f in fields(self)}
+        bad = sorted(set(rel) - names)
+        if bad:
+            raise KeyError(f"unknown coefficient(s) {', '.join(bad)} (known: {', '.join(sorted(names))})")
+        return Coefficients(**{n: getattr(self, n) * (1.0 + rel.get(n, 0.0)) for n in sorted(names)})
+
+
+def coefficients(p: PlantParams) -> Coefficients:
+    """Nondimensional coefficients from the physical parameters (DESIGN.md section 1).
+
+    Parameters
+    ----------
+    p : PlantParams
+        SI parameters.
+
+    Returns
+    -------
+    Coefficients
+    """
+    mw = p.m * p.w0
+    mw2 = p.m * p.w0 ** 2
+    return Coefficients(
+        a1=p.dxx / mw,
+        a2=p.dyy / mw,
+        b1=(p.dxy - 2.0 * p.m * p.omega_z) / mw,
+        b2=(p.dxy + 2.0 * p.m * p.omega_z) / mw,
+        c1=(p.kxx - p.m * p.omega_z ** 2) / mw2,
+        c2=(p.kyy - p.m * p.omega_z ** 2) / mw2,
+        d1=p.kxy / mw2,
+        d2=p.kxy / mw2,
+        e1=p.kx3 * p.q0 ** 2 / mw2,
+        e2=p.ky3 * p.q0 ** 2 / mw2,
+    )
+
+
+def linear_matrix(k: Coefficients, gx: float = 0.0, gy: float = 0.0) -> np.ndarray:
+    """State matrix of eq. (4) with the cubic stiffness frozen at ``e1*gx`` and ``e2*gy``.
+
+    Parameters
+    ----------
+    k : Coefficients
+    gx, gy : float
+        Values of x^2 and y^2 in the stiffness terms ``-(c1 + e1 x^2)``.
+
+    Returns
+    -------
+    ndarray, shape (4, 4)
+    """
+    return np.array([
+        [0.0, 0.0, 1.0, 0.0],
+        [0.0, 0.0, 0.0, 1.0],
+        [-k.c1 - k.e1 * gx, -k.d1, -k.a1, -k.b1],
+        [-k.d2, -k.c2 - k.e2 * gy, -k.b2, -k.a2],
+    ])
+
+
+def rule_matrices(k: Coefficients, xmax: float, ymax: float) -> np.ndarray:
+    """The four T-S rule matrices A_i (DESIGN.md section 2 table).
+
+    Parameters
+    ----------
+    k : Coefficients
+    xmax, ymax : float
+        Sector bounds, model units.
+
+    Returns
+    -------
+    ndarray, shape (4, 4, 4)
+    """
+    return np.stack([linear_matrix(k, cx * xmax ** 2, cy * ymax ** 2) for cx, cy in RULE_CORNERS])
+
+
+def sector_fractions(y: np.ndarray, inv_xmax2: float, inv_ymax2: float) -> tuple[float, float, bool, bool]:
+    """Premise fractions ``sx = min(x^2/xmax^2, 1)``, ``sy = min(y^2/ymax^2, 1)`` and clamp flags.
+
+    Parameters
+    ----------
+    y : array_like, shape (2,)
+        Measured positions.
+    inv_xmax2, inv_ymax2 : float
+        ``1/xmax^2`` and ``1/ymax^2``.
+
+    Returns
+    -------
+    sx, sy : float
+    clamped_x, clamped_y : bool
+    """
+    sx = float(y[0]) * float(y[0]) * inv_xmax2
+    sy = float(y[1]) * float(y[1]) * inv_ymax2
+    cx = sx > 1.0
+    cy = sy > 1.0
+    return (1.0 if cx else sx), (1.0 if cy else sy), cx, cy
+
+
+def ts_weights(y: np.ndarray, xmax: float, ymax: float) -> tuple[np.ndarray, bool]:
+    """T-S membership weights of the measured output.
+
+    Parameters
+    ----------
+    y : array_like, shape (2,)
+        Measured positions [x, y].
+    xmax, ymax : float
+        Sector bounds.
+
+    Returns
+    -------
+    w : ndarray, shape (4,)
+        Rule weights in the order of :data:`RULE_CORNERS`; they sum to 1.
+    clamped : bool
+        True when |x| > xmax or |y| > ymax (the model is exact only inside).
+    """
+    sx, sy, cx, cy = sector_fractions(np.asarray(y, dtype=float), 1.0 / xmax ** 2, 1.0 / ymax ** 2)
+    return weights_from_fractions(sx, sy), (cx or cy)
+
+
+def weights_from_fractions(sx: float, sy: float) -> np.ndarray:
+    """Rule weights from the premise fractions, in the order of :data:`RULE_CORNERS`.
+
+    Works on floats and on :class:`fractions.Fraction` (exact arithmetic, for tests).
+    """
+    return np.array([sx * sy, (1 - sx) * sy, sx * (1 - sy), (1 - sx) * (1 - sy)])
+
+
+def nonlinear_rhs(k: Coefficients, X: np.ndarray, u: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """Right-hand side of the nonlinear plant (eqs. 3-4), B = I4, disturbance on the force rows.
+
+    Parameters
+    ----------
+    k : Coefficients
+    X : ndarray, shape (4,)
+        State [x, y, xd, yd].
+    u : ndarray, shape (4,)
+        Inputs [u1, u2, u3, u4] (u1, u2 on the position rows).
+    d : ndarray, shape (2,)
+        Disturbance forces [dx, dy].
+
+    Returns
+    -------
+    ndarray, shape (4,)
+    """
+    x, y, xd, yd = X
+    return np.array([
+        xd + u[0],
+        yd + u[1],
+        -k.a1 * xd - k.b1 * yd - k.c1 * x - k.d1 * y - k.e1 * x ** 3 + u[2] + d[0],
+        -k.a2 * yd - k.b2 * xd - k.c2 * y - k.d2 * x - k.e2 * y ** 3 + u[3] + d[1],
+    ])
+
+
+def error_dob_matrix(A: np.ndarray, L: np.ndarray, T: float, zeta: float, delta: float,
+                     eps: float) -> np.ndarray:
+    """The 6x6 matrix of the combined estimation error [e; lhat] (DESIGN.md section 4).
+
+    Parameters
+    ----------
+    A : ndarray, shape (4, 4)
+    L : ndarray, shape (4, 2)
+        Observer gain, standard sign.
+    T, zeta, delta, eps : float
+        DOB filter parameters.
+
+    Returns
+    -------
+    ndarray, shape (6, 6)
+    """
+    top = np.hstack([A - L @ C, -E])
+    bot = np.hstack([(delta * eps / T) * C, -(zeta / T) * np.eye(2)])
+    return np.vstack([top, bot])
+
+
+def fixed_time_bound(eta: np.ndarray, chi: np.ndarray, alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:
+    """Fixed-time settling bounds T_max,i = 1/(eta (1-alpha)) + 1/(chi (beta-1)) (Polyakov 2012).
+
+    Parameters
+    ----------
+    eta, chi, alpha, beta : ndarray, shape (4,)
+
+    Returns
+    -------
+    ndarray, shape (4,)
+    """
+    return 1.0 / (eta * (1.0 - alpha)) + 1.0 / (chi * (beta - 1.0))

@@ -1,0 +1,111 @@
+"""The constants of the discrete step (DESIGN.md section 6), as the C core sees them.
+
+:class:`StepParams` mirrors ``tsg_params_t`` of ``csrc/tsg_ctrl.h`` field by
+field. It is what the header export writes, what the cffi binding fills in, and
+what the numpy reference step reads, so that all three use the same numbers.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .design import Design
+from .synth import SynthesisResult
+
+#: Field order of tsg_params_t.
+FIELDS = ("A", "L", "inv_xmax2", "inv_ymax2", "eta", "chi", "alpha", "beta", "ad", "bd", "h", "u_max")
+
+
+@dataclass(frozen=True)
+class StepParams:
+    """Constants of one controller design, in the layout of ``tsg_params_t``.
+
+    Attributes
+    ----------
+    A : ndarray, shape (4, 4, 4)
+    L : ndarray, shape (4, 4, 2)
+        Observer gains, standard sign.
+    inv_xmax2, inv_ymax2 : float
+        ``1/xmax^2``, ``1/ymax^2``.
+    eta, chi, alpha, beta : ndarray, shape (4,)
+    ad, bd : float
+        Exact ZOH coefficients of the DOB filter.
+    h : float
+        Sample period, model time.
+    u_max : ndarray, shape (4,)
+        Per-input limit, 0 = none.
+    """
+
+    A: np.ndarray
+    L: np.ndarray
+    inv_xmax2: float
+    inv_ymax2: float
+    eta: np.ndarray
+    chi: np.ndarray
+    alpha: np.ndarray
+    beta: np.ndarray
+    ad: float
+    bd: float
+    h: float
+    u_max: np.ndarray
+
+    def with_(self, **changes: object) -> "StepParams":
+        """Copy with some fields replaced (e.g. ``bd=0.0`` to switch the DOB off)."""
+        from dataclasses import replace
+
+        return replace(self, **changes)  # type: ignore[arg-type]
+
+
+def dob_coefficients(h: float, T: float, zeta: float, delta: float, eps: float) -> tuple[float, float]:
+    """Exact (ZOH) discretization of lhat = delta*eps/(T s + zeta) e.
+
+    Parameters
+    ----------
+    h : float
+        Sample period.
+    T, zeta, delta, eps : float
+        Filter parameters.
+
+    Returns
+    -------
+    ad, bd : float
+        ``lhat_{k+1} = ad lhat_k + bd e_k``; ``ad = exp(-zeta h/T)``,
+        ``bd = (1 - ad) delta eps / zeta`` (``h delta eps / T`` for zeta = 0).
+    """
+    if zeta == 0.0:
+        return 1.0, h * delta * eps / T
+    x = zeta * h / T
+    return math.exp(-x), -math.expm1(-x) * delta * eps / zeta
+
+
+def step_params(design: Design, L: np.ndarray, A: np.ndarray) -> StepParams:
+    """Assemble the step constants of a design with its observer gains.
+
+    Parameters
+    ----------
+    design : Design
+    L : ndarray, shape (4, 4, 2)
+    A : ndarray, shape (4, 4, 4)
+
+    Returns
+    -------
+    StepParams
+    """
+    d = design.dob
+    ad, bd = dob_coefficients(design.h, d.T, d.zeta, d.delta, d.eps)
+    sm = design.smc
+    u_max = np.zeros(4) if sm.u_max is None else np.array(sm.u_max, dtype=float)
+    return StepParams(
+        A=np.array(A, dtype=float), L=np.array(L, dtype=float),
+        inv_xmax2=1.0 / design.xmax ** 2, inv_ymax2=1.0 / design.ymax ** 2,
+        eta=np.array(sm.eta, dtype=float), chi=np.array(sm.chi, dtype=float),
+        alpha=np.array(sm.alpha, dtype=float), beta=np.array(sm.beta, dtype=float),
+        ad=ad, bd=bd, h=design.h, u_max=u_max)
+
+
+def from_synthesis(result: SynthesisResult) -> StepParams:
+    """Step constants of a verified synthesis result."""
+    return step_params(result.design, result.L, result.A)
