@@ -1,0 +1,47 @@
+"""csrc/ builds alone, warning-free, with gcc and clang, float and double; no globals, no libc but libm."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+
+import pytest
+
+from conftest import CSRC
+
+STRICT = ["-std=c99", "-pedantic", "-Wall", "-Wextra", "-Wconversion", "-Wdouble-promotion", "-Wshadow",
+          "-Wstrict-prototypes", "-Werror"]
+SOURCES = ["tsg_ctrl.c", "host/tsg_host.c"]
+
+
+def _need(cc: str) -> None:
+    if shutil.which(cc) is None:
+        pytest.fail(f"{cc} is not installed; `make test` installs it (apt-get install {cc})")
+
+
+@pytest.mark.parametrize("cc", ["gcc", "clang"])
+@pytest.mark.parametrize("precision", ["double", "float"])
+@pytest.mark.parametrize("opt", ["-O0", "-O2"])
+@pytest.mark.parametrize("src", SOURCES)
+def test_strict_build(tmp_path, cc, precision, opt, src):
+    _need(cc)
+    flags = STRICT + [opt] + (["-DTSG_USE_FLOAT"] if precision == "float" else [])
+    obj = tmp_path / "x.o"
+    p = subprocess.run([cc, *flags, "-c", str(CSRC / src), "-o", str(obj)], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    assert p.stderr == ""
+
+
+@pytest.mark.parametrize("precision,libm", [("double", {"pow"}), ("float", {"powf"})])
+def test_core_object_has_no_state_and_needs_only_libm(tmp_path, precision, libm):
+    """No data/bss symbols (no globals with state); undefined symbols are libm's only (no malloc, no stdio)."""
+    obj = tmp_path / "core.o"
+    flags = ["-std=c99", "-O2"] + (["-DTSG_USE_FLOAT"] if precision == "float" else [])
+    subprocess.run(["gcc", *flags, "-c", str(CSRC / "tsg_ctrl.c"), "-o", str(obj)], check=True)
+    out = subprocess.run(["nm", str(obj)], capture_output=True, text=True, check=True).stdout
+    syms = [(f[-2], f[-1]) for f in (ln.split() for ln in out.splitlines()) if len(f) >= 2]
+    assert syms, out
+    assert not [n for k, n in syms if k in "BbDdCGgSsVv"], out
+    undefined = {n for k, n in syms if k == "U"}
+    assert undefined <= libm | {"fabs", "fabsf"}, undefined
+    assert {n for k, n in syms if k == "T"} == {"tsg_init", "tsg_reset", "tsg_step"}
