@@ -21,6 +21,8 @@ data flow: DESIGN.toml -> synth (LMI gains, verified) -> header .h -> C step
 examples:
   tsgyro-rt synth gains/paper_case1.toml --header out/paper_case1.h --json out/paper_case1.json
   tsgyro-rt replay --design gains/paper_case1.toml --inputs in.csv --out out.csv
+  tsgyro-rt vectors --design gains/paper_case1.toml --out out/vectors
+  tsgyro-rt compare
 """
 
 
@@ -43,6 +45,94 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     return 0
 
 
+def _controller(args: argparse.Namespace):  # type: ignore[no-untyped-def]
+    """Controller from --design (synthesized now) or --header (compiled with the core)."""
+    from .controller import Controller
+
+    if args.header:
+        return Controller.from_header(args.header, precision=args.precision)
+    return Controller.from_design_file(args.design, precision=args.precision)
+
+
+def _xhat0(text: str | None):  # type: ignore[no-untyped-def]
+    import numpy as np
+
+    if text is None:
+        return None
+    try:
+        vals = [float(t) for t in text.split(",")]
+    except ValueError:
+        raise TsgError(f"--xhat0: expected 4 comma-separated numbers, got {text!r}") from None
+    if len(vals) != 4 or not all(np.isfinite(vals)):
+        raise TsgError(f"--xhat0: expected 4 finite comma-separated numbers, got {text!r}")
+    return np.array(vals)
+
+
+def _cmd_replay(args: argparse.Namespace) -> int:
+    from .export import write_files
+    from .replay import outputs_text, read_inputs, replay
+
+    Y, R, V = read_inputs(args.inputs)
+    x0 = _xhat0(args.xhat0)
+    ctl = _controller(args)
+    res = replay(ctl, Y, R, V, x0)
+    write_files({Path(args.out): outputs_text(res)})
+    errs = int((res.status & 0xFF00).astype(bool).sum())
+    print(f"replayed {len(Y)} steps ({ctl.precision}); {errs} with an error status; wrote {args.out}")
+    return 0
+
+
+def _cmd_vectors(args: argparse.Namespace) -> int:
+    from ._build import CSRC
+    from .design import load_design
+    from .export import header_text, write_files
+    from .model import coefficients
+    from .params import from_synthesis
+    from .synth import synthesize
+    from .vectors import build_command, golden_vectors, vectors_c_source
+
+    if args.steps < 10:
+        raise TsgError(f"--steps: need at least 10 vectors, got {args.steps}")
+    design = load_design(args.design)
+    result = synthesize(design)
+    vecs = golden_vectors(from_synthesis(result), coefficients(design.plant), args.steps, seed=args.seed)
+    out = Path(args.out)
+    hname = f"{design.name}.h"
+    write_files({out / hname: header_text(result),
+                 out / "tsg_vectors.c": vectors_c_source(vecs, hname, design.name, design.sha256)})
+    print(f"wrote {len(vecs)} golden vectors of {design.name} to {out}/tsg_vectors.c (+ {hname})")
+    print("build and run on the host:")
+    print("  " + " ".join(build_command(out, CSRC, out / "replay")) + f" && {out / 'replay'}")
+    return 0
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from .design import load_design
+    from .equivalence import compare_random, compare_run, float_error, random_walk
+    from .model import coefficients
+    from .params import from_synthesis
+    from .scenario import CASE1_X0, reference_closed_loop
+    from .synth import synthesize
+
+    design = load_design(args.design)
+    sp = from_synthesis(synthesize(design))
+    coef = coefficients(design.plant)
+    trace = reference_closed_loop(sp, coef, args.trace_steps)
+    rows = [("random + edge steps", compare_random(sp, args.random_steps // 2, seed=args.seed)),
+            ("random walk", compare_run(sp, *random_walk(args.random_steps, seed=args.seed + 1))),
+            ("case-1 closed loop", compare_run(sp, *trace, xhat0=CASE1_X0))]
+    print(f"C double build vs numpy reference ({design.name}):")
+    for name, c in rows:
+        print(f"  {name:22s} {c.steps:7d} steps  bit-identical {c.identical:7d}  "
+              f"max rel diff {c.max_rel_diff:.3g}  status mismatches {c.status_mismatches}")
+    fe = float_error(sp, *trace, xhat0=CASE1_X0)
+    print(f"C float build vs double reference, {fe.steps} steps of the case-1 closed loop "
+          "(max |err| / max |signal| over the run):")
+    print(f"  u {fe.u_rel:.3g}   xhat {fe.xhat_rel:.3g}   lhat {fe.lhat_rel:.3g}")
+    bad = sum(c.identical != c.steps or c.status_mismatches for _, c in rows)
+    return 1 if bad else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``tsgyro-rt`` (one sub-command per stage)."""
     ap = argparse.ArgumentParser(
@@ -63,6 +153,44 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--header", metavar="OUT.h", help="write the C gains header here")
     p.add_argument("--json", metavar="OUT.json", help="write the JSON synthesis report here")
     p.set_defaults(func=_cmd_synth)
+
+    p = sub.add_parser("replay", help="run the compiled C step over a CSV of step inputs",
+                       description="Run the compiled C step over a CSV of inputs (columns "
+                                   "y1,y2,r1,r2,r3,r4,v1,v2,v3,v4; header row optional; one row a step) and "
+                                   "write u1..u4,xhat1..xhat4,lhat1,lhat2,status per step (state after the "
+                                   "step, 17 significant digits). lhat starts at 0, xhat at --xhat0 (default 0). "
+                                   "NaN/Inf cells are allowed: the step reports them in its status.")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--design", metavar="D.toml", help="design file (synthesized now)")
+    src.add_argument("--header", metavar="H.h", help="generated gains header (compiled with the core, cached)")
+    p.add_argument("--inputs", required=True, metavar="IN.csv", help="step inputs")
+    p.add_argument("--out", required=True, metavar="OUT.csv", help="where to write the outputs")
+    p.add_argument("--xhat0", metavar="a,b,c,d", help="initial state estimate (default 0,0,0,0)")
+    p.add_argument("--precision", choices=("double", "float"), default="double", help="build of the core (default double)")
+    p.set_defaults(func=_cmd_replay)
+
+    p = sub.add_parser("vectors", help="write golden vectors (C source) for the C replay program",
+                       description="Compute golden step vectors with the numpy reference (a case-1 closed-loop "
+                                   "trajectory, random and edge cases, non-finite inputs) and write them as "
+                                   "DIR/tsg_vectors.c with the design's header. csrc/host/tsg_vector_replay.c "
+                                   "runs them through the core and prints 'N passed, N failed'.")
+    p.add_argument("--design", required=True, metavar="D.toml", help="design file")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--steps", type=int, default=1000, metavar="N", help="number of vectors (default 1000)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random cases (default 0)")
+    p.set_defaults(func=_cmd_vectors)
+
+    p = sub.add_parser("compare", help="C step vs numpy reference: bit-identity and float-build error",
+                       description="Run the C core (double) and the numpy reference on random/edge steps, a "
+                                   "long random walk and a case-1 closed loop, and print the largest relative "
+                                   "difference; then the float build's error against the double reference. "
+                                   "Exit code 1 if the double build is not bit-identical.")
+    p.add_argument("--design", default="gains/paper_case1.toml", metavar="D.toml",
+                   help="design file (default gains/paper_case1.toml)")
+    p.add_argument("--random-steps", type=int, default=10000, metavar="N", help="random steps (default 10000)")
+    p.add_argument("--trace-steps", type=int, default=1000, metavar="N", help="closed-loop steps (default 1000)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=_cmd_compare)
     return ap
 
 

@@ -1,0 +1,102 @@
+"""Step replay files (DESIGN.md section 10): CSV of step inputs in, CSV of outputs out.
+
+Input columns ``y1,y2,r1,r2,r3,r4,v1,v2,v3,v4`` (a header row with these names is
+optional), one row a step. Output columns ``u1..u4,xhat1..xhat4,lhat1,lhat2,status``
+with xhat and lhat the state after the step, every number with 17 significant
+digits (round-trips exactly in double), status the integer status bit set.
+NaN and Inf are valid input cells (the step reports them in its status).
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .controller import Controller, RunResult
+from .errors import InputError
+
+INPUT_COLUMNS = ("y1", "y2", "r1", "r2", "r3", "r4", "v1", "v2", "v3", "v4")
+OUTPUT_COLUMNS = ("u1", "u2", "u3", "u4", "xhat1", "xhat2", "xhat3", "xhat4", "lhat1", "lhat2", "status")
+
+
+def read_inputs(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Read a replay input CSV.
+
+    Parameters
+    ----------
+    path : str or Path
+
+    Returns
+    -------
+    Y : ndarray, shape (n, 2)
+    R, V : ndarray, shape (n, 4)
+
+    Raises
+    ------
+    InputError
+        Unreadable file, wrong column count or a non-numeric cell (line and
+        column named), or no data rows.
+    """
+    p = Path(path)
+    try:
+        fh = p.open(newline="", encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"{p}: cannot read: {exc.strerror}") from None
+    rows: list[list[float]] = []
+    with fh:
+        for lineno, row in enumerate(csv.reader(fh), start=1):
+            if not row or all(not c.strip() for c in row) or row[0].lstrip().startswith("#"):
+                continue
+            cells = [c.strip() for c in row]
+            if not rows and tuple(c.lower() for c in cells) == INPUT_COLUMNS:
+                continue
+            if len(cells) != len(INPUT_COLUMNS):
+                raise InputError(f"{p}: line {lineno}: expected {len(INPUT_COLUMNS)} columns "
+                                 f"({','.join(INPUT_COLUMNS)}), got {len(cells)}")
+            vals = []
+            for col, c in enumerate(cells):
+                try:
+                    vals.append(float(c))
+                except ValueError:
+                    raise InputError(f"{p}: line {lineno}, column {col + 1} ({INPUT_COLUMNS[col]}): "
+                                     f"not a number: {c!r}") from None
+            rows.append(vals)
+    if not rows:
+        raise InputError(f"{p}: no data rows (expected columns {','.join(INPUT_COLUMNS)})")
+    a = np.array(rows, dtype=float)
+    return a[:, 0:2], a[:, 2:6], a[:, 6:10]
+
+
+def _fmt(x: float) -> str:
+    if math.isnan(x):
+        return "nan"
+    if math.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    return f"{x:.17g}"
+
+
+def outputs_text(res: RunResult) -> str:
+    """The replay output CSV as text."""
+    lines = [",".join(OUTPUT_COLUMNS)]
+    for k in range(len(res.status)):
+        nums = [*res.u[k], *res.xhat[k], *res.lhat[k]]
+        lines.append(",".join(_fmt(float(x)) for x in nums) + f",{int(res.status[k])}")
+    return "\n".join(lines) + "\n"
+
+
+def write_inputs(path: str | Path, Y: np.ndarray, R: np.ndarray, V: np.ndarray) -> None:
+    """Write step inputs as a replay input CSV (with header row, 17 digits)."""
+    lines = [",".join(INPUT_COLUMNS)]
+    for k in range(len(Y)):
+        lines.append(",".join(_fmt(float(x)) for x in (*Y[k], *R[k], *V[k])))
+    Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def replay(ctl: Controller, Y: np.ndarray, R: np.ndarray, V: np.ndarray,
+           xhat0: np.ndarray | None = None) -> RunResult:
+    """Reset the controller (lhat = 0, xhat = xhat0 or 0) and run the inputs in one C loop."""
+    ctl.reset(xhat0)
+    return ctl.run(Y, R, V)
