@@ -1,4 +1,6 @@
 # tsgyro-rt: every target works from a fresh clone on a bare machine with python3 >= 3.11 and a C compiler.
+SHELL := /bin/bash
+.SHELLFLAGS := -o pipefail -c
 PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
@@ -13,16 +15,17 @@ SYSDEPS_PKG := clang
 
 all: test
 
-$(STAMP): pyproject.toml setup.py python/tsgyro_rt/_build.py csrc/tsg_ctrl.c csrc/tsg_ctrl.h csrc/host/tsg_host.c csrc/host/tsg_host.h
+$(STAMP): pyproject.toml setup.py python/tsgyro_rt/_build.py csrc/tsg_ctrl.c csrc/tsg_ctrl.h csrc/host/tsg_host.c csrc/host/tsg_host.h csrc/host/tsg_sil.c csrc/host/tsg_sil.h
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip setuptools wheel
 	$(PY) -m pip install --quiet -e '.[test]'
 	touch $@
 
-## demo: synthesize the paper design, write its header, JSON and report to $(OUT)/
+## demo: synthesize the paper design (header, JSON, report) and run the paper's case 1 in the loop, to $(OUT)/
 demo: $(STAMP)
-	mkdir -p $(OUT)
+	mkdir -p $(OUT)/sil/paper_case1
 	$(VENV)/bin/tsgyro-rt synth gains/paper_case1.toml --header $(OUT)/paper_case1.h --json $(OUT)/paper_case1.json | tee $(OUT)/paper_case1_report.txt
+	$(VENV)/bin/tsgyro-rt sil paper_case1 --out $(OUT)/sil/paper_case1 | tee $(OUT)/sil/paper_case1/report.txt
 
 ## sysdeps: install missing system tools (clang) with apt-get if we can; the tests need them
 sysdeps:

@@ -99,3 +99,19 @@ def test_given_gains_outside_their_strip_name_the_rule():
     text = PRINTED.replace(REGIONS, "regions = [[10, 50], [10, 30], [7, 20], [2, 30]]")
     with pytest.raises(VerificationError, match=r"rule 3: eigenvalue outside its region -20 < Re < -7"):
         synthesize(parse_design(text, "p.toml"))
+
+
+def test_dob_dc_residual_matches_the_steady_state_of_the_6x6_error_system(case1, printed):
+    from tsgyro_rt.model import E, error_dob_matrix
+
+    for res in (case1, printed):
+        d = res.design.dob
+        for i in range(4):
+            M = error_dob_matrix(res.A[i], res.L[i], d.T, d.zeta, d.delta, d.eps)
+            worst = 0.0
+            for dist in (np.array([1.0, 0.0]), np.array([0.0, 1.0]), np.array([0.6, -0.8])):
+                z = np.linalg.solve(M, -np.concatenate([E @ dist, np.zeros(2)]))  # 0 = M z + [E d; 0]
+                worst = max(worst, np.linalg.norm(dist - z[4:]))
+            assert worst <= res.dob_dc_residual[i] * (1 + 1e-9)
+            assert worst >= 0.7 * res.dob_dc_residual[i]
+    assert printed.dob_dc_residual[0] < case1.dob_dc_residual[0]  # printed gains halve the stiffness

@@ -21,8 +21,8 @@ from cffi import FFI
 
 #: The C sources of the core and of the host helpers.
 CSRC = Path(__file__).resolve().parents[2] / "csrc"
-CORE_SOURCES = ("tsg_ctrl.c", "host/tsg_host.c")
-CORE_HEADERS = ("tsg_ctrl.h", "host/tsg_host.h")
+CORE_SOURCES = ("tsg_ctrl.c", "host/tsg_host.c", "host/tsg_sil.c")
+CORE_HEADERS = ("tsg_ctrl.h", "host/tsg_host.h", "host/tsg_sil.h", "host/tsg_clock.h")
 #: Compile flags: ISO C99 and no FMA contraction (bit-exact against the reference).
 CFLAGS = ["-std=c99", "-O2", "-ffp-contract=off"]
 PRECISIONS = ("double", "float")
@@ -68,6 +68,32 @@ tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[2], const tsg_rea
 tsg_status_t tsg_host_run(tsg_instance_t *inst, size_t n, const tsg_real_t *y, const tsg_real_t *r,
                           const tsg_real_t *v, tsg_real_t *u, tsg_real_t *xhat, tsg_real_t *lhat,
                           tsg_status_t *status);
+typedef struct {{
+    double a1, a2, b1, b2, c1, c2, d1, d2, e1, e2;
+}} tsg_plant_coef_t;
+typedef struct {{
+    tsg_plant_coef_t coef;
+    double h;
+    int substeps;
+    int delay;
+    double quant;
+    double act_max[4];
+    int hold_on_error;
+}} tsg_sil_config_t;
+typedef struct {{
+    double X[4];
+    double u_prev[4];
+    double u_valid[4];
+    int64_t step_ns_sum;
+    int64_t plant_ns_sum;
+    int64_t loop_ns_sum;
+}} tsg_sil_state_t;
+int tsg_sil_run(tsg_instance_t *inst, const tsg_sil_config_t *cfg, tsg_sil_state_t *st, size_t n,
+                const tsg_real_t *r, const tsg_real_t *v, const double *noise, const double *dist,
+                double *y_out, double *x_out, double *xhat_out, double *lhat_out, double *u_out, double *ua_out,
+                uint32_t *status, int64_t *step_ns);
+void tsg_plant_rhs(const tsg_plant_coef_t *c, const double X[4], const double u[4], const double d[2],
+                   double dX[4]);
 {extra}
 """
 
@@ -97,7 +123,7 @@ def make_ffi(precision: str, module_name: str, header: Path | None = None,
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     ffi = FFI()
     ffi.cdef(_CDEF.format(real=precision, extra=_HEADER_CDEF if header else ""))
-    src = '#include "tsg_ctrl.h"\n#include "host/tsg_host.h"\n'
+    src = '#include "tsg_ctrl.h"\n#include "host/tsg_host.h"\n#include "host/tsg_sil.h"\n'
     if header is not None:
         text = header.read_text(encoding="utf-8")
         m = _GUARD_RE.search(text)

@@ -23,6 +23,7 @@ examples:
   tsgyro-rt replay --design gains/paper_case1.toml --inputs in.csv --out out.csv
   tsgyro-rt vectors --design gains/paper_case1.toml --out out/vectors
   tsgyro-rt compare
+  tsgyro-rt sil paper_case1 --out out/sil/paper_case1
 """
 
 
@@ -133,6 +134,40 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 1 if bad else 0
 
 
+def _cmd_sil(args: argparse.Namespace) -> int:
+    import json
+
+    from . import metrics, sil
+    from .scenario import BUILTIN, load_scenario
+
+    if args.show:
+        if args.scenario not in BUILTIN:
+            raise TsgError(f"--show prints a built-in scenario ({', '.join(BUILTIN)}), not {args.scenario!r}")
+        print(BUILTIN[args.scenario], end="")
+        return 0
+    sc = load_scenario(args.scenario)
+    if args.duration is not None and not args.duration > 0:
+        raise TsgError(f"--duration must be > 0, got {args.duration}")
+    out = Path(args.out) if args.out else Path("out") / "sil" / sc.name
+    print(f"sil {sc.name}: design {sc.design.name}" + (f", header {sc.header.name}" if sc.header else "")
+          + f", {sc.precision}, {args.duration or sc.duration:g} model time")
+    run = sil.run(sc, duration=args.duration, progress=sil.progress_printer())
+    m = metrics.compute(run)
+    out.mkdir(parents=True, exist_ok=True)
+    run.save_npz(out / "traces.npz")
+    (out / "metrics.json").write_text(json.dumps(m, indent=1) + "\n", encoding="utf-8")
+    print(metrics.comparison_table(m, sc.paper))
+    for line in metrics.summary_lines(m):
+        print(line)
+    written = ["traces.npz", "metrics.json"]
+    if not args.no_plots:
+        from .plots import write_figures
+
+        written += [p.name for p in write_figures(run, out)]
+    print(f"wrote {out}/: {', '.join(written)}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``tsgyro-rt`` (one sub-command per stage)."""
     ap = argparse.ArgumentParser(
@@ -191,6 +226,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trace-steps", type=int, default=1000, metavar="N", help="closed-loop steps (default 1000)")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser("sil", help="software-in-the-loop run: the C step closed around the nonlinear plant",
+                       description="Close the loop around the nonlinear gyroscope (cubic springs, RK4 "
+                                   "substeps, ZOH input) with the compiled C step, timed in C against the "
+                                   "budget h * time_scale. Writes traces.npz, metrics.json and PNG figures, and "
+                                   "prints a 'metric | this run | paper' table (the paper's errors are "
+                                   "s = X_r - Xhat; the true error X_r - X is reported beside them).")
+    p.add_argument("scenario", help="built-in scenario (paper_case1, paper_case2) or a scenario file (TOML)")
+    p.add_argument("--duration", type=float, metavar="T", help="run length in model time (default: the scenario's)")
+    p.add_argument("--out", metavar="DIR", help="output folder (default out/sil/NAME)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--show", action="store_true", help="print the built-in scenario file (a template) and exit")
+    p.set_defaults(func=_cmd_sil)
     return ap
 
 
@@ -217,6 +265,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("tsgyro-rt: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # e.g. `tsgyro-rt sil ... | head`
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":  # pragma: no cover

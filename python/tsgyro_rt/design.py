@@ -128,8 +128,11 @@ class Design:
     sha256: str = field(default="", repr=False)
 
 
-class _Reader:
-    """Typed access to a parsed TOML table with messages that name file and key."""
+class TableReader:
+    """Typed access to a parsed TOML document with messages that name file and key.
+
+    Used for design files and scenario files alike.
+    """
 
     def __init__(self, path: str, data: dict[str, Any]) -> None:
         self.path = path
@@ -151,6 +154,33 @@ class _Reader:
             if k not in allowed:
                 raise self.fail(f"{where}{k}", f"unknown key (allowed: {', '.join(allowed)})")
 
+    def integer(self, t: dict[str, Any], sect: str, key: str, default: int, minimum: int = 0) -> int:
+        where = f"[{sect}].{key}" if sect else key
+        v = t.get(key, default)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.fail(where, f"must be an integer, got {v!r}")
+        if v < minimum:
+            raise self.fail(where, f"must be >= {minimum}, got {v}")
+        return v
+
+    def boolean(self, t: dict[str, Any], sect: str, key: str, default: bool) -> bool:
+        where = f"[{sect}].{key}" if sect else key
+        v = t.get(key, default)
+        if not isinstance(v, bool):
+            raise self.fail(where, f"must be true or false, got {v!r}")
+        return v
+
+    def string(self, t: dict[str, Any], sect: str, key: str, default: str | None, choices: tuple[str, ...] = ()) -> str:
+        where = f"[{sect}].{key}" if sect else key
+        v = t.get(key, default)
+        if v is None:
+            raise self.fail(where, "missing key")
+        if not isinstance(v, str):
+            raise self.fail(where, f"must be a string, got {v!r}")
+        if choices and v not in choices:
+            raise self.fail(where, f"unknown value {v!r} (use one of: {', '.join(choices)})")
+        return v
+
     def number(self, t: dict[str, Any], sect: str, key: str, *, default: float | None = None,
                positive: bool = False, nonneg: bool = False) -> float:
         where = f"[{sect}].{key}" if sect else key
@@ -171,7 +201,7 @@ class _Reader:
         return v
 
     def array(self, t: dict[str, Any], sect: str, key: str, shape: tuple[int, ...]) -> np.ndarray:
-        where = f"[{sect}].{key}"
+        where = f"[{sect}].{key}" if sect else key
         if key not in t:
             raise self.fail(where, "missing key")
         v = t[key]
@@ -223,7 +253,7 @@ def parse_design(text: str, source: str = "<memory>") -> Design:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise DesignError(f"{source}: TOML syntax error: {exc}") from None
-    r = _Reader(source, data)
+    r = TableReader(source, data)
     r.check_keys("", data, ("name", "plant", "fuzzy", "observer", "dob", "smc", "timing"))
 
     if "name" not in data:

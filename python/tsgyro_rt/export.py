@@ -153,6 +153,7 @@ def report_dict(result: SynthesisResult) -> dict[str, Any]:
         "blend_real_range": list(result.blend_re),
         "blend_samples": result.blend_samples,
         "dob_eigenvalues": cplx(result.dob_eigenvalues),
+        "dob_dc_residual": result.dob_dc_residual.tolist(),
         "t_max": result.t_max.tolist(),
         "h": sp.h,
         "time_scale": d.time_scale,
@@ -191,6 +192,9 @@ def report_text(result: SynthesisResult) -> str:
     out.append("  observer+DOB error (6x6) eigenvalues per rule:")
     for i in range(4):
         out.append(f"  {i + 1:4d}  " + ", ".join(_fmt_complex(z) for z in result.dob_eigenvalues[i]))
+    out.append("  DOB residual at DC, |d - lhat| / |d| per rule: "
+               + ", ".join(f"{x:.3g}" for x in result.dob_dc_residual)
+               + " (constant d; set by the observer's static compliance G(0))")
     out.append("  fixed-time bounds T_max,i: " + ", ".join(f"{t:.4g}" for t in result.t_max) + " (model time)")
     sp: StepParams = from_synthesis(result)
     out.append(f"  discrete: h = {sp.h:g}, ad = {sp.ad:.17g}, bd = {sp.bd:.17g}")

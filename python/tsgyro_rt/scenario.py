@@ -1,16 +1,24 @@
-"""Reference signals, disturbances and the paper's scenarios (DESIGN.md section 7).
+"""Reference signals, disturbances and the SIL scenarios (DESIGN.md section 7).
 
-Only what the step replay and the golden vectors need lives here so far: the
-paper's sinusoidal reference and disturbances, and a closed loop of the numpy
-reference step around the RK4 plant that records realistic step inputs.
+- the paper's reference and disturbances, and a closed loop of the numpy
+  reference step around the RK4 plant that records realistic step inputs
+  (:func:`reference_closed_loop`, used by golden vectors and benchmarks);
+- the scenario file format of ``tsgyro-rt sil`` (:func:`parse_scenario`) and the
+  built-in scenarios ``paper_case1`` and ``paper_case2`` (:data:`BUILTIN`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from .design import TableReader
+from .errors import DesignError
 from .model import Coefficients
 from .params import StepParams
 from .plant import Plant
@@ -97,3 +105,345 @@ def reference_closed_loop(params: StepParams, coef: Coefficients, n: int, x0: np
         u, _ = ref.step(Y[k], R[k], V[k])
         X = plant.advance(X, u, k * h, h, dist)
     return Y, R, V
+
+
+# --------------------------------------------------------------------------------------
+# SIL scenarios: file format, built-ins
+# --------------------------------------------------------------------------------------
+
+#: Folder of the committed designs (source tree).
+GAINS_DIR = Path(__file__).resolve().parents[2] / "gains"
+
+RATES = ("discrete", "analytic")
+DIST_KINDS = ("sine", "step", "noise")
+UNCERTAIN = ("a1", "a2", "b1", "b2", "c1", "c2", "d1", "d2", "e1", "e2")
+
+
+@dataclass(frozen=True)
+class DisturbanceTerm:
+    """One additive disturbance term on the force rows [dx, dy].
+
+    ``sine``: amplitude * sin(frequency t + phase); ``step``: amplitude for t >= time;
+    ``noise``: band-limited Gaussian noise (first-order low-pass of white noise,
+    stationary, seeded) with the given rms and bandwidth (rad per model time).
+    """
+
+    kind: str
+    amplitude: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    frequency: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    phase: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    time: float = 0.0
+    rms: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    bandwidth: float = 100.0
+    seed: int = 0
+
+    def sample(self, t: np.ndarray) -> np.ndarray:
+        """Values at the (uniform) times ``t``, shape (len(t), 2)."""
+        if self.kind == "sine":
+            return self.amplitude * np.sin(np.outer(t, self.frequency) + self.phase)
+        if self.kind == "step":
+            return np.where((t >= self.time)[:, None], self.amplitude, 0.0)
+        # noise: exact discretization of a stationary Ornstein-Uhlenbeck process on the grid
+        from scipy.signal import lfilter
+
+        dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
+        a = math.exp(-self.bandwidth * dt)
+        w = np.random.default_rng(self.seed).standard_normal((len(t), 2))
+        # out[0] = w[0]; out[m] = a out[m-1] + sqrt(1 - a^2) w[m]
+        out = lfilter([math.sqrt(1.0 - a * a)], [1.0, -a], w[1:], axis=0, zi=a * w[:1])[0] if len(t) > 1 else w[:0]
+        out = np.vstack([w[:1], out])
+        return out * self.rms
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A SIL run: which controller, which plant, which signals, which sensor and actuator.
+
+    Attributes are those of the scenario file (see :func:`parse_scenario`).
+    """
+
+    name: str
+    design: Path
+    header: Path | None
+    precision: str
+    duration: float
+    substeps: int
+    rate: str
+    x0: np.ndarray
+    xhat0: np.ndarray
+    ref_amplitude: np.ndarray
+    ref_frequency: np.ndarray
+    disturbances: tuple[DisturbanceTerm, ...]
+    plant_uncertainty: dict[str, float]
+    noise_rms: np.ndarray
+    quantization: float
+    delay: bool
+    sensor_seed: int
+    act_max: np.ndarray
+    nan_steps: tuple[int, ...]
+    hold_on_error: bool
+    dob: bool
+    s_band: float
+    true_band_rel: float
+    paper: dict[str, Any] | None
+    source: str = "<memory>"
+
+    def reference(self, t: np.ndarray) -> np.ndarray:
+        """X_r(t) = [Ax sin(wx t), Ay sin(wy t), derivatives], shape (len(t), 4)."""
+        A, w = self.ref_amplitude, self.ref_frequency
+        ph = np.outer(t, w)
+        return np.hstack([A * np.sin(ph), A * w * np.cos(ph)])
+
+    def reference_rate_analytic(self, t: np.ndarray) -> np.ndarray:
+        """dX_r/dt, shape (len(t), 4)."""
+        A, w = self.ref_amplitude, self.ref_frequency
+        ph = np.outer(t, w)
+        return np.hstack([A * w * np.cos(ph), -A * w * w * np.sin(ph)])
+
+    def reference_amplitudes(self) -> np.ndarray:
+        """Amplitude of each reference component [Ax, Ay, Ax wx, Ay wy]."""
+        return np.concatenate([np.abs(self.ref_amplitude), np.abs(self.ref_amplitude * self.ref_frequency)])
+
+    def disturbance(self, t: np.ndarray) -> np.ndarray:
+        """Sum of the disturbance terms at times t, shape (len(t), 2)."""
+        out = np.zeros((len(t), 2))
+        for term in self.disturbances:
+            out += term.sample(t)
+        return out
+
+
+def _resolve(base: Path, name: str) -> Path:
+    p = Path(name)
+    return p if p.is_absolute() else (base / p)
+
+
+def parse_scenario(text: str, source: str = "<memory>", base: Path | None = None) -> Scenario:
+    """Parse and validate a scenario file.
+
+    Format (every key optional unless marked; defaults are the paper's case 1)::
+
+        name = "my_run"
+        design = "gains/paper_case1.toml"   # required: controller design and plant parameters
+        header = "gains/paper_case1.h"      # optional: run the core compiled with this header
+        precision = "double"                # or "float"
+        duration = 1.0                      # model time
+        substeps = 4                        # RK4 steps per control period
+        rate = "discrete"                   # reference rate: (r_{k+1}-r_k)/h, or "analytic"
+        x0 = [0.005, 0.015, 0.0, 0.0]       # initial plant state
+        xhat0 = [0.005, 0.015, 0.0, 0.0]    # initial estimate (default: x0)
+        dob = true                          # false: DOB gain set to zero (bd = 0)
+
+        [reference]
+        amplitude = [1.0, 1.2]
+        frequency = [4.17, 5.11]            # rad per model time
+
+        [[disturbance]]                     # any number of terms, summed
+        kind = "sine"                       # "sine", "step" or "noise"
+        amplitude = [1.0, 1.5]
+        frequency = [6.283185307179586, 8.63937979737193]
+        # phase = [0, 0]   (sine) | time = 0.5 (step) | rms = [..], bandwidth = 100, seed = 0 (noise)
+
+        [plant_uncertainty]                 # relative deviation of the plant's coefficients
+        c1 = 0.1                            # a1 a2 b1 b2 c1 c2 d1 d2 e1 e2
+
+        [sensor]
+        noise_rms = [0.0, 0.0]
+        quantization = 0.0
+        delay = false                       # u_k applied over [t_{k+1}, t_{k+2})
+        seed = 0
+        nan_steps = []                      # measurement NaN at these step indices
+        on_error = "hold"                   # fault path on an error status: hold the last valid
+                                            # command ("hold") or apply the core's u = 0 ("zero")
+
+        [actuator]
+        u_max = [0, 0, 0, 0]                # plant-side limits, 0 = none
+
+        [metrics]
+        s_band = 1e-6                       # band of the paper's metric s = X_r - Xhat
+        true_band = 0.02                    # band of X_r - X, fraction of the reference amplitude
+
+    Parameters
+    ----------
+    text : str
+    source : str
+        Name for messages.
+    base : Path, optional
+        Folder that relative paths are resolved against (default: the current folder).
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    DesignError
+        Naming the file and the key.
+    """
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise DesignError(f"{source}: TOML syntax error: {exc}") from None
+    r = TableReader(source, data)
+    base = Path.cwd() if base is None else base
+    r.check_keys("", data, ("name", "design", "header", "precision", "duration", "substeps", "rate", "x0",
+                            "xhat0", "dob", "reference", "disturbance", "plant_uncertainty", "sensor",
+                            "actuator", "metrics", "paper"))
+    name = r.string(data, "", "name", "scenario")
+    design = _resolve(base, r.string(data, "", "design", None))
+    if not design.is_file():
+        raise r.fail("design", f"design file not found: {design}")
+    header = None
+    if "header" in data:
+        header = _resolve(base, r.string(data, "", "header", None))
+        if not header.is_file():
+            raise r.fail("header", f"header file not found: {header}")
+    precision = r.string(data, "", "precision", "double", ("double", "float"))
+    duration = r.number(data, "", "duration", default=1.0, positive=True)
+    substeps = r.integer(data, "", "substeps", 4, minimum=1)
+    rate = r.string(data, "", "rate", "discrete", RATES)
+    x0 = r.array(data, "", "x0", (4,)) if "x0" in data else CASE1_X0.copy()
+    xhat0 = r.array(data, "", "xhat0", (4,)) if "xhat0" in data else x0.copy()
+    dob = r.boolean(data, "", "dob", True)
+
+    ref = data.get("reference", {})
+    r.check_keys("[reference].", ref, ("amplitude", "frequency"))
+    amp = r.array(ref, "reference", "amplitude", (2,)) if "amplitude" in ref else np.array([1.0, 1.2])
+    freq = r.array(ref, "reference", "frequency", (2,)) if "frequency" in ref else np.array([4.17, 5.11])
+
+    terms = []
+    dl = data.get("disturbance", None)
+    if dl is None:
+        terms.append(DisturbanceTerm("sine", np.array([1.0, 1.5]), np.array([2 * np.pi, 2.75 * np.pi])))
+    else:
+        if not isinstance(dl, list):
+            raise r.fail("[[disturbance]]", "must be an array of tables ([[disturbance]])")
+        for i, t in enumerate(dl):
+            sect = f"disturbance[{i}]"
+            if not isinstance(t, dict):
+                raise r.fail(f"[{sect}]", "must be a table")
+            kind = r.string(t, sect, "kind", None, DIST_KINDS)
+            allowed = {"sine": ("kind", "amplitude", "frequency", "phase"), "step": ("kind", "amplitude", "time"),
+                       "noise": ("kind", "rms", "bandwidth", "seed")}[kind]
+            r.check_keys(f"[{sect}].", t, allowed)
+            kw: dict[str, Any] = {}
+            if kind == "sine":
+                kw = dict(amplitude=r.array(t, sect, "amplitude", (2,)), frequency=r.array(t, sect, "frequency", (2,)),
+                          phase=r.array(t, sect, "phase", (2,)) if "phase" in t else np.zeros(2))
+            elif kind == "step":
+                kw = dict(amplitude=r.array(t, sect, "amplitude", (2,)), time=r.number(t, sect, "time", nonneg=True))
+            else:
+                rms = r.array(t, sect, "rms", (2,))
+                if np.any(rms < 0):
+                    raise r.fail(f"[{sect}].rms", "must be >= 0")
+                kw = dict(rms=rms, bandwidth=r.number(t, sect, "bandwidth", default=100.0, positive=True),
+                          seed=r.integer(t, sect, "seed", 0))
+            terms.append(DisturbanceTerm(kind, **kw))
+
+    pu = data.get("plant_uncertainty", {})
+    r.check_keys("[plant_uncertainty].", pu, UNCERTAIN)
+    unc = {k: r.number(pu, "plant_uncertainty", k) for k in pu}
+    for k, v in unc.items():
+        if v <= -1.0:
+            raise r.fail(f"[plant_uncertainty].{k}", f"relative deviation must be > -1, got {v:g}")
+
+    sen = data.get("sensor", {})
+    r.check_keys("[sensor].", sen, ("noise_rms", "quantization", "delay", "seed", "nan_steps", "on_error"))
+    noise = r.array(sen, "sensor", "noise_rms", (2,)) if "noise_rms" in sen else np.zeros(2)
+    if np.any(noise < 0):
+        raise r.fail("[sensor].noise_rms", "must be >= 0")
+    quant = r.number(sen, "sensor", "quantization", default=0.0, nonneg=True)
+    delay = r.boolean(sen, "sensor", "delay", False)
+    seed = r.integer(sen, "sensor", "seed", 0)
+    nan_steps = sen.get("nan_steps", [])
+    if not isinstance(nan_steps, list) or not all(isinstance(k, int) and not isinstance(k, bool) and k >= 0
+                                                  for k in nan_steps):
+        raise r.fail("[sensor].nan_steps", f"must be a list of step indices >= 0, got {nan_steps!r}")
+
+    on_error = r.string(sen, "sensor", "on_error", "hold", ("hold", "zero"))
+
+    act = data.get("actuator", {})
+    r.check_keys("[actuator].", act, ("u_max",))
+    act_max = r.array(act, "actuator", "u_max", (4,)) if "u_max" in act else np.zeros(4)
+    if np.any(act_max < 0):
+        raise r.fail("[actuator].u_max", "must be >= 0 (0 = no limit)")
+
+    met = data.get("metrics", {})
+    r.check_keys("[metrics].", met, ("s_band", "true_band"))
+    s_band = r.number(met, "metrics", "s_band", default=1e-6, positive=True)
+    true_band = r.number(met, "metrics", "true_band", default=0.02, positive=True)
+    paper = data.get("paper")
+    if paper is not None and not isinstance(paper, dict):
+        raise r.fail("[paper]", "must be a table")
+
+    return Scenario(name=name, design=design, header=header, precision=precision, duration=duration,
+                    substeps=substeps, rate=rate, x0=x0, xhat0=xhat0, ref_amplitude=amp, ref_frequency=freq,
+                    disturbances=tuple(terms), plant_uncertainty=unc, noise_rms=noise, quantization=quant,
+                    delay=delay, sensor_seed=seed, act_max=act_max, nan_steps=tuple(nan_steps),
+                    hold_on_error=on_error == "hold", dob=dob,
+                    s_band=s_band, true_band_rel=true_band, paper=paper, source=source)
+
+
+#: Built-in scenarios of the paper (DESIGN.md section 7), as scenario-file text.
+BUILTIN = {
+    "paper_case1": """\
+# Paper case 1 (Section IV): dx = sin(2 pi t), dy = 1.5 sin(2.75 pi t), X(0) = Xhat(0) = [0.005, 0.015, 0, 0]
+name = "paper_case1"
+design = "paper_case1.toml"
+header = "paper_case1.h"
+duration = 1.0
+x0 = [0.005, 0.015, 0.0, 0.0]
+
+[reference]
+amplitude = [1.0, 1.2]
+frequency = [4.17, 5.11]
+
+[[disturbance]]
+kind = "sine"
+amplitude = [1.0, 1.5]
+frequency = [6.283185307179586, 8.63937979737193]
+
+[paper]   # values the paper reports (its "errors" are the sliding variables s = X_r - Xhat)
+settling_time = ["~ 0.1056", "~ 0.09", "~ 0.144", "~ 0"]
+band = [[-5.618e-12, 5.619e-12], [-4.358e-12, 4.358e-12], [-4.657e-11, 5.656e-11], [-2.238e-12, 2.236e-12]]
+""",
+    "paper_case2": """\
+# Paper case 2 (Section IV): dx = 20 sin(2 pi t), dy = 15 sin(2 pi t), X(0) = Xhat(0) = [0.05, 0.15, 0, 0], eps = 1e4
+name = "paper_case2"
+design = "paper_case2.toml"
+header = "paper_case2.h"
+duration = 1.0
+x0 = [0.05, 0.15, 0.0, 0.0]
+
+[reference]
+amplitude = [1.0, 1.2]
+frequency = [4.17, 5.11]
+
+[[disturbance]]
+kind = "sine"
+amplitude = [20.0, 15.0]
+frequency = [6.283185307179586, 6.283185307179586]
+
+[paper]   # what the paper reports for the settling of s = X_r - Xhat
+settling_time = ["< 0.17", "< 0.1", "< 0.151", "~ 0"]
+""",
+}
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """A built-in scenario by name (``paper_case1``, ``paper_case2``) or a scenario file.
+
+    Raises
+    ------
+    DesignError
+        Unknown name, unreadable file or invalid content.
+    """
+    if name_or_path in BUILTIN:
+        return parse_scenario(BUILTIN[name_or_path], f"<built-in {name_or_path}>", base=GAINS_DIR)
+    p = Path(name_or_path)
+    if not p.suffix == ".toml" and not p.exists():
+        raise DesignError(f"{name_or_path}: neither a built-in scenario ({', '.join(BUILTIN)}) nor a file")
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise DesignError(f"{p}: cannot read scenario file: {exc.strerror}") from None
+    return parse_scenario(text, str(p), base=p.resolve().parent)

@@ -23,7 +23,7 @@ import scipy.linalg
 
 from .design import Design
 from .errors import SynthesisError, VerificationError
-from .model import C, coefficients, error_dob_matrix, fixed_time_bound, rule_matrices, weights_from_fractions
+from .model import C, E, coefficients, error_dob_matrix, fixed_time_bound, rule_matrices, weights_from_fractions
 
 #: Absolute slack of the LMIs in balanced coordinates (with P >= I).
 STRICT = 1e-6
@@ -99,6 +99,9 @@ class SynthesisResult:
     blend_samples : int
     dob_eigenvalues : ndarray, shape (4, 6), complex
         Eigenvalues of the 6x6 observer+DOB error matrix per rule.
+    dob_dc_residual : ndarray, shape (4,)
+        Per rule, ||(I + (delta eps/zeta) G(0))^-1||_2 with G(0) = C (L C - A)^-1 E: the
+        fraction of a constant disturbance the DOB leaves unestimated (0 for zeta = 0).
     t_max : ndarray, shape (4,)
         Fixed-time settling bounds of the SMC.
     solver, solver_version : str
@@ -119,6 +122,7 @@ class SynthesisResult:
     blend_re: tuple[float, float]
     blend_samples: int
     dob_eigenvalues: np.ndarray
+    dob_dc_residual: np.ndarray
     t_max: np.ndarray
     solver: str
     solver_version: str
@@ -341,6 +345,30 @@ def _verify_rules(A: np.ndarray, L: np.ndarray, regions: list[Region]) -> np.nda
     return eig
 
 
+def dob_dc_residual(A: np.ndarray, L: np.ndarray, zeta: float, delta: float, eps: float) -> float:
+    """Fraction of a constant disturbance that the DOB leaves in d - lhat (2-norm).
+
+    At s = 0 the observer error obeys 0 = (A - L C) e + E (d - lhat) and the filter
+    lhat = (delta eps / zeta) C e, so d - lhat = (I + K G0)^-1 d with K = delta eps / zeta
+    and G0 = C (L C - A)^-1 E.
+
+    Parameters
+    ----------
+    A : ndarray, (4, 4)
+    L : ndarray, (4, 2)
+    zeta, delta, eps : float
+
+    Returns
+    -------
+    float
+        0 for zeta = 0 (a pure integrator rejects constants exactly).
+    """
+    if zeta == 0.0:
+        return 0.0
+    G0 = C @ np.linalg.solve(L @ C - A, E)
+    return float(np.linalg.norm(np.linalg.inv(np.eye(2) + (delta * eps / zeta) * G0), 2))
+
+
 def synthesize(design: Design, solvers: tuple[str, ...] = ("CLARABEL", "SCS")) -> SynthesisResult:
     """Synthesize (or take as given) and verify the observer gains of a design.
 
@@ -429,10 +457,11 @@ def synthesize(design: Design, solvers: tuple[str, ...] = ("CLARABEL", "SCS")) -
     d = design.dob
     dob_eig = np.stack([np.sort_complex(np.linalg.eigvals(error_dob_matrix(A[i], L[i], d.T, d.zeta, d.delta, d.eps)))
                         for i in rules])
+    dc = np.array([dob_dc_residual(A[i], L[i], d.zeta, d.delta, d.eps) for i in rules])
     sm = design.smc
     return SynthesisResult(
         design=design, A=A, L=L, P=P, regions=regions, certificate=certificate, margins=margins,
         eigenvalues=eig, blend_re=(lo, hi), blend_samples=nblend,
-        dob_eigenvalues=dob_eig, t_max=fixed_time_bound(sm.eta, sm.chi, sm.alpha, sm.beta),
+        dob_eigenvalues=dob_eig, dob_dc_residual=dc, t_max=fixed_time_bound(sm.eta, sm.chi, sm.alpha, sm.beta),
         solver=solver, solver_version=_solver_version(solver), solve_time=dt,
         method=design.observer.method, notes=notes)

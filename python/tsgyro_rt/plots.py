@@ -1,0 +1,128 @@
+"""Figures of a SIL run, after the paper's Figs. 4-11 (matplotlib, Agg backend, PNG)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .sil import SilRun
+
+STATE_NAMES = ("x", "y", "x dot", "y dot")
+#: Points per line above which a trace is reduced (block max of |e| for log plots, stride otherwise).
+MAX_POINTS = 20000
+
+
+def _stride(n: int) -> int:
+    return max(1, int(np.ceil(n / MAX_POINTS)))
+
+
+def _envelope(t: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Block maxima of |a| so that a reduced log plot hides no peak."""
+    k = _stride(len(t))
+    m = (len(t) // k) * k
+    if k == 1 or m == 0:
+        return t, np.abs(a)
+    return t[:m:k], np.abs(a[:m]).reshape(-1, k).max(axis=1)
+
+
+def write_figures(run: SilRun, out: Path) -> list[Path]:
+    """Write the PNG figures of a run into ``out``.
+
+    Parameters
+    ----------
+    run : SilRun
+    out : Path
+        Folder (must exist).
+
+    Returns
+    -------
+    list of Path
+        The files written: states, errors (linear and log), disturbance, control.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t = run.t
+    k = _stride(len(t))
+    name = run.scenario.name
+    files: list[Path] = []
+
+    def save(fig, fname: str) -> None:  # type: ignore[no-untyped-def]
+        p = out / fname
+        fig.tight_layout()
+        fig.savefig(p, dpi=110)
+        plt.close(fig)
+        files.append(p)
+
+    fig, axs = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    for j, ax in enumerate(axs.flat):
+        ax.plot(t[::k], run.Xr[::k, j], "k-", lw=2.2, label="reference $X_r$")
+        ax.plot(t[::k], run.Xhat[::k, j], "C1--", lw=1.4, label="estimate $\\hat X$")
+        ax.plot(t[::k], run.X[::k, j], "C0:", lw=1.4, label="true state $X$")
+        ax.set_title(f"{STATE_NAMES[j]}")
+        ax.grid(alpha=0.3)
+    axs[0, 0].legend(fontsize=8)
+    for ax in axs[1]:
+        ax.set_xlabel("time (model units)")
+    fig.suptitle(f"{name}: reference, estimate and true state (paper Figs. 4-5)")
+    save(fig, "states.png")
+
+    s = run.Xr - run.Xhat
+    te = run.Xr - run.X
+    fig, axs = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    for j, ax in enumerate(axs.flat):
+        ax.plot(t[::k], s[::k, j], "C3-", lw=1.2, label="s = $X_r - \\hat X$ (paper's metric)")
+        ax.plot(t[::k], te[::k, j], "C0-", lw=1.0, alpha=0.8, label="true error $X_r - X$")
+        ax.set_title(f"tracking error, {STATE_NAMES[j]}")
+        ax.grid(alpha=0.3)
+    axs[0, 0].legend(fontsize=8)
+    for ax in axs[1]:
+        ax.set_xlabel("time (model units)")
+    fig.suptitle(f"{name}: tracking errors (paper Figs. 6, 11)")
+    save(fig, "errors.png")
+
+    fig, axs = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    sb = run.scenario.s_band
+    for j, ax in enumerate(axs.flat):
+        ts, es = _envelope(t, s[:, j])
+        tt, et = _envelope(t, te[:, j])
+        ax.semilogy(ts, np.maximum(es, 1e-18), "C3-", lw=1.0, label="|s| (block max)")
+        ax.semilogy(tt, np.maximum(et, 1e-18), "C0-", lw=1.0, label="|true error| (block max)")
+        ax.axhline(sb, color="k", ls="--", lw=0.8, label=f"s band {sb:g}")
+        ax.set_title(f"|tracking error|, {STATE_NAMES[j]}")
+        ax.set_ylim(1e-17, None)
+        ax.grid(alpha=0.3, which="both")
+    axs[0, 0].legend(fontsize=8)
+    for ax in axs[1]:
+        ax.set_xlabel("time (model units)")
+    fig.suptitle(f"{name}: tracking errors, log scale")
+    save(fig, "errors_log.png")
+
+    fig, axs = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    for j, ax in enumerate(axs):
+        ax.plot(t[::k], run.d[::k, j], "k-", lw=2.0, label="disturbance d")
+        ax.plot(t[::k], run.lhat[::k, j], "C2--", lw=1.4, label="DOB estimate $\\hat l$")
+        ax.set_title(f"disturbance on the {'xy'[j]} axis")
+        ax.grid(alpha=0.3)
+    axs[0].legend(fontsize=8)
+    axs[1].set_xlabel("time (model units)")
+    fig.suptitle(f"{name}: tested and estimated disturbances (paper Figs. 7, 10)")
+    save(fig, "disturbance.png")
+
+    fig, axs = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    axs[0].plot(t, run.u[:, 2], "C0-", lw=0.8, label="$u_1$ (x force)")
+    axs[0].plot(t, run.u[:, 3], "C1-", lw=0.8, label="$u_2$ (y force)")
+    axs[0].set_title("position controls (force rows)")
+    axs[1].plot(t, run.u[:, 0], "C0-", lw=0.8, label="$u_{\\dot x}$")
+    axs[1].plot(t, run.u[:, 1], "C1-", lw=0.8, label="$u_{\\dot y}$")
+    axs[1].set_title("velocity controls (position rows)")
+    for ax in axs:
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+    axs[1].set_xlabel("time (model units)")
+    fig.suptitle(f"{name}: control inputs (paper Figs. 8-9)")
+    save(fig, "control.png")
+    return files
