@@ -1,0 +1,218 @@
+/**
+ * @file tsg_unit.c
+ * @brief C unit tests of the core's argument, fault, clamp and saturation paths.
+ *
+ * Prints one line per failed check and "N passed, N failed"; exit code 0 when all pass.
+ * Built by tests/test_firmware.py (and `make coverage`) with the core and paper_case1.h.
+ */
+#include <math.h>
+#include <stdio.h>
+#include <string.h>
+
+#include "paper_case1.h"
+#include "tsg_ctrl.h"
+
+static unsigned passed;
+static unsigned failed;
+
+static void check(int ok, const char *what)
+{
+    if (ok) {
+        ++passed;
+    } else {
+        ++failed;
+        printf("FAILED: %s\n", what);
+    }
+}
+
+static const tsg_params_t base = TSG_PAPER_CASE1_PARAMS_INIT;
+
+static tsg_status_t init_with(void (*edit)(tsg_params_t *))
+{
+    tsg_params_t p = base;
+    tsg_instance_t inst;
+    edit(&p);
+    return tsg_init(&inst, &p);
+}
+
+static void bad_a(tsg_params_t *p) { p->A[1][2][3] = (tsg_real_t)NAN; }
+static void bad_l(tsg_params_t *p) { p->L[3][3][1] = (tsg_real_t)INFINITY; }
+static void bad_alpha_hi(tsg_params_t *p) { p->alpha[2] = TSG_R(1.0); }
+static void bad_alpha_lo(tsg_params_t *p) { p->alpha[0] = TSG_R(0.0); }
+static void bad_beta(tsg_params_t *p) { p->beta[1] = TSG_R(1.0); }
+static void bad_ad_hi(tsg_params_t *p) { p->ad = TSG_R(1.5); }
+static void bad_ad_lo(tsg_params_t *p) { p->ad = TSG_R(-0.1); }
+static void bad_h(tsg_params_t *p) { p->h = TSG_R(0.0); }
+static void bad_ix(tsg_params_t *p) { p->inv_xmax2 = TSG_R(0.0); }
+static void bad_iy(tsg_params_t *p) { p->inv_ymax2 = TSG_R(-1.0); }
+static void bad_umax(tsg_params_t *p) { p->u_max[3] = TSG_R(-1.0); }
+static void bad_eta(tsg_params_t *p) { p->eta[0] = (tsg_real_t)NAN; }
+static void nan_chi(tsg_params_t *p) { p->chi[3] = (tsg_real_t)NAN; }
+static void nan_alpha(tsg_params_t *p) { p->alpha[1] = (tsg_real_t)NAN; }
+static void nan_beta(tsg_params_t *p) { p->beta[2] = (tsg_real_t)NAN; }
+static void nan_ix(tsg_params_t *p) { p->inv_xmax2 = (tsg_real_t)NAN; }
+static void nan_iy(tsg_params_t *p) { p->inv_ymax2 = (tsg_real_t)INFINITY; }
+static void nan_ad(tsg_params_t *p) { p->ad = (tsg_real_t)NAN; }
+static void nan_bd(tsg_params_t *p) { p->bd = (tsg_real_t)INFINITY; }
+static void nan_h(tsg_params_t *p) { p->h = (tsg_real_t)NAN; }
+static void nan_umax(tsg_params_t *p) { p->u_max[0] = (tsg_real_t)NAN; }
+static void good(tsg_params_t *p) { (void)p; }
+
+static int same_state(const tsg_instance_t *a, const tsg_instance_t *b)
+{
+    return memcmp(a->xhat, b->xhat, sizeof a->xhat) == 0 && memcmp(a->lhat, b->lhat, sizeof a->lhat) == 0;
+}
+
+int main(void)
+{
+    tsg_instance_t inst;
+    tsg_instance_t before;
+    tsg_params_t sat = base;
+    tsg_real_t y[2] = {TSG_R(0.01), TSG_R(-0.02)};
+    tsg_real_t r[4] = {TSG_R(0.1), TSG_R(0.2), TSG_R(0.3), TSG_R(0.4)};
+    tsg_real_t v[4] = {TSG_R(1.0), TSG_R(2.0), TSG_R(3.0), TSG_R(4.0)};
+    tsg_real_t u[4];
+    tsg_real_t x0[4] = {TSG_R(0.1), TSG_R(0.2), TSG_R(0.3), TSG_R(0.4)};
+    int j;
+    int k;
+
+    /* init: arguments and parameter checks */
+    check(tsg_init(NULL, &base) == TSG_STATUS_ERR_ARG, "init NULL instance");
+    check(tsg_init(&inst, NULL) == TSG_STATUS_ERR_ARG, "init NULL params");
+    check(init_with(good) == TSG_STATUS_OK, "init good params");
+    check(init_with(bad_a) == TSG_STATUS_ERR_ARG, "init NaN in A");
+    check(init_with(bad_l) == TSG_STATUS_ERR_ARG, "init Inf in L");
+    check(init_with(bad_alpha_hi) == TSG_STATUS_ERR_ARG, "init alpha = 1");
+    check(init_with(bad_alpha_lo) == TSG_STATUS_ERR_ARG, "init alpha = 0");
+    check(init_with(bad_beta) == TSG_STATUS_ERR_ARG, "init beta = 1");
+    check(init_with(bad_ad_hi) == TSG_STATUS_ERR_ARG, "init ad > 1");
+    check(init_with(bad_ad_lo) == TSG_STATUS_ERR_ARG, "init ad < 0");
+    check(init_with(bad_h) == TSG_STATUS_ERR_ARG, "init h = 0");
+    check(init_with(bad_ix) == TSG_STATUS_ERR_ARG, "init 1/xmax^2 = 0");
+    check(init_with(bad_iy) == TSG_STATUS_ERR_ARG, "init 1/ymax^2 < 0");
+    check(init_with(bad_umax) == TSG_STATUS_ERR_ARG, "init u_max < 0");
+    check(init_with(bad_eta) == TSG_STATUS_ERR_ARG, "init NaN eta");
+    check(init_with(nan_chi) == TSG_STATUS_ERR_ARG, "init NaN chi");
+    check(init_with(nan_alpha) == TSG_STATUS_ERR_ARG, "init NaN alpha");
+    check(init_with(nan_beta) == TSG_STATUS_ERR_ARG, "init NaN beta");
+    check(init_with(nan_ix) == TSG_STATUS_ERR_ARG, "init NaN 1/xmax^2");
+    check(init_with(nan_iy) == TSG_STATUS_ERR_ARG, "init Inf 1/ymax^2");
+    check(init_with(nan_ad) == TSG_STATUS_ERR_ARG, "init NaN ad");
+    check(init_with(nan_bd) == TSG_STATUS_ERR_ARG, "init Inf bd");
+    check(init_with(nan_h) == TSG_STATUS_ERR_ARG, "init NaN h");
+    check(init_with(nan_umax) == TSG_STATUS_ERR_ARG, "init NaN u_max");
+
+    /* a failed init leaves the instance unusable */
+    {
+        tsg_params_t p = base;
+        bad_h(&p);
+        (void)tsg_init(&inst, &p);
+        check(tsg_step(&inst, y, r, v, u) == TSG_STATUS_ERR_ARG, "step after failed init");
+        check(tsg_reset(&inst, NULL) == TSG_STATUS_ERR_ARG, "reset after failed init");
+    }
+
+    /* reset */
+    check(tsg_init(&inst, &base) == TSG_STATUS_OK, "init");
+    check(tsg_reset(NULL, NULL) == TSG_STATUS_ERR_ARG, "reset NULL");
+    check(tsg_reset(&inst, x0) == TSG_STATUS_OK && inst.xhat[3] == x0[3] && inst.lhat[0] == TSG_R(0),
+          "reset sets xhat, clears lhat");
+    x0[2] = (tsg_real_t)NAN;
+    before = inst;
+    check(tsg_reset(&inst, x0) == TSG_STATUS_ERR_INPUT && same_state(&inst, &before), "reset NaN keeps state");
+    x0[2] = TSG_R(0.3);
+
+    /* step: NULL arguments */
+    check(tsg_step(NULL, y, r, v, u) == TSG_STATUS_ERR_ARG, "step NULL inst");
+    check(tsg_step(&inst, NULL, r, v, u) == TSG_STATUS_ERR_ARG, "step NULL y");
+    check(tsg_step(&inst, y, NULL, v, u) == TSG_STATUS_ERR_ARG, "step NULL r");
+    check(tsg_step(&inst, y, r, NULL, u) == TSG_STATUS_ERR_ARG, "step NULL v");
+    check(tsg_step(&inst, y, r, v, NULL) == TSG_STATUS_ERR_ARG, "step NULL u");
+
+    /* a clean step, then non-finite inputs in every argument */
+    check(tsg_step(&inst, y, r, v, u) == TSG_STATUS_OK, "clean step");
+    for (k = 0; k < 3; ++k) {
+        tsg_real_t yy[2];
+        tsg_real_t rr[4];
+        tsg_real_t vv[4];
+        memcpy(yy, y, sizeof yy);
+        memcpy(rr, r, sizeof rr);
+        memcpy(vv, v, sizeof vv);
+        if (k == 0) {
+            yy[1] = (tsg_real_t)NAN;
+        } else if (k == 1) {
+            rr[3] = (tsg_real_t)INFINITY;
+        } else {
+            vv[0] = -(tsg_real_t)INFINITY;
+        }
+        before = inst;
+        u[0] = TSG_R(7.0);
+        check(tsg_step(&inst, yy, rr, vv, u) == TSG_STATUS_ERR_INPUT && same_state(&inst, &before) &&
+                  u[0] == TSG_R(0) && u[3] == TSG_R(0),
+              "non-finite input: error, u = 0, state held");
+    }
+
+    /* a non-finite result: a finite but huge measurement overflows */
+    {
+        tsg_real_t big[2];
+#ifdef TSG_USE_FLOAT
+        big[0] = TSG_R(1e37);
+#else
+        big[0] = TSG_R(1e307);
+#endif
+        big[1] = TSG_R(0.0);
+        before = inst;
+        check((tsg_step(&inst, big, r, v, u) & TSG_STATUS_ERR_NUMERIC) != 0u && same_state(&inst, &before) &&
+                  u[1] == TSG_R(0),
+              "overflow: numeric error, u = 0, state held");
+    }
+
+    /* only the DOB update overflows: bd * (y - xhat) */
+    {
+        tsg_real_t big[2];
+        check(tsg_reset(&inst, NULL) == TSG_STATUS_OK, "reset");
+#ifdef TSG_USE_FLOAT
+        big[0] = TSG_R(1e34);
+#else
+        big[0] = TSG_R(1e304);
+#endif
+        big[1] = TSG_R(0.0);
+        before = inst;
+        check((tsg_step(&inst, big, r, v, u) & TSG_STATUS_ERR_NUMERIC) != 0u && same_state(&inst, &before),
+              "DOB overflow: numeric error, state held");
+    }
+
+    /* clamping of the premises */
+    {
+        tsg_real_t yx[2] = {TSG_R(10.5), TSG_R(0.0)};
+        tsg_real_t yy[2] = {TSG_R(0.0), TSG_R(-10.5)};
+        check(tsg_step(&inst, yx, r, v, u) == TSG_STATUS_CLAMP_X, "clamp x");
+        check(tsg_step(&inst, yy, r, v, u) == TSG_STATUS_CLAMP_Y, "clamp y");
+    }
+
+    /* s exactly 0 in every component: the switching terms vanish, u = v - f */
+    check(tsg_reset(&inst, x0) == TSG_STATUS_OK, "reset");
+    {
+        tsg_real_t rr[4];
+        memcpy(rr, x0, sizeof rr);
+        check(tsg_step(&inst, y, rr, v, u) == TSG_STATUS_OK, "s = 0 step");
+    }
+
+    /* saturation: both signs, and a disabled limit */
+    sat.u_max[0] = TSG_R(0.5);
+    sat.u_max[1] = TSG_R(0.0);
+    sat.u_max[2] = TSG_R(1.0);
+    sat.u_max[3] = TSG_R(1e30);
+    check(tsg_init(&inst, &sat) == TSG_STATUS_OK, "init with limits");
+    {
+        tsg_real_t vp[4] = {TSG_R(100.0), TSG_R(100.0), TSG_R(-1e4), TSG_R(0.0)};
+        tsg_status_t st = tsg_step(&inst, y, r, vp, u);
+        check((st & TSG_STATUS_SATURATED) != 0u && u[0] == TSG_R(0.5) && u[2] == TSG_R(-1.0), "saturation +-");
+        check(u[1] > TSG_R(1.0), "u_max = 0 disables the limit");
+        for (j = 0; j < 4; ++j) {
+            check(isfinite(u[j]) != 0, "saturated outputs finite");
+        }
+    }
+
+    printf("%u passed, %u failed\n", passed, failed);
+    return failed == 0u ? 0 : 1;
+}
