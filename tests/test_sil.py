@@ -219,3 +219,12 @@ def test_sil_cli_bad_scenario_is_one_line(tmp_path, capsys):
     assert "neither a built-in scenario" in capsys.readouterr().err
     assert main(["sil", "paper_case1", "--show"]) == 0
     assert 'name = "paper_case1"' in capsys.readouterr().out
+
+
+def test_progress_line(case1_sc):
+    import io
+
+    buf = io.StringIO()
+    sil.run(case1_sc, duration=0.5, progress=sil.progress_printer(buf, min_seconds=0.0))
+    out = buf.getvalue()
+    assert "50000/50000 steps (100.0 %)" in out and out.endswith("\n") and "steps/s" in out
