@@ -57,49 +57,45 @@ def write_figures(run: SilRun, out: Path) -> list[Path]:
         plt.close(fig)
         files.append(p)
 
-    fig, axs = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
-    for j, ax in enumerate(axs.flat):
+    def per_state(draw, title: str, sub: str, fname: str) -> None:  # type: ignore[no-untyped-def]
+        """A 2x2 figure, one panel per state; draw(ax, j) plots state j."""
+        fig, axs = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+        for j, ax in enumerate(axs.flat):
+            draw(ax, j)
+            ax.set_title(f"{sub}{STATE_NAMES[j]}")
+            ax.grid(alpha=0.3, which="both")
+        axs[0, 0].legend(fontsize=8)
+        for ax in axs[1]:
+            ax.set_xlabel("time (model units)")
+        fig.suptitle(f"{name}: {title}")
+        save(fig, fname)
+
+    def states(ax, j: int) -> None:  # type: ignore[no-untyped-def]
         ax.plot(t[::k], run.Xr[::k, j], "k-", lw=2.2, label="reference $X_r$")
         ax.plot(t[::k], run.Xhat[::k, j], "C1--", lw=1.4, label="estimate $\\hat X$")
         ax.plot(t[::k], run.X[::k, j], "C0:", lw=1.4, label="true state $X$")
-        ax.set_title(f"{STATE_NAMES[j]}")
-        ax.grid(alpha=0.3)
-    axs[0, 0].legend(fontsize=8)
-    for ax in axs[1]:
-        ax.set_xlabel("time (model units)")
-    fig.suptitle(f"{name}: reference, estimate and true state (paper Figs. 4-5)")
-    save(fig, "states.png")
+
+    per_state(states, "reference, estimate and true state (paper Figs. 4-5)", "", "states.png")
 
     s = run.Xr - run.Xhat
     te = run.Xr - run.X
-    fig, axs = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
-    for j, ax in enumerate(axs.flat):
+
+    def errors(ax, j: int) -> None:  # type: ignore[no-untyped-def]
         ax.plot(t[::k], s[::k, j], "C3-", lw=1.2, label="s = $X_r - \\hat X$ (paper's metric)")
         ax.plot(t[::k], te[::k, j], "C0-", lw=1.0, alpha=0.8, label="true error $X_r - X$")
-        ax.set_title(f"tracking error, {STATE_NAMES[j]}")
-        ax.grid(alpha=0.3)
-    axs[0, 0].legend(fontsize=8)
-    for ax in axs[1]:
-        ax.set_xlabel("time (model units)")
-    fig.suptitle(f"{name}: tracking errors (paper Figs. 6, 11)")
-    save(fig, "errors.png")
 
-    fig, axs = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
+    per_state(errors, "tracking errors (paper Figs. 6, 11)", "tracking error, ", "errors.png")
     sb = run.scenario.s_band
-    for j, ax in enumerate(axs.flat):
+
+    def errors_log(ax, j: int) -> None:  # type: ignore[no-untyped-def]
         ts, es = _envelope(t, s[:, j])
         tt, et = _envelope(t, te[:, j])
         ax.semilogy(ts, np.maximum(es, 1e-18), "C3-", lw=1.0, label="|s| (block max)")
         ax.semilogy(tt, np.maximum(et, 1e-18), "C0-", lw=1.0, label="|true error| (block max)")
         ax.axhline(sb, color="k", ls="--", lw=0.8, label=f"s band {sb:g}")
-        ax.set_title(f"|tracking error|, {STATE_NAMES[j]}")
         ax.set_ylim(1e-17, None)
-        ax.grid(alpha=0.3, which="both")
-    axs[0, 0].legend(fontsize=8)
-    for ax in axs[1]:
-        ax.set_xlabel("time (model units)")
-    fig.suptitle(f"{name}: tracking errors, log scale")
-    save(fig, "errors_log.png")
+
+    per_state(errors_log, "tracking errors, log scale", "|tracking error|, ", "errors_log.png")
 
     fig, axs = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
     for j, ax in enumerate(axs):
