@@ -1,0 +1,102 @@
+# csrc/Makefile: the C core as a static library, for the host or for a Cortex-M4F.
+#
+#   make -C csrc                        host static library build/host/libtsg.a (cc, double;
+#                                       PRECISION=float for the float build)
+#   make -C csrc PLATFORM=cortex-m4f    float core for a Cortex-M4F with arm-none-eabi-gcc:
+#                                       build/cortex-m4f/libtsg.a, the benchmark image
+#                                       tsg_bench.elf (core + host/tsg_target_bench.c + newlib libm),
+#                                       and a report: text/data/bss of the core, the frame of
+#                                       tsg_step and its worst-case stack including libm callees
+#
+# Variables: BUILD (output folder, default build/$(PLATFORM)), HEADER (gains header of the
+# benchmark image, default ../gains/paper_case1.h), CROSS (toolchain prefix), PYTHON (for the
+# stack report), OPT (default -O2).
+# Every object is compiled with the project's strict warning set and without FMA contraction.
+
+PLATFORM  ?= host
+BUILD     ?= build/$(PLATFORM)
+OPT       ?= -O2
+PYTHON    ?= python3
+HEADER    ?= ../gains/paper_case1.h
+PRECISION ?= double
+
+STRICT := -std=c99 -pedantic -Wall -Wextra -Wconversion -Wdouble-promotion -Wshadow \
+          -Wstrict-prototypes -Werror
+SRCDIR := $(patsubst %/,%,$(dir $(abspath $(lastword $(MAKEFILE_LIST)))))
+
+ifeq ($(PLATFORM),host)
+  PREC_FLAGS := $(if $(filter float,$(PRECISION)),-DTSG_USE_FLOAT,)
+  ALL_CFLAGS := $(STRICT) $(OPT) -ffp-contract=off $(PREC_FLAGS) $(CFLAGS)
+  AR_TOOL    := $(AR)
+  GOALS      := $(BUILD)/libtsg.a
+else ifeq ($(PLATFORM),cortex-m4f)
+  CROSS      ?= arm-none-eabi-
+  CC         := $(CROSS)gcc
+  AR_TOOL    := $(CROSS)ar
+  SIZE       := $(CROSS)size
+  OBJDUMP    := $(CROSS)objdump
+  ARCH       := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
+  ALL_CFLAGS := $(STRICT) $(ARCH) $(OPT) -ffunction-sections -fdata-sections -ffp-contract=off \
+                -DTSG_USE_FLOAT -fstack-usage -fcallgraph-info=su $(CFLAGS)
+  LDFLAGS_M4 := $(ARCH) -nostartfiles --specs=nosys.specs -Wl,--gc-sections \
+                -T $(SRCDIR)/host/tsg_target.ld -Wl,-Map=$(BUILD)/tsg_bench.map
+  PARAMS_INIT := $(shell sed -n 's/^\#define[ \t]*\(TSG_[A-Z0-9_]*_PARAMS_INIT\).*/\1/p' $(HEADER) 2>/dev/null)
+  BENCH_DEFS := -I$(SRCDIR) -I$(abspath $(dir $(HEADER))) '-DTSG_TARGET_HEADER="$(notdir $(HEADER))"' \
+                -DTSG_TARGET_PARAMS_INIT=$(PARAMS_INIT)
+  GOALS      := $(BUILD)/libtsg.a $(BUILD)/tsg_bench.elf $(BUILD)/tsg_bench.lst report
+else
+  $(error PLATFORM must be host or cortex-m4f, got '$(PLATFORM)')
+endif
+
+.PHONY: all report clean FORCE
+all: $(GOALS)
+
+$(BUILD):
+	mkdir -p $@
+
+# Rebuild everything when the flags or the header change.
+$(BUILD)/flags.txt: FORCE | $(BUILD)
+	@echo '$(CC) $(ALL_CFLAGS) $(HEADER)' | cmp -s - $@ || echo '$(CC) $(ALL_CFLAGS) $(HEADER)' > $@
+
+$(BUILD)/tsg_ctrl.o: $(SRCDIR)/tsg_ctrl.c $(SRCDIR)/tsg_ctrl.h $(BUILD)/flags.txt
+	$(CC) $(ALL_CFLAGS) -c $< -o $@
+
+$(BUILD)/libtsg.a: $(BUILD)/tsg_ctrl.o
+	rm -f $@
+	$(AR_TOOL) rcs $@ $^
+
+ifeq ($(PLATFORM),cortex-m4f)
+ifeq ($(PARAMS_INIT),)
+  $(error $(HEADER): no TSG_<NAME>_PARAMS_INIT macro; pass HEADER=<a header from tsgyro-rt synth>)
+endif
+
+$(BUILD)/tsg_host.o: $(SRCDIR)/host/tsg_host.c $(SRCDIR)/host/tsg_host.h $(SRCDIR)/tsg_ctrl.h $(BUILD)/flags.txt
+	$(CC) $(ALL_CFLAGS) -c $< -o $@
+
+$(BUILD)/tsg_target_bench.o: $(SRCDIR)/host/tsg_target_bench.c $(SRCDIR)/host/tsg_target_bench.h \
+                             $(SRCDIR)/tsg_ctrl.h $(HEADER) $(BUILD)/flags.txt
+	$(CC) $(ALL_CFLAGS) $(BENCH_DEFS) -c $< -o $@
+
+$(BUILD)/tsg_bench.elf: $(BUILD)/tsg_ctrl.o $(BUILD)/tsg_host.o $(BUILD)/tsg_target_bench.o \
+                        $(SRCDIR)/host/tsg_target.ld
+	$(CC) $(LDFLAGS_M4) $(BUILD)/tsg_ctrl.o $(BUILD)/tsg_host.o $(BUILD)/tsg_target_bench.o -lm -o $@
+
+$(BUILD)/tsg_bench.lst: $(BUILD)/tsg_bench.elf
+	$(OBJDUMP) -d $< > $@
+
+# text/data/bss of the core object, the step's own frame (.su) and the worst-case stack of
+# tsg_step over its call graph (our frames from .su, libm frames from the disassembly).
+report: $(BUILD)/tsg_bench.elf $(BUILD)/tsg_bench.lst
+	@echo "== Cortex-M4F float core ($(OPT), $(notdir $(HEADER))) =="
+	@$(SIZE) $(BUILD)/tsg_ctrl.o
+	@grep -h ':tsg_step\b' $(BUILD)/tsg_ctrl.su | sed 's/^.*:tsg_step/tsg_step frame (gcc -fstack-usage):/'
+	@if command -v $(PYTHON) >/dev/null 2>&1; then \
+	  PYTHONPATH=$(abspath $(SRCDIR)/../python) $(PYTHON) -m tsgyro_rt.cm4 stack $(BUILD)/tsg_bench.elf \
+	    --root tsg_step --su-dir $(BUILD) --objdump $(OBJDUMP); \
+	else echo "($(PYTHON) not found: worst-case stack not computed)"; fi
+endif
+
+clean:
+	rm -rf build
+
+FORCE:
