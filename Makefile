@@ -8,8 +8,9 @@ STAMP  := $(VENV)/.installed
 OUT    ?= out
 
 # System tools the tests use beyond python3/gcc; installed with apt-get when missing (CI runs as root).
-SYSDEPS_BIN := clang
-SYSDEPS_PKG := clang
+# arm-none-eabi-gcc + newlib: the Cortex-M4F cross build and emulated timing (tests/test_target.py).
+SYSDEPS_BIN := clang arm-none-eabi-gcc
+SYSDEPS_PKG := clang gcc-arm-none-eabi libnewlib-arm-none-eabi
 
 .PHONY: all demo test gains bench clean distclean sysdeps
 
@@ -27,7 +28,7 @@ demo: $(STAMP)
 	$(VENV)/bin/tsgyro-rt synth gains/paper_case1.toml --header $(OUT)/paper_case1.h --json $(OUT)/paper_case1.json | tee $(OUT)/paper_case1_report.txt
 	$(VENV)/bin/tsgyro-rt sil paper_case1 --out $(OUT)/sil/paper_case1 | tee $(OUT)/sil/paper_case1/report.txt
 
-## sysdeps: install missing system tools (clang) with apt-get if we can; the tests need them
+## sysdeps: install missing system tools (clang, the arm-none-eabi cross toolchain) with apt-get if we can; the tests need them
 sysdeps:
 	@missing=""; for b in $(SYSDEPS_BIN); do command -v $$b >/dev/null 2>&1 || missing="$$missing $$b"; done; \
 	if [ -n "$$missing" ]; then \
