@@ -35,6 +35,7 @@ else ifeq ($(PLATFORM),cortex-m4f)
   AR_TOOL    := $(CROSS)ar
   SIZE       := $(CROSS)size
   OBJDUMP    := $(CROSS)objdump
+  NM         := $(CROSS)nm
   ARCH       := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
   ALL_CFLAGS := $(STRICT) $(ARCH) $(OPT) -ffunction-sections -fdata-sections -ffp-contract=off \
                 -DTSG_USE_FLOAT -fstack-usage -fcallgraph-info=su $(CFLAGS)
@@ -89,6 +90,7 @@ $(BUILD)/tsg_bench.lst: $(BUILD)/tsg_bench.elf
 report: $(BUILD)/tsg_bench.elf $(BUILD)/tsg_bench.lst
 	@echo "== Cortex-M4F float core ($(OPT), $(notdir $(HEADER))) =="
 	@$(SIZE) $(BUILD)/tsg_ctrl.o
+	@sz=$$($(NM) -S $(BUILD)/tsg_ctrl.o | awk '$$4 == "tsg_step" {print $$2}'); echo "tsg_step code: $$((0x$$sz)) bytes"
 	@grep -h ':tsg_step\b' $(BUILD)/tsg_ctrl.su | sed 's/^.*:tsg_step/tsg_step frame (gcc -fstack-usage):/'
 	@if command -v $(PYTHON) >/dev/null 2>&1; then \
 	  PYTHONPATH=$(abspath $(SRCDIR)/../python) $(PYTHON) -m tsgyro_rt.cm4 stack $(BUILD)/tsg_bench.elf \

@@ -14,6 +14,12 @@
 
 #include TSG_TARGET_HEADER
 
+#if defined(__arm__) && defined(TSG_USE_FLOAT)
+/** The emulator (python/tsgyro_rt/target.py) writes the job with this layout: 48 bytes, xhat0 at 32. */
+typedef char tsg_target_job_layout_check[(sizeof(tsg_target_job_t) == 48u &&
+                                          offsetof(tsg_target_job_t, xhat0) == 32u) ? 1 : -1];
+#endif
+
 /** The design's constants; const, so the linker places them in flash. */
 static const tsg_params_t tsg_target_params = TSG_TARGET_PARAMS_INIT;
 
