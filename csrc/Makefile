@@ -23,6 +23,10 @@ PRECISION ?= double
 STRICT := -std=c99 -pedantic -Wall -Wextra -Wconversion -Wdouble-promotion -Wshadow \
           -Wstrict-prototypes -Werror
 SRCDIR := $(patsubst %/,%,$(dir $(abspath $(lastword $(MAKEFILE_LIST)))))
+# The firmware core: every .c at the top of csrc/ (host/ holds host and test code only).
+CORE_SRCS := $(sort $(wildcard $(SRCDIR)/*.c))
+CORE_HDRS := $(sort $(wildcard $(SRCDIR)/*.h))
+CORE_OBJS  = $(patsubst $(SRCDIR)/%.c,$(BUILD)/%.o,$(CORE_SRCS))
 
 ifeq ($(PLATFORM),host)
   PREC_FLAGS := $(if $(filter float,$(PRECISION)),-DTSG_USE_FLOAT,)
@@ -59,10 +63,10 @@ $(BUILD):
 $(BUILD)/flags.txt: FORCE | $(BUILD)
 	@echo '$(CC) $(ALL_CFLAGS) $(HEADER)' | cmp -s - $@ || echo '$(CC) $(ALL_CFLAGS) $(HEADER)' > $@
 
-$(BUILD)/tsg_ctrl.o: $(SRCDIR)/tsg_ctrl.c $(SRCDIR)/tsg_ctrl.h $(BUILD)/flags.txt
+$(CORE_OBJS): $(BUILD)/%.o: $(SRCDIR)/%.c $(CORE_HDRS) $(BUILD)/flags.txt
 	$(CC) $(ALL_CFLAGS) -c $< -o $@
 
-$(BUILD)/libtsg.a: $(BUILD)/tsg_ctrl.o
+$(BUILD)/libtsg.a: $(CORE_OBJS)
 	rm -f $@
 	$(AR_TOOL) rcs $@ $^
 
@@ -78,19 +82,18 @@ $(BUILD)/tsg_target_bench.o: $(SRCDIR)/host/tsg_target_bench.c $(SRCDIR)/host/ts
                              $(SRCDIR)/tsg_ctrl.h $(HEADER) $(BUILD)/flags.txt
 	$(CC) $(ALL_CFLAGS) $(BENCH_DEFS) -c $< -o $@
 
-$(BUILD)/tsg_bench.elf: $(BUILD)/tsg_ctrl.o $(BUILD)/tsg_host.o $(BUILD)/tsg_target_bench.o \
-                        $(SRCDIR)/host/tsg_target.ld
-	$(CC) $(LDFLAGS_M4) $(BUILD)/tsg_ctrl.o $(BUILD)/tsg_host.o $(BUILD)/tsg_target_bench.o -lm -o $@
+$(BUILD)/tsg_bench.elf: $(CORE_OBJS) $(BUILD)/tsg_host.o $(BUILD)/tsg_target_bench.o $(SRCDIR)/host/tsg_target.ld
+	$(CC) $(LDFLAGS_M4) $(CORE_OBJS) $(BUILD)/tsg_host.o $(BUILD)/tsg_target_bench.o -lm -o $@
 
 $(BUILD)/tsg_bench.lst: $(BUILD)/tsg_bench.elf
 	$(OBJDUMP) -d $< > $@
 
-# text/data/bss of the core object, the step's own frame (.su) and the worst-case stack of
+# text/data/bss of the core objects, the step's own frame (.su) and the worst-case stack of
 # tsg_step over its call graph (our frames from .su, libm frames from the disassembly).
 report: $(BUILD)/tsg_bench.elf $(BUILD)/tsg_bench.lst
 	@echo "== Cortex-M4F float core ($(OPT), $(notdir $(HEADER))) =="
-	@$(SIZE) $(BUILD)/tsg_ctrl.o
-	@sz=$$($(NM) -S $(BUILD)/tsg_ctrl.o | awk '$$4 == "tsg_step" {print $$2}'); echo "tsg_step code: $$((0x$$sz)) bytes"
+	@$(SIZE) -t $(CORE_OBJS)
+	@sz=$$($(NM) -S $(CORE_OBJS) | awk '$$4 == "tsg_step" {print $$2}'); echo "tsg_step code: $$((0x$$sz)) bytes"
 	@grep -h ':tsg_step\b' $(BUILD)/tsg_ctrl.su | sed 's/^.*:tsg_step/tsg_step frame (gcc -fstack-usage):/'
 	@if command -v $(PYTHON) >/dev/null 2>&1; then \
 	  PYTHONPATH=$(abspath $(SRCDIR)/../python) $(PYTHON) -m tsgyro_rt.cm4 stack $(BUILD)/tsg_bench.elf \

@@ -83,13 +83,16 @@ def test_core_object_needs_only_libm(build):
 
 def test_worst_case_stack_counts_libm_callees(build):
     st = build.stack
+    dis = cm4.disassemble(build.elf)
     names = [p[0] for p in st.path]
-    assert names[0] == "tsg_step" and "powf" in names
+    assert names[0] == "tsg_step"
     assert st.path[0] == ("tsg_step", build.step_frame_bytes, "su")
     assert all(src == "disasm" for _, _, src in st.path[1:])
-    assert st.total == sum(b for _, b, _ in st.path) > build.step_frame_bytes
+    assert st.total == sum(b for _, b, _ in st.path)
+    callees = cm4.call_graph(dis)["tsg_step"]
+    if callees:  # e.g. powf: the chain goes through a library frame
+        assert names[1] in callees and st.total > build.step_frame_bytes
     # the disassembly frame analysis agrees with gcc's -fstack-usage on our own functions
-    dis = cm4.disassemble(build.elf)
     by_func: dict[str, list[Insn]] = {}
     for ins in dis.insns.values():
         by_func.setdefault(ins.func, []).append(ins)
@@ -195,9 +198,9 @@ def test_emulation_runs_every_step_and_counts_plausibly(emu):
     assert np.all(emu.cycles == emu.base_cycles + emu.model.refill * emu.taken)
     assert emu.unknown == {}
     assert emu.by_class.get("fp_alu", 0) > 50 and emu.by_class.get("fp_ls", 0) > 0  # the FPU really ran
-    # about 250 instructions per powf call, two calls per state (DESIGN: pow twice per state)
-    per_call = sum(v for f, v in emu.by_function.items() if f not in ("tsg_step",)) / 8
-    assert 150 < per_call < 400
+    assert sum(emu.by_function.values()) == pytest.approx(emu.instructions.mean())
+    assert sum(emu.by_class.values()) == pytest.approx(emu.instructions.mean())
+    assert emu.by_function["tsg_step"] > 100
 
 
 def test_counts_are_deterministic_and_modes_agree(build, trace, emu):

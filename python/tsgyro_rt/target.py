@@ -76,11 +76,13 @@ class BuildInfo:
         The benchmark image (core + harness + newlib libm).
     build_dir : Path
     text_bytes, data_bytes, bss_bytes : int
-        Of the core object ``tsg_ctrl.o`` (``arm-none-eabi-size``): what firmware links.
+        Of the core objects (``tsg_ctrl.o`` and any other ``csrc/*.c``; ``arm-none-eabi-size``):
+        what firmware links.
     step_text_bytes : int
         Code of ``tsg_step`` alone.
     libm_text_bytes : int
-        Code of the library functions ``tsg_step`` can reach (powf and its helpers).
+        Code of the library functions ``tsg_step`` can reach (powf and its helpers),
+        i.e. of reachable functions not defined in our objects.
     stack : StackReport
         Worst-case stack of ``tsg_step`` (its frame plus the deepest callee chain).
     step_frame_bytes : int
@@ -106,12 +108,25 @@ class BuildInfo:
         return self.stack.total
 
 
-def _size_berkeley(size_exe: str, obj: Path) -> tuple[int, int, int]:
-    p = subprocess.run([size_exe, str(obj)], capture_output=True, text=True)
+def core_objects(build: Path) -> list[Path]:
+    """Objects of the firmware core in a build folder: one per ``csrc/*.c``."""
+    return [build / (src.stem + ".o") for src in sorted(CSRC.glob("*.c"))]
+
+
+def _size_berkeley(size_exe: str, objs: list[Path]) -> tuple[int, int, int]:
+    """text, data, bss summed over objects (``size -t``)."""
+    p = subprocess.run([size_exe, "-t", *map(str, objs)], capture_output=True, text=True)
     if p.returncode != 0:
-        raise TargetError(f"{size_exe} {obj} failed: {p.stderr.strip()}")
-    fields = p.stdout.splitlines()[1].split()
+        raise TargetError(f"{size_exe} failed: {p.stderr.strip()}")
+    fields = p.stdout.strip().splitlines()[-1].split()
     return int(fields[0]), int(fields[1]), int(fields[2])
+
+
+def _defined_functions(nm_exe: str, objs: list[Path]) -> set[str]:
+    p = subprocess.run([nm_exe, *map(str, objs)], capture_output=True, text=True)
+    if p.returncode != 0:
+        raise TargetError(f"{nm_exe} failed: {p.stderr.strip()}")
+    return {f[-1] for f in (ln.split() for ln in p.stdout.splitlines()) if len(f) == 3 and f[1] in "Tt"}
 
 
 def _symbol_sizes(elf: Path) -> dict[str, tuple[int, int]]:
@@ -132,9 +147,12 @@ def _symbol_sizes(elf: Path) -> dict[str, tuple[int, int]]:
 def default_build_dir(header: Path, opt: str) -> Path:
     """Cache folder of a cross build, keyed by the sources, the header and the options."""
     h = hashlib.sha256()
-    for name in ("tsg_ctrl.c", "tsg_ctrl.h", "Makefile", "host/tsg_host.c", "host/tsg_host.h",
-                 "host/tsg_target_bench.c", "host/tsg_target_bench.h", "host/tsg_target.ld"):
-        h.update((CSRC / name).read_bytes())
+    files = sorted(CSRC.glob("*.[ch]")) + [CSRC / n for n in (
+        "Makefile", "host/tsg_host.c", "host/tsg_host.h", "host/tsg_target_bench.c", "host/tsg_target_bench.h",
+        "host/tsg_target.ld")]
+    for path in files:
+        h.update(path.name.encode())
+        h.update(path.read_bytes())
     h.update(header.read_bytes())
     h.update(opt.encode())
     return cache_dir() / f"target-cortex-m4f-{h.hexdigest()[:16]}"
@@ -179,12 +197,13 @@ def cross_build(header: str | Path = DEFAULT_HEADER, out_dir: str | Path | None 
     if p.returncode != 0:
         raise TargetError(f"cross build failed ({' '.join(cmd)}):\n{output.strip()}")
     elf = build / "tsg_bench.elf"
-    text, data, bss = _size_berkeley(size_exe, build / "tsg_ctrl.o")
+    objs = core_objects(build)
+    text, data, bss = _size_berkeley(size_exe, objs)
     dis = disassemble(elf, CROSS + "objdump")
     su = read_su(build)
     stack = stack_usage(dis, "tsg_step", su)
     syms = _symbol_sizes(elf)
-    ours = {"tsg_init", "tsg_reset", "tsg_step", "tsg_host_run", "tsg_target_run"}
+    ours = _defined_functions(find_tool(CROSS + "nm"), objs + [build / "tsg_host.o", build / "tsg_target_bench.o"])
     libm = sum(syms.get(n, (0, 0))[1] for n in reachable(dis, "tsg_step") if n not in ours)
     return BuildInfo(elf=elf, build_dir=build, text_bytes=text, data_bytes=data, bss_bytes=bss,
                      step_text_bytes=syms["tsg_step"][1], libm_text_bytes=libm, stack=stack,
@@ -758,7 +777,7 @@ def format_report(rep: dict[str, Any]) -> str:
     c = rep["host_comparison"] if "host_comparison" in rep else None
     lines = [
         f"Cortex-M4F (emulated, unicorn), float core, {rep['steps']} steps of the case-1 closed loop",
-        f"  code:   tsg_ctrl.o text {rep['text_bytes']} data {rep['data_bytes']} bss {rep['bss_bytes']} bytes; "
+        f"  code:   core text {rep['text_bytes']} data {rep['data_bytes']} bss {rep['bss_bytes']} bytes; "
         f"tsg_step {rep['step_text_bytes']} bytes; libm callees {rep['libm_text_bytes']} bytes",
         f"  stack:  worst case {rep['stack_bytes']} bytes (" +
         " + ".join(f"{f} {b}" for f, b, _ in rep["stack_path"]) +
