@@ -31,7 +31,7 @@ demo: $(STAMP)
 	$(VENV)/bin/tsgyro-rt synth gains/paper_case1.toml --header $(OUT)/paper_case1.h --json $(OUT)/paper_case1.json | tee $(OUT)/paper_case1_report.txt
 	$(VENV)/bin/tsgyro-rt sil paper_case1 --out $(OUT)/sil/paper_case1 | tee $(OUT)/sil/paper_case1/report.txt
 
-## sysdeps: install missing system tools with apt-get if we can (the tests need them)
+## sysdeps: install missing system tools (clang, gcovr, cppcheck, the arm-none-eabi toolchain, ...) with apt-get if we can; the tests need them
 sysdeps:
 	@missing=""; \
 	for pair in $(SYSDEPS); do b=$${pair%%=*}; p=$${pair#*=}; \
