@@ -20,6 +20,8 @@ $(STAMP): pyproject.toml setup.py python/tsgyro_rt/_build.py csrc/tsg_ctrl.c csr
 	$(PY) -m pip install --quiet --upgrade pip setuptools wheel
 	$(PY) -m pip install --quiet -e '.[test]'
 	touch $@
+# the fast sig^alpha sources (issue 6) are compiled into the cffi modules as well
+$(STAMP): csrc/tsg_fastmath.c csrc/tsg_fastmath.h csrc/host/tsg_fastmath_host.c csrc/host/tsg_fastmath_host.h
 
 ## demo: synthesize the paper design (header, JSON, report) and run the paper's case 1 in the loop, to $(OUT)/
 demo: $(STAMP)

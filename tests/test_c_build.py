@@ -11,7 +11,7 @@ from conftest import CSRC
 
 STRICT = ["-std=c99", "-pedantic", "-Wall", "-Wextra", "-Wconversion", "-Wdouble-promotion", "-Wshadow",
           "-Wstrict-prototypes", "-Werror"]
-SOURCES = ["tsg_ctrl.c", "host/tsg_host.c"]
+SOURCES = ["tsg_ctrl.c", "tsg_fastmath.c", "host/tsg_host.c", "host/tsg_fastmath_host.c"]
 
 
 def _need(cc: str) -> None:
@@ -45,3 +45,31 @@ def test_core_object_has_no_state_and_needs_only_libm(tmp_path, precision, libm)
     undefined = {n for k, n in syms if k == "U"}
     assert undefined <= libm | {"fabs", "fabsf"}, undefined
     assert {n for k, n in syms if k == "T"} == {"tsg_init", "tsg_reset", "tsg_step"}
+
+
+def test_fastmath_object_has_no_state_and_needs_nothing(tmp_path):
+    """tsg_fastmath.o: no data/bss symbols, no undefined symbols at all (no libm), one exported function."""
+    obj = tmp_path / "fm.o"
+    subprocess.run(["gcc", "-std=c99", "-O2", "-ffp-contract=off", "-c", str(CSRC / "tsg_fastmath.c"), "-o",
+                    str(obj)], check=True)
+    out = subprocess.run(["nm", str(obj)], capture_output=True, text=True, check=True).stdout
+    syms = [(f[-2], f[-1]) for f in (ln.split() for ln in out.splitlines()) if len(f) >= 2]
+    assert not [n for k, n in syms if k in "BbDdCGgSsVv"], out
+    assert not [n for k, n in syms if k == "U"], out
+    assert {n for k, n in syms if k == "T"} == {"tsg_fast_pow2f"}
+
+
+M4_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-O2", "-ffp-contract=off"]
+
+
+def test_fastmath_cortex_m4f_build(tmp_path):
+    """Strict cross build for the Cortex-M4F; single-precision FPU code only (no double helpers)."""
+    if shutil.which("arm-none-eabi-gcc") is None:
+        pytest.skip("arm-none-eabi-gcc is not installed")
+    obj = tmp_path / "fm_m4.o"
+    p = subprocess.run(["arm-none-eabi-gcc", *STRICT, *M4_FLAGS, "-c", str(CSRC / "tsg_fastmath.c"), "-o", str(obj)],
+                       capture_output=True, text=True)
+    assert p.returncode == 0 and p.stderr == "", p.stderr
+    nm = "arm-none-eabi-nm" if shutil.which("arm-none-eabi-nm") else "nm"
+    out = subprocess.run([nm, str(obj)], capture_output=True, text=True, check=True).stdout
+    assert not [ln for ln in out.splitlines() if ln.split()[-2:-1] == ["U"]], out  # no __aeabi_d* or libm calls

@@ -21,8 +21,9 @@ from cffi import FFI
 
 #: The C sources of the core and of the host helpers.
 CSRC = Path(__file__).resolve().parents[2] / "csrc"
-CORE_SOURCES = ("tsg_ctrl.c", "host/tsg_host.c", "host/tsg_sil.c")
-CORE_HEADERS = ("tsg_ctrl.h", "host/tsg_host.h", "host/tsg_sil.h", "host/tsg_clock.h")
+CORE_SOURCES = ("tsg_ctrl.c", "tsg_fastmath.c", "host/tsg_host.c", "host/tsg_sil.c", "host/tsg_fastmath_host.c")
+CORE_HEADERS = ("tsg_ctrl.h", "tsg_fastmath.h", "host/tsg_host.h", "host/tsg_sil.h", "host/tsg_clock.h",
+                "host/tsg_fastmath_host.h")
 #: Compile flags: ISO C99 and no FMA contraction (bit-exact against the reference).
 CFLAGS = ["-std=c99", "-O2", "-ffp-contract=off"]
 PRECISIONS = ("double", "float")
@@ -94,6 +95,8 @@ int tsg_sil_run(tsg_instance_t *inst, const tsg_sil_config_t *cfg, tsg_sil_state
                 uint32_t *status, int64_t *step_ns);
 void tsg_plant_rhs(const tsg_plant_coef_t *c, const double X[4], const double u[4], const double d[2],
                    double dX[4]);
+void tsg_fast_pow2f(float a, float alpha, float beta, float *pa, float *pb);
+void tsg_fast_pow2f_n(size_t n, const float *a, const float *alpha, const float *beta, float *pa, float *pb);
 {extra}
 """
 
@@ -123,7 +126,8 @@ def make_ffi(precision: str, module_name: str, header: Path | None = None,
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     ffi = FFI()
     ffi.cdef(_CDEF.format(real=precision, extra=_HEADER_CDEF if header else ""))
-    src = '#include "tsg_ctrl.h"\n#include "host/tsg_host.h"\n#include "host/tsg_sil.h"\n'
+    src = ('#include "tsg_ctrl.h"\n#include "tsg_fastmath.h"\n#include "host/tsg_host.h"\n'
+           '#include "host/tsg_sil.h"\n#include "host/tsg_fastmath_host.h"\n')
     if header is not None:
         text = header.read_text(encoding="utf-8")
         m = _GUARD_RE.search(text)

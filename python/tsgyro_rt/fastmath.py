@@ -1,0 +1,736 @@
+"""Fast float ``|a|^alpha``, ``|a|^beta`` for the switching terms (issue 6; ``csrc/tsg_fastmath.c``).
+
+The float step evaluates ``eta sig^alpha(s) + chi sig^beta(s)`` per state. With
+libm that is two ``powf`` calls (~250 instructions each on a Cortex-M4F). The fast
+path shares one log2 of ``|s|`` between both powers and does two exp2:
+
+1. **log2.** ``|a| = 2^k m`` with ``m`` in ``[sqrt(1/2), sqrt(2))`` by integer
+   operations on the bits (subnormal ``a`` is first scaled by ``2^23``, exactly);
+   ``t = m - 1`` (exact, Sterbenz) and ``l = t P(t)``, ``P`` of degree 7 (8
+   coefficients), minimax for the absolute error of ``log2(1 + t)``.
+2. **p log2|a| without cancellation** (``p`` = alpha or beta). ``p = ph + pl`` with
+   ``ph`` the 15 leading significant bits of ``p``; ``ph k`` and ``pl k`` are exact
+   (``|k| <= 149`` has 8 bits), ``ph k`` is split into its nearest integer ``nh`` and
+   the exact rest, and ``r = (ph k - nh) + (pl k + p l)`` is a float of magnitude
+   <= 1.6 whose rounding error is a few ``2^-25``: the accuracy does not degrade with
+   ``|log2 a|`` (a naive ``p * (k + l)`` would lose ``|p log2 a| 2^-24``, ~2e-5 near
+   the bottom of the float range).
+3. **exp2.** ``r = nr + f``, ``f`` in ``[-1/2, 1/2]`` by the round-to-nearest trick
+   ``(r + 1.5 2^23) - 1.5 2^23`` (whose bits also give ``nr``), ``2^f = 1 + f Q(f)``
+   with ``Q`` of degree 4 (5 coefficients), minimax for the relative error; the
+   result is ``2^f 2^(nh + nr)``, built in the exponent bits, with one extra scaling
+   for a subnormal result (rounded once) or an overflow (+inf).
+
+All arithmetic is IEEE single precision in a fixed operation order, no FMA:
+:func:`fast_pow2f` below replays it with numpy float32 and is bit-identical to the C
+code (the test suite checks this on >= 1e6 arguments).
+
+The coefficients come from :func:`derive_coefficients` (a Remez exchange in
+float64, rounded to float32); :data:`LOG2_COEFS` and :data:`EXP2_COEFS` are the
+committed values that ``csrc/tsg_fastmath.c`` spells with 9 significant digits,
+and a test checks that all three agree. :func:`measure_error` measures the relative
+error against the exact power and in ulps of the correctly rounded one;
+:data:`REL_ERROR_BOUND` is the documented bound, and ``python -m
+tsgyro_rt.fastmath`` prints the coefficients, the error sweep and the closed-loop
+comparison of :func:`closed_loop_compare`.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .errors import TsgError
+from .model import Coefficients
+from .params import StepParams
+from .reference import STATUS_ERR_MASK, ReferenceController, switching
+from .scenario import CASE1_DISTURBANCE, CASE1_X0, SineDisturbance, discrete_rate, paper_reference
+
+
+class FastMathError(TsgError):
+    """The coefficient derivation failed, or an argument is outside the fast path's domain."""
+
+
+#: Degree of the log2 polynomial ``t P(t)`` (``P`` has this many coefficients).
+LOG2_TERMS = 8
+#: Number of coefficients of ``Q`` in ``2^f = 1 + f Q(f)``.
+EXP2_TERMS = 5
+
+#: Committed float32 coefficients of ``P`` (lowest order first), as in csrc/tsg_fastmath.c.
+LOG2_COEFS: tuple[float, ...] = (
+    1.44269478, -0.721357167, 0.480939448, -0.360087216,
+    0.286707461, -0.250069022, 0.236890391, -0.145744503,
+)
+#: Committed float32 coefficients of ``Q`` (lowest order first), as in csrc/tsg_fastmath.c.
+EXP2_COEFS: tuple[float, ...] = (
+    0.693147063, 0.240222156, 0.0555057004, 0.0096728811, 0.00133137999,
+)
+
+_LC = tuple(np.float32(c) for c in LOG2_COEFS)
+_EC = tuple(np.float32(c) for c in EXP2_COEFS)
+
+#: Documented bound of the relative error |fast - a^p| / a^p against the exact power, for
+#: finite a != 0, 0 < p <= 2 and a normal exact result (>= FLT_MIN); see csrc/README.md.
+REL_ERROR_BOUND = 4.0e-7
+#: Documented bound in ulps of the correctly rounded float result, same domain.
+ULP_BOUND = 8
+
+_LN2 = math.log(2.0)
+_SQRT2 = math.sqrt(2.0)
+_MAGIC = np.float32(12582912.0)  # 1.5 * 2^23: (x + MAGIC) - MAGIC rounds x to an integer, |x| < 2^22
+_MAGIC_BITS = 0x4B400000
+_F32 = np.float32
+
+
+@dataclass(frozen=True)
+class FastPowCoefficients:
+    """Coefficients of the fast path and the minimax errors of their float64 originals.
+
+    Attributes
+    ----------
+    log2 : tuple of float
+        ``P`` in ``log2(1 + t) ~ t P(t)``, t in [sqrt(1/2) - 1, sqrt(2) - 1], float32 values.
+    exp2 : tuple of float
+        ``Q`` in ``2^f ~ 1 + f Q(f)``, f in [-1/2, 1/2], float32 values.
+    log2_abs_error : float
+        Minimax absolute error of ``t P(t)`` (float64 coefficients, exact arithmetic).
+    exp2_rel_error : float
+        Minimax relative error of ``1 + f Q(f)`` (float64 coefficients, exact arithmetic).
+    """
+
+    log2: tuple[float, ...]
+    exp2: tuple[float, ...]
+    log2_abs_error: float
+    exp2_rel_error: float
+
+
+def _remez(g: Callable[[np.ndarray], np.ndarray], w: Callable[[np.ndarray], np.ndarray], n: int,
+           a: float, b: float, grid: int = 20001, iters: int = 60) -> tuple[np.ndarray, float]:
+    """Minimax ``min_c max_x |w(x) (g(x) - sum_i c_i x^i)|`` over [a, b], n coefficients.
+
+    Remez exchange on a dense grid; the weight may vanish at isolated points (it is
+    ``|x|`` here, which turns the fit of ``g = F/x`` into the absolute or relative fit of
+    ``F = x g``). Returns the coefficients and the grid maximum of the weighted error.
+    """
+    x = np.linspace(a, b, grid)
+    k = np.arange(n + 1)
+    ref = 0.5 * (a + b) - 0.5 * (b - a) * np.cos(np.pi * k / n)
+    px = np.vander(x, n, increasing=True)
+    wx, gx = w(x), g(x)
+    best: tuple[np.ndarray, float] | None = None
+    for _ in range(iters):
+        m = np.zeros((n + 1, n + 1))
+        m[:, :n] = np.vander(ref, n, increasing=True)
+        m[:, n] = (-1.0) ** k / w(ref)
+        sol = np.linalg.solve(m, g(ref))
+        c, lev = sol[:n], abs(sol[n])
+        err = wx * (gx - px @ c)
+        mx = float(np.max(np.abs(err)))
+        if best is None or mx < best[1]:
+            best = (c, mx)
+        sgn = np.sign(err)
+        runs = np.split(np.arange(grid), np.flatnonzero(sgn[1:] != sgn[:-1]) + 1)
+        pts = [int(r[np.argmax(np.abs(err[r]))]) for r in runs if sgn[r[0]] != 0]
+        while len(pts) > n + 1:
+            pts.pop(0 if abs(err[pts[0]]) < abs(err[pts[-1]]) else -1)
+        if len(pts) < n + 1:
+            raise FastMathError(f"Remez exchange lost the alternation ({len(pts)} < {n + 1} extrema)")
+        ref = x[np.array(pts)]
+        if mx - lev <= 1e-9 * mx:
+            break
+    assert best is not None
+    return best
+
+
+def _log2_over_t(t: np.ndarray) -> np.ndarray:
+    safe = np.where(t == 0.0, 1.0, t)
+    return np.where(t == 0.0, 1.0, np.log1p(t) / safe) / _LN2
+
+
+def _expm1_over_f(f: np.ndarray) -> np.ndarray:
+    safe = np.where(f == 0.0, 1.0, f)
+    return np.where(f == 0.0, _LN2, np.expm1(f * _LN2) / safe)
+
+
+def derive_coefficients(log2_terms: int = LOG2_TERMS, exp2_terms: int = EXP2_TERMS) -> FastPowCoefficients:
+    """Derive the polynomial coefficients of the fast path (Remez, float64, rounded to float32).
+
+    Parameters
+    ----------
+    log2_terms : int
+        Coefficients of ``P`` (``t P(t)`` has degree ``log2_terms``).
+    exp2_terms : int
+        Coefficients of ``Q`` (``1 + f Q(f)`` has degree ``exp2_terms``).
+
+    Returns
+    -------
+    FastPowCoefficients
+    """
+    lc, lerr = _remez(_log2_over_t, np.abs, log2_terms, 1.0 / _SQRT2 - 1.0, _SQRT2 - 1.0)
+    ec, eerr = _remez(_expm1_over_f, lambda f: np.abs(f) * 2.0 ** -f, exp2_terms, -0.5, 0.5)
+    return FastPowCoefficients(tuple(float(np.float32(c)) for c in lc), tuple(float(np.float32(c)) for c in ec),
+                               lerr, eerr)
+
+
+def c_literal(x: float) -> str:
+    """A float32 value as a C float literal with 9 significant digits (round-trips exactly)."""
+    s = f"{np.float32(x):.9g}"
+    if "e" not in s and "." not in s:
+        s += ".0"
+    return s + "f"
+
+
+# --------------------------------------------------------------------------------------
+# bit-exact emulation of csrc/tsg_fastmath.c
+# --------------------------------------------------------------------------------------
+
+def _f(u: np.ndarray) -> np.ndarray:
+    return np.asarray(u, dtype=np.uint32).view(np.float32)
+
+
+def _u(x: np.ndarray) -> np.ndarray:
+    return np.asarray(x, dtype=np.float32).view(np.uint32)
+
+
+def _exp2_split(p: np.ndarray, kf: np.ndarray, lg: np.ndarray, ec: Sequence[np.float32]) -> np.ndarray:
+    """``2^(p (k + l))`` as tsg_fm_exp2() computes it (arrays of float32)."""
+    ph = _f(_u(p) & np.uint32(0xFFFFFE00))
+    pl = p - ph
+    yh = ph * kf
+    kh = yh + _MAGIC
+    nh = kh - _MAGIC
+    r = (yh - nh) + (pl * kf + p * lg)
+    kr = r + _MAGIC
+    f = r - (kr - _MAGIC)
+    n = (_u(kh).astype(np.int64) - _MAGIC_BITS) + (_u(kr).astype(np.int64) - _MAGIC_BITS)
+    q = ec[-1]
+    for c in ec[-2::-1]:
+        q = c + f * q
+    q = _F32(1.0) + f * q
+    normal = (n > -127) & (n < 128)
+    hi = np.minimum(n, 254)
+    lo = np.maximum(n, -252)
+    e_norm = np.where(normal, n + 127, 127)
+    e_hi = np.where(n >= 128, hi, 127)          # 2^(n-127), then * 2^127
+    e_lo = np.where(n <= -127, lo + 253, 127)   # 2^(n+126), then * 2^-126
+    out_norm = q * _f((e_norm.astype(np.uint32)) << np.uint32(23))
+    out_hi = (q * _f(e_hi.astype(np.uint32) << np.uint32(23))) * _F32(2.0 ** 127)
+    out_lo = (q * _f(e_lo.astype(np.uint32) << np.uint32(23))) * _F32(2.0 ** -126)
+    return np.where(normal, out_norm, np.where(n >= 128, out_hi, out_lo))
+
+
+def fast_pow2f(a: np.ndarray | float, alpha: np.ndarray | float, beta: np.ndarray | float,
+               log2_coefs: Sequence[float] = LOG2_COEFS,
+               exp2_coefs: Sequence[float] = EXP2_COEFS) -> tuple[np.ndarray, np.ndarray]:
+    """``|a|^alpha`` and ``|a|^beta`` exactly as ``tsg_fast_pow2f()`` computes them in float.
+
+    Parameters
+    ----------
+    a, alpha, beta : float or array_like
+        Rounded to float32 first, then broadcast against each other. The sign of ``a``
+        is ignored; ``a = 0`` gives 0, ``|a| = inf`` gives inf, NaN gives NaN. The
+        error bound holds for ``0 < p <= 2``.
+    log2_coefs, exp2_coefs : sequence of float, optional
+        Polynomial coefficients (default: the committed ones); for experiments only.
+
+    Returns
+    -------
+    pa, pb : ndarray of float32
+        Same shape as the broadcast arguments (0-d for scalars).
+    """
+    a32, al32, be32 = np.broadcast_arrays(np.asarray(a, dtype=np.float32), np.asarray(alpha, dtype=np.float32),
+                                          np.asarray(beta, dtype=np.float32))
+    lc = [_F32(c) for c in log2_coefs]
+    ec = [_F32(c) for c in exp2_coefs]
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        ix = _u(a32) & np.uint32(0x7FFFFFFF)
+        special = ix >= np.uint32(0x7F800000)
+        zero = ix == 0
+        sub = (ix < np.uint32(0x00800000)) & ~zero
+        ix = np.where(sub, _u(_f(ix) * _F32(2.0 ** 23)), ix)
+        w = ix + np.uint32(0x00CAFB0D)
+        k = (w >> np.uint32(23)).astype(np.int64) - 128 - np.where(sub, 23, 0)
+        m = _f((w & np.uint32(0x007FFFFF)) + np.uint32(0x3F3504F3))
+        t = m - _F32(1.0)
+        q = lc[-1]
+        for c in lc[-2::-1]:
+            q = c + t * q
+        lg = t * q
+        kf = k.astype(np.float32)
+        pa = _exp2_split(al32, kf, lg, ec)
+        pb = _exp2_split(be32, kf, lg, ec)
+        passthru = _f(ix)
+        pa = np.where(special, passthru, np.where(zero, _F32(0.0), pa)).astype(np.float32)
+        pb = np.where(special, passthru, np.where(zero, _F32(0.0), pb)).astype(np.float32)
+    return pa, pb
+
+
+_PACK_F = struct.Struct("<f")
+_PACK_I = struct.Struct("<I")
+
+
+def _bits(x: np.float32) -> int:
+    return int(_PACK_I.unpack(_PACK_F.pack(x))[0])
+
+
+def _flt(u: int) -> np.float32:
+    return np.float32(_PACK_F.unpack(_PACK_I.pack(u & 0xFFFFFFFF))[0])
+
+
+def _exp2_split_scalar(p: np.float32, kf: np.float32, lg: np.float32) -> np.float32:
+    ph = _flt(_bits(p) & 0xFFFFFE00)
+    pl = p - ph
+    yh = ph * kf
+    kh = yh + _MAGIC
+    nh = kh - _MAGIC
+    r = (yh - nh) + (pl * kf + p * lg)
+    kr = r + _MAGIC
+    f = r - (kr - _MAGIC)
+    n = (_bits(kh) - _MAGIC_BITS) + (_bits(kr) - _MAGIC_BITS)
+    e1, e2, e3, e4, e5 = _EC
+    q = e4 + f * e5
+    q = e3 + f * q
+    q = e2 + f * q
+    q = e1 + f * q
+    q = _F32(1.0) + f * q
+    if -127 < n < 128:
+        return q * _flt((n + 127) << 23)
+    with np.errstate(over="ignore", under="ignore"):
+        if n >= 128:
+            return (q * _flt(min(n, 254) << 23)) * _F32(2.0 ** 127)
+        return (q * _flt((max(n, -252) + 253) << 23)) * _F32(2.0 ** -126)
+
+
+def fast_pow2f_scalar(a: float, alpha: float, beta: float) -> tuple[np.float32, np.float32]:
+    """:func:`fast_pow2f` for one argument triple (same bits, ~10x faster than 0-d arrays).
+
+    Uses the committed coefficients. Parameters and results as in :func:`fast_pow2f`.
+    """
+    ix = int(np.float32(a).view(np.uint32)) & 0x7FFFFFFF
+    if ix >= 0x7F800000:  # inf, NaN: the exact bits (a round trip through a double would quiet a NaN)
+        out = np.uint32(ix).view(np.float32)
+        return out, out
+    kadj = 0
+    if ix < 0x00800000:
+        if ix == 0:
+            return _F32(0.0), _F32(0.0)
+        ix = _bits(_flt(ix) * _F32(2.0 ** 23))
+        kadj = 23
+    w = ix + 0x00CAFB0D
+    k = (w >> 23) - 128 - kadj
+    t = _flt((w & 0x007FFFFF) + 0x3F3504F3) - _F32(1.0)
+    l0, l1, l2, l3, l4, l5, l6, l7 = _LC
+    q = l6 + t * l7
+    q = l5 + t * q
+    q = l4 + t * q
+    q = l3 + t * q
+    q = l2 + t * q
+    q = l1 + t * q
+    q = l0 + t * q
+    lg = t * q
+    kf = np.float32(k)
+    return _exp2_split_scalar(np.float32(alpha), kf, lg), _exp2_split_scalar(np.float32(beta), kf, lg)
+
+
+# --------------------------------------------------------------------------------------
+# error measurement
+# --------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class ErrorStats:
+    """Error of the fast path on a set of arguments (normal exact results only).
+
+    Attributes
+    ----------
+    count : int
+        Arguments with a normal exact result that were measured.
+    max_rel : float
+        Largest |fast - exact| / exact, exact = a^p in float64.
+    max_ulp : int
+        Largest distance in ulps to the correctly rounded float (float64 power rounded).
+    worst_a, worst_p : float
+        Arguments of ``max_rel``.
+    """
+
+    count: int
+    max_rel: float
+    max_ulp: int
+    worst_a: float
+    worst_p: float
+
+
+def measure_error(a: np.ndarray, p: np.ndarray, which: str = "alpha") -> ErrorStats:
+    """Relative error and ulps of the fast ``|a|^p`` against float64 ``**``.
+
+    Parameters
+    ----------
+    a, p : array_like
+        Arguments (rounded to float32, broadcast).
+    which : {"alpha", "beta"}
+        Pass ``p`` as the alpha or as the beta argument (the other one gets 1.5 or 0.5).
+
+    Returns
+    -------
+    ErrorStats
+    """
+    a32, p32 = np.broadcast_arrays(np.asarray(a, dtype=np.float32), np.asarray(p, dtype=np.float32))
+    if which == "alpha":
+        got = fast_pow2f(a32, p32, np.float32(1.5))[0]
+    elif which == "beta":
+        got = fast_pow2f(a32, np.float32(0.5), p32)[1]
+    else:
+        raise FastMathError(f"which must be 'alpha' or 'beta', got {which!r}")
+    with np.errstate(over="ignore", under="ignore"):
+        exact = np.abs(a32.astype(np.float64)) ** p32.astype(np.float64)
+    keep = (exact >= float(np.finfo(np.float32).tiny)) & (exact <= float(np.finfo(np.float32).max))
+    if not np.any(keep):
+        return ErrorStats(0, 0.0, 0, math.nan, math.nan)
+    ex, g = exact[keep], got[keep]
+    rel = np.abs(g.astype(np.float64) - ex) / ex
+    cr = ex.astype(np.float32)
+    ulp = np.abs(_u(g).astype(np.int64) - _u(cr).astype(np.int64))
+    i = int(np.argmax(rel))
+    return ErrorStats(int(ex.size), float(rel[i]), int(ulp.max()), float(a32[keep][i]), float(p32[keep][i]))
+
+
+def mantissa_sweep(exponents: Sequence[int], step: int = 1) -> np.ndarray:
+    """All float32 values ``2^e m`` (every ``step``-th of the 2^23 mantissas) for the given e."""
+    mant = np.arange(0, 1 << 23, step, dtype=np.uint32)
+    return np.concatenate([_f(np.uint32((e + 127) << 23) + mant) for e in exponents])
+
+
+#: Exponents of the documented sweep (``a`` in [2^e, 2^(e+1)), all mantissas).
+SWEEP_EXPONENTS = (-126, -100, -64, -20, -1, 0, 19, 100, 127)
+#: Exponents alpha and beta of the documented sweep (paper exponents and the ends of the ranges).
+SWEEP_ALPHAS = (1e-3, 0.25, 0.5, 0.75, 0.8, 0.875, 0.9999999)
+SWEEP_BETAS = (1.0000001, 1.25, 1.4, 1.5, 1.75, 1.9999999, 2.0)
+
+
+# --------------------------------------------------------------------------------------
+# closed loop: exact vs fast switching term
+# --------------------------------------------------------------------------------------
+
+PowPair = Callable[[float, float, float], tuple[float, float]]
+
+
+def exact_pow_pair(a: float, alpha: float, beta: float) -> tuple[float, float]:
+    """``a^alpha, a^beta`` by libm ``pow`` (what the double step does)."""
+    return math.pow(a, alpha), math.pow(a, beta)
+
+
+def fast_pow_pair(a: float, alpha: float, beta: float) -> tuple[float, float]:
+    """``a^alpha, a^beta`` by the float fast path (arguments rounded to float32), as doubles.
+
+    This is what a step with ``TSG_FAST_POW`` computes: ``tsg_fast_pow2f((float)a,
+    (float)alpha, (float)beta, ...)``.
+    """
+    pa, pb = fast_pow2f_scalar(a, alpha, beta)
+    return float(pa), float(pb)
+
+
+def float_pow_pair(a: float, alpha: float, beta: float) -> tuple[float, float]:
+    """Correctly rounded float ``powf`` of float32 arguments, as doubles (the float libm baseline)."""
+    a32, al, be = float(np.float32(a)), float(np.float32(alpha)), float(np.float32(beta))
+    return float(np.float32(math.pow(a32, al))), float(np.float32(math.pow(a32, be)))
+
+
+def switching_with(s: float, eta: float, chi: float, alpha: float, beta: float, pow_pair: PowPair) -> float:
+    """``eta sig^alpha(s) + chi sig^beta(s)`` with the powers from ``pow_pair`` (C operation order)."""
+    if s == 0.0:
+        return 0.0
+    pa, pb = pow_pair(abs(s), alpha, beta)
+    g = eta * pa + chi * pb
+    return g if s > 0.0 else -g
+
+
+class SwitchedReferenceController(ReferenceController):
+    """The numpy reference step with a replaceable pair of powers in the switching term.
+
+    The step of :class:`tsgyro_rt.reference.ReferenceController`, in its arithmetic
+    order, with :func:`switching_with` in place of :func:`tsgyro_rt.reference.switching`;
+    with ``pow_pair = exact_pow_pair`` it is the reference step bit for bit (tested).
+    Once the reference takes a pow pair itself (csrc/tsg_fastmath_integration.patch),
+    this class reduces to that option.
+
+    Parameters
+    ----------
+    params : StepParams
+    pow_pair : callable
+        ``(a, alpha, beta) -> (a^alpha, a^beta)``.
+    """
+
+    def __init__(self, params: StepParams, pow_pair: PowPair = exact_pow_pair) -> None:
+        self.pow_pair = pow_pair
+        super().__init__(params)
+
+    def step(self, y: np.ndarray, r: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, int]:  # noqa: D102
+        p = self.params
+        y = [float(t) for t in y]
+        r = [float(t) for t in r]
+        v = [float(t) for t in v]
+        if not all(math.isfinite(t) for t in y + r + v):
+            return np.zeros(4), 0x0100
+        st = 0
+        xh = [float(t) for t in self.xhat]  # type: ignore[union-attr]
+        lh = [float(t) for t in self.lhat]  # type: ignore[union-attr]
+        sx = y[0] * y[0] * p.inv_xmax2
+        sy = y[1] * y[1] * p.inv_ymax2
+        if sx > 1.0:
+            sx, st = 1.0, st | 0x0001
+        if sy > 1.0:
+            sy, st = 1.0, st | 0x0002
+        w = (sx * sy, (1.0 - sx) * sy, sx * (1.0 - sy), (1.0 - sx) * (1.0 - sy))
+        ey = (y[0] - xh[0], y[1] - xh[1])
+        A = p.A.tolist()
+        L = p.L.tolist()
+        f = [0.0] * 4
+        for j in range(4):
+            acc = 0.0
+            for i in range(4):
+                a = A[i][j]
+                lg = L[i][j]
+                row = a[0] * xh[0] + a[1] * xh[1] + a[2] * xh[2] + a[3] * xh[3] + lg[0] * ey[0] + lg[1] * ey[1]
+                acc = acc + w[i] * row
+            f[j] = acc
+        f[2] = f[2] + lh[0]
+        f[3] = f[3] + lh[1]
+        u = [0.0] * 4
+        umax = p.u_max.tolist()
+        for j in range(4):
+            s = r[j] - xh[j]
+            uj = (v[j] - f[j]) + switching_with(s, float(p.eta[j]), float(p.chi[j]), float(p.alpha[j]),
+                                                float(p.beta[j]), self.pow_pair)
+            if umax[j] > 0.0:
+                if uj > umax[j]:
+                    uj, st = umax[j], st | 0x0004
+                elif uj < -umax[j]:
+                    uj, st = -umax[j], st | 0x0004
+            u[j] = uj
+        xn = [xh[j] + p.h * (f[j] + u[j]) for j in range(4)]
+        ln = [p.ad * lh[0] + p.bd * ey[0], p.ad * lh[1] + p.bd * ey[1]]
+        if not all(math.isfinite(t) for t in u + xn + ln):
+            return np.zeros(4), 0x0200
+        self.xhat = np.array(xn)
+        self.lhat = np.array(ln)
+        return np.array(u), st
+
+
+@dataclass(frozen=True)
+class LoopResult:
+    """One closed-loop run (numpy step around the RK4 plant).
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+    s : ndarray, shape (n, 4)
+        Sliding variables r - xhat before each step.
+    err : ndarray, shape (n, 4)
+        True tracking error X_r - X before each step.
+    u : ndarray, shape (n, 4)
+    """
+
+    t: np.ndarray
+    s: np.ndarray
+    err: np.ndarray
+    u: np.ndarray
+
+
+def _rk4_period(c: Coefficients, x: list[float], u: list[float], t: float, h: float, dist: SineDisturbance,
+                substeps: int) -> list[float]:
+    """:meth:`tsgyro_rt.plant.Plant.advance` with Python floats (same model and stages, ~5x faster)."""
+    a1, a2, b1, b2, c1, c2, d1, d2, e1, e2 = c.a1, c.a2, c.b1, c.b2, c.c1, c.c2, c.d1, c.d2, c.e1, c.e2
+    u0, u1, u2, u3 = u
+
+    def rhs(z: list[float], dx: float, dy: float) -> list[float]:
+        px, py, vx, vy = z
+        return [vx + u0, vy + u1,
+                -a1 * vx - b1 * vy - c1 * px - d1 * py - e1 * px ** 3 + u2 + dx,
+                -a2 * vy - b2 * vx - c2 * py - d2 * px - e2 * py ** 3 + u3 + dy]
+
+    def dst(tt: float) -> tuple[float, float]:
+        return dist.ax * math.sin(dist.wx * tt), dist.ay * math.sin(dist.wy * tt)
+
+    dt = h / substeps
+    for i in range(substeps):
+        t0 = t + i * dt
+        d0, dm, d1_ = dst(t0), dst(t0 + 0.5 * dt), dst(t0 + dt)
+        k1 = rhs(x, *d0)
+        k2 = rhs([x[j] + 0.5 * dt * k1[j] for j in range(4)], *dm)
+        k3 = rhs([x[j] + 0.5 * dt * k2[j] for j in range(4)], *dm)
+        k4 = rhs([x[j] + dt * k3[j] for j in range(4)], *d1_)
+        x = [x[j] + (dt / 6.0) * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]) for j in range(4)]
+    return x
+
+
+def run_loop(params: StepParams, coef: Coefficients, n: int, pow_pair: PowPair = exact_pow_pair,
+             x0: np.ndarray = CASE1_X0, dist: SineDisturbance = CASE1_DISTURBANCE, substeps: int = 4) -> LoopResult:
+    """Paper case-1 closed loop with the switching term's powers from ``pow_pair``.
+
+    The loop of :func:`tsgyro_rt.scenario.reference_closed_loop` (discrete reference
+    rate, estimate starting at the plant state, u held over the period, RK4 substeps
+    of the nonlinear plant), with the plant in Python floats for speed.
+
+    Parameters
+    ----------
+    params : StepParams
+    coef : Coefficients
+    n : int
+        Control periods.
+    pow_pair : callable
+        ``(a, alpha, beta) -> (a^alpha, a^beta)``.
+    x0, dist, substeps
+        As in :func:`tsgyro_rt.scenario.reference_closed_loop`.
+
+    Returns
+    -------
+    LoopResult
+
+    Raises
+    ------
+    FastMathError
+        If a step returns an error status.
+    """
+    h = params.h
+    ctl = SwitchedReferenceController(params, pow_pair)
+    ctl.reset(np.array(x0, dtype=float))
+    r_all = paper_reference(np.arange(n + 1) * h)
+    v = discrete_rate(r_all, h)
+    x = [float(t) for t in x0]
+    s = np.zeros((n, 4))
+    err = np.zeros((n, 4))
+    u_all = np.zeros((n, 4))
+    for k in range(n):
+        s[k] = r_all[k] - ctl.xhat  # type: ignore[operator]
+        err[k] = r_all[k] - np.array(x)
+        u, st = ctl.step(np.array(x[:2]), r_all[k], v[k])
+        if st & STATUS_ERR_MASK:
+            raise FastMathError(f"step {k}: error status {st:#06x}")
+        u_all[k] = u
+        x = _rk4_period(coef, x, [float(t) for t in u], k * h, h, dist, substeps)
+    return LoopResult(np.arange(n) * h, s, err, u_all)
+
+
+def settling_time(t: np.ndarray, e: np.ndarray, band: float) -> float:
+    """First time after which |e| stays <= band (nan if it never settles)."""
+    out = np.flatnonzero(np.abs(e) > band)
+    if out.size == 0:
+        return float(t[0])
+    if out[-1] + 1 >= len(t):
+        return math.nan
+    return float(t[out[-1] + 1])
+
+
+@dataclass(frozen=True)
+class LoopComparison:
+    """Exact vs fast switching powers in the same closed loop.
+
+    Attributes
+    ----------
+    steps : int
+    h : float
+    t_e1_exact, t_e1_fast : float
+        Settling time of s_1 into |s_1| <= 1e-6.
+    s_final_exact, s_final_fast : ndarray, shape (4,)
+        max |s_j| over the last 10 % of the run.
+    err_band_exact, err_band_fast : ndarray, shape (4,)
+        max |X_r - X|_j over the last 10 % of the run.
+    max_du : float
+        Largest |u_fast - u_exact| over the run.
+    max_dx : ndarray, shape (4,)
+        Largest |X_fast - X_exact| per state over the run.
+    s_variation : ndarray, shape (4,)
+        sum_k |s_(k+1) - s_k| of the exact run, which is sum_k h |g_k| (g the switching
+        term) because the discrete law gives s_(k+1) = s_k - h g_k: the impulse of the
+        switching term, which a relative error e of the powers perturbs by at most e times.
+    """
+
+    steps: int
+    h: float
+    t_e1_exact: float
+    t_e1_fast: float
+    s_final_exact: np.ndarray
+    s_final_fast: np.ndarray
+    err_band_exact: np.ndarray
+    err_band_fast: np.ndarray
+    max_du: float
+    max_dx: np.ndarray
+    s_variation: np.ndarray
+
+
+def closed_loop_compare(params: StepParams, coef: Coefficients, n: int = 30000,
+                        fast: PowPair = fast_pow_pair, exact: PowPair = exact_pow_pair) -> LoopComparison:
+    """Run the closed loop with the exact and with the fast powers and compare.
+
+    Parameters
+    ----------
+    params : StepParams
+    coef : Coefficients
+    n : int
+        Control periods (30,000 = 0.3 model time at h = 1e-5).
+    fast, exact : callable
+        The two pow pairs.
+
+    Returns
+    -------
+    LoopComparison
+    """
+    ra = run_loop(params, coef, n, exact)
+    rb = run_loop(params, coef, n, fast)
+    tail = slice(n - max(1, n // 10), n)
+    return LoopComparison(
+        steps=n, h=params.h,
+        t_e1_exact=settling_time(ra.t, ra.s[:, 0], 1e-6), t_e1_fast=settling_time(rb.t, rb.s[:, 0], 1e-6),
+        s_final_exact=np.max(np.abs(ra.s[tail]), axis=0), s_final_fast=np.max(np.abs(rb.s[tail]), axis=0),
+        err_band_exact=np.max(np.abs(ra.err[tail]), axis=0), err_band_fast=np.max(np.abs(rb.err[tail]), axis=0),
+        max_du=float(np.max(np.abs(ra.u - rb.u))),
+        max_dx=np.max(np.abs(ra.err - rb.err), axis=0),
+        s_variation=np.sum(np.abs(np.diff(ra.s, axis=0)), axis=0),
+    )
+
+
+def main() -> None:  # pragma: no cover - report printer
+    """Print the derived coefficients (C literals), the error sweep and the closed-loop comparison."""
+    import sys
+
+    from .design import load_design
+    from .model import coefficients
+    from .params import from_synthesis
+    from .scenario import GAINS_DIR
+    from .synth import synthesize
+
+    co = derive_coefficients()
+    print(f"log2: t P(t), {len(co.log2)} coefficients, minimax abs error {co.log2_abs_error:.3g}")
+    print("  " + ", ".join(c_literal(c) for c in co.log2))
+    print(f"exp2: 1 + f Q(f), {len(co.exp2)} coefficients, minimax rel error {co.exp2_rel_error:.3g}")
+    print("  " + ", ".join(c_literal(c) for c in co.exp2))
+    if co.log2 != tuple(float(np.float32(c)) for c in LOG2_COEFS) or co.exp2 != tuple(
+            float(np.float32(c)) for c in EXP2_COEFS):
+        print("WARNING: differs from the committed LOG2_COEFS/EXP2_COEFS", file=sys.stderr)
+    step = int(sys.argv[1]) if len(sys.argv) > 1 else 1
+    a = mantissa_sweep(SWEEP_EXPONENTS, step)
+    print(f"error sweep: a = all {a.size // len(SWEEP_EXPONENTS)} mantissas of 2^e, e in {SWEEP_EXPONENTS}"
+          " (normal exact results only)")
+    for which, ps in (("alpha", SWEEP_ALPHAS), ("beta", SWEEP_BETAS)):
+        worst = max((measure_error(a, np.float32(p), which) for p in ps), key=lambda st: st.max_rel)
+        ulp = max(measure_error(a, np.float32(p), which).max_ulp for p in ps)
+        print(f"  a^{which:5s} p in {ps}: max rel {worst.max_rel:.3g} (a = {worst.worst_a:.9g}, p = {worst.worst_p:.9g}),"
+              f" max {ulp} ulp")
+    params = from_synthesis(synthesize(load_design(GAINS_DIR / "paper_case1.toml")))
+    coef = coefficients(load_design(GAINS_DIR / "paper_case1.toml").plant)
+    for name, pair in (("fast", fast_pow_pair), ("float powf", float_pow_pair)):
+        c = closed_loop_compare(params, coef, 30000, fast=pair)
+        print(f"closed loop, paper case 1, {c.steps} steps, exact pow vs {name}:")
+        print(f"  T_e1 {c.t_e1_exact:.6g} vs {c.t_e1_fast:.6g}  (h = {c.h:g})")
+        print(f"  max|s| last 10 %  {np.array2string(c.s_final_exact, precision=3)} vs "
+              f"{np.array2string(c.s_final_fast, precision=3)}")
+        print(f"  max|X_r - X| last 10 %  {np.array2string(c.err_band_exact, precision=4)} vs "
+              f"{np.array2string(c.err_band_fast, precision=4)}")
+        print(f"  max|du| {c.max_du:.3g}   max|dX| {np.array2string(c.max_dx, precision=3)}")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main()
