@@ -47,7 +47,7 @@ import numpy as np
 from .errors import TsgError
 from .model import Coefficients
 from .params import StepParams
-from .reference import STATUS_ERR_MASK, ReferenceController, switching
+from .reference import STATUS_ERR_MASK, ReferenceController
 from .scenario import CASE1_DISTURBANCE, CASE1_X0, SineDisturbance, discrete_rate, paper_reference
 
 
@@ -711,14 +711,16 @@ def main() -> None:  # pragma: no cover - report printer
             float(np.float32(c)) for c in EXP2_COEFS):
         print("WARNING: differs from the committed LOG2_COEFS/EXP2_COEFS", file=sys.stderr)
     step = int(sys.argv[1]) if len(sys.argv) > 1 else 1
-    a = mantissa_sweep(SWEEP_EXPONENTS, step)
-    print(f"error sweep: a = all {a.size // len(SWEEP_EXPONENTS)} mantissas of 2^e, e in {SWEEP_EXPONENTS}"
+    print(f"error sweep: a = every {step}. of the 2^23 mantissas of 2^e, e in {SWEEP_EXPONENTS}"
           " (normal exact results only)")
     for which, ps in (("alpha", SWEEP_ALPHAS), ("beta", SWEEP_BETAS)):
-        worst = max((measure_error(a, np.float32(p), which) for p in ps), key=lambda st: st.max_rel)
-        ulp = max(measure_error(a, np.float32(p), which).max_ulp for p in ps)
-        print(f"  a^{which:5s} p in {ps}: max rel {worst.max_rel:.3g} (a = {worst.worst_a:.9g}, p = {worst.worst_p:.9g}),"
-              f" max {ulp} ulp")
+        for p in ps:
+            stats = [measure_error(mantissa_sweep((e,), step), np.float32(p), which) for e in SWEEP_EXPONENTS]
+            stats = [st for st in stats if st.count]
+            worst = max(stats, key=lambda st: st.max_rel)
+            print(f"  a^{which:5s} p = {p:<10.8g} {sum(st.count for st in stats):>9d} values  max rel "
+                  f"{worst.max_rel:.3g} (a = {worst.worst_a:.9g})  max {max(st.max_ulp for st in stats)} ulp",
+                  flush=True)
     params = from_synthesis(synthesize(load_design(GAINS_DIR / "paper_case1.toml")))
     coef = coefficients(load_design(GAINS_DIR / "paper_case1.toml").plant)
     for name, pair in (("fast", fast_pow_pair), ("float powf", float_pow_pair)):
