@@ -13,7 +13,8 @@ SYSDEPS_PKG := clang
 
 all: test
 
-$(STAMP): pyproject.toml setup.py python/tsgyro_rt/_build.py csrc/tsg_ctrl.c csrc/tsg_ctrl.h csrc/host/tsg_host.c csrc/host/tsg_host.h
+$(STAMP): pyproject.toml setup.py python/tsgyro_rt/_build.py csrc/tsg_ctrl.c csrc/tsg_ctrl.h csrc/host/tsg_host.c csrc/host/tsg_host.h \
+          csrc/host/tsg_bench.c csrc/host/tsg_bench.h csrc/host/tsg_clock.h
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip setuptools wheel
 	$(PY) -m pip install --quiet -e '.[test]'

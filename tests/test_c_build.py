@@ -11,7 +11,7 @@ from conftest import CSRC
 
 STRICT = ["-std=c99", "-pedantic", "-Wall", "-Wextra", "-Wconversion", "-Wdouble-promotion", "-Wshadow",
           "-Wstrict-prototypes", "-Werror"]
-SOURCES = ["tsg_ctrl.c", "host/tsg_host.c"]
+SOURCES = ["tsg_ctrl.c", "host/tsg_host.c", "host/tsg_bench.c"]
 
 
 def _need(cc: str) -> None:
@@ -30,6 +30,21 @@ def test_strict_build(tmp_path, cc, precision, opt, src):
     p = subprocess.run([cc, *flags, "-c", str(CSRC / src), "-o", str(obj)], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     assert p.stderr == ""
+
+
+@pytest.mark.parametrize("cc", ["gcc", "clang"])
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_strict_build_of_the_callgrind_runner(tmp_path, cc, precision):
+    """csrc/host/tsg_bench_main.c (host program, stdio) with a generated header, strict flags."""
+    from conftest import GAINS
+
+    _need(cc)
+    flags = STRICT + ["-O2", f"-I{CSRC}", f"-I{GAINS}", '-DTSG_BENCH_HEADER="paper_case1.h"',
+                      "-DTSG_BENCH_PARAMS=TSG_PAPER_CASE1_PARAMS_INIT"]
+    flags += ["-DTSG_USE_FLOAT"] if precision == "float" else []
+    p = subprocess.run([cc, *flags, "-c", str(CSRC / "host" / "tsg_bench_main.c"), "-o", str(tmp_path / "m.o")],
+                       capture_output=True, text=True)
+    assert p.returncode == 0 and p.stderr == "", p.stderr
 
 
 @pytest.mark.parametrize("precision,libm", [("double", {"pow"}), ("float", {"powf"})])

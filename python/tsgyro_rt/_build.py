@@ -21,8 +21,8 @@ from cffi import FFI
 
 #: The C sources of the core and of the host helpers.
 CSRC = Path(__file__).resolve().parents[2] / "csrc"
-CORE_SOURCES = ("tsg_ctrl.c", "host/tsg_host.c")
-CORE_HEADERS = ("tsg_ctrl.h", "host/tsg_host.h")
+CORE_SOURCES = ("tsg_ctrl.c", "host/tsg_host.c", "host/tsg_bench.c")
+CORE_HEADERS = ("tsg_ctrl.h", "host/tsg_host.h", "host/tsg_bench.h", "host/tsg_clock.h")
 #: Compile flags: ISO C99 and no FMA contraction (bit-exact against the reference).
 CFLAGS = ["-std=c99", "-O2", "-ffp-contract=off"]
 PRECISIONS = ("double", "float")
@@ -68,6 +68,12 @@ tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[2], const tsg_rea
 tsg_status_t tsg_host_run(tsg_instance_t *inst, size_t n, const tsg_real_t *y, const tsg_real_t *r,
                           const tsg_real_t *v, tsg_real_t *u, tsg_real_t *xhat, tsg_real_t *lhat,
                           tsg_status_t *status);
+tsg_status_t tsg_bench_steps(tsg_instance_t *inst, const tsg_real_t xhat0[4], size_t n_trace,
+                             const tsg_real_t *y, const tsg_real_t *r, const tsg_real_t *v, size_t warmup,
+                             size_t n, int64_t *ns);
+void tsg_bench_clock(size_t n, int64_t *ns);
+int64_t tsg_bench_loop(tsg_instance_t *inst, const tsg_real_t xhat0[4], size_t n_trace, const tsg_real_t *y,
+                       const tsg_real_t *r, const tsg_real_t *v, size_t n);
 {extra}
 """
 
@@ -97,7 +103,7 @@ def make_ffi(precision: str, module_name: str, header: Path | None = None,
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     ffi = FFI()
     ffi.cdef(_CDEF.format(real=precision, extra=_HEADER_CDEF if header else ""))
-    src = '#include "tsg_ctrl.h"\n#include "host/tsg_host.h"\n'
+    src = '#include "tsg_ctrl.h"\n#include "host/tsg_host.h"\n#include "host/tsg_bench.h"\n'
     if header is not None:
         text = header.read_text(encoding="utf-8")
         m = _GUARD_RE.search(text)

@@ -23,6 +23,7 @@ examples:
   tsgyro-rt replay --design gains/paper_case1.toml --inputs in.csv --out out.csv
   tsgyro-rt vectors --design gains/paper_case1.toml --out out/vectors
   tsgyro-rt compare
+  tsgyro-rt bench --header gains/paper_case1.h --precision float --instructions --json out/bench_float.json
 """
 
 
@@ -133,6 +134,73 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     return 1 if bad else 0
 
 
+def _header_time_scale(header: Path) -> float | None:
+    """time_scale of a generated header (its TSG_<NAME>_TIME_SCALE macro), or None."""
+    import re
+
+    m = re.search(r"^#define\s+TSG_\w+_TIME_SCALE\s+TSG_R\(([^)]+)\)", header.read_text(encoding="utf-8"),
+                  re.MULTILINE)
+    return float(m.group(1)) if m else None
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    import tempfile
+
+    from ._build import CSRC
+    from .bench import Budget, Trace, case1_trace, report_text, run_bench, write_json
+    from .controller import Controller
+    from .design import load_design
+    from .export import header_text
+    from .params import from_synthesis
+    from .replay import read_inputs
+    from .synth import synthesize
+
+    if args.steps < 1:
+        raise TsgError(f"--steps: need at least 1 timed step, got {args.steps}")
+    if args.trace_steps < 1:
+        raise TsgError(f"--trace-steps: need at least 1 step, got {args.trace_steps}")
+    if args.time_scale is not None and not (args.time_scale > 0 and args.time_scale < float("inf")):
+        raise TsgError(f"--time-scale: must be a positive number of seconds per model unit, got {args.time_scale}")
+    with tempfile.TemporaryDirectory(prefix="tsg-bench-") as tmp:
+        if args.header:
+            header = Path(args.header)
+            if not header.is_file():
+                raise TsgError(f"{header}: header file not found")
+            ctl = Controller.from_header(header, precision=args.precision)
+            plant_design = load_design(CSRC.parent / "gains" / "paper_case1.toml")
+            time_scale = _header_time_scale(header)
+            name = header.name
+        else:
+            design = load_design(args.design)
+            result = synthesize(design)
+            ctl = Controller(from_synthesis(result), precision=args.precision)
+            plant_design = design
+            time_scale = design.time_scale
+            name = Path(args.design).name
+            header = Path(tmp) / f"{design.name}.h"
+            header.write_text(header_text(result), encoding="utf-8")
+        if args.time_scale is not None:
+            time_scale = args.time_scale
+        if time_scale is None:
+            raise TsgError(f"{header}: no TSG_<NAME>_TIME_SCALE macro; pass --time-scale")
+        if args.trace:
+            Y, R, V = read_inputs(args.trace)
+            x0 = _xhat0(args.xhat0)
+            import numpy as np
+
+            trace = Trace(Y, R, V, np.zeros(4) if x0 is None else x0, f"{args.trace} ({len(Y)} steps)")
+        else:
+            trace = case1_trace(ctl.params, plant_design, args.trace_steps)
+        budget = Budget(h=ctl.params.h, time_scale=time_scale, w0=plant_design.plant.w0)
+        res = run_bench(ctl, trace, budget, design=name, steps=args.steps, header=header,
+                        instructions=args.instructions)
+    print(report_text(res))
+    if args.json:
+        write_json(res, Path(args.json))
+        print(f"wrote {args.json}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``tsgyro-rt`` (one sub-command per stage)."""
     ap = argparse.ArgumentParser(
@@ -191,6 +259,36 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--trace-steps", type=int, default=1000, metavar="N", help="closed-loop steps (default 1000)")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_cmd_compare)
+
+    p = sub.add_parser("bench", help="time one C step against the real-time budget (DESIGN.md section 8)",
+                       description="Time the compiled C step over a recorded input trace (default: the case-1 "
+                                   "closed loop of the numpy reference around the RK4 plant), every step with the "
+                                   "monotonic clock after a warm-up, and print median, p99, p99.9 and max ns per "
+                                   "step (raw, and net of the measured clock overhead), the budget h * time_scale "
+                                   "and h / w0 with the utilization, the highest loop rate of this host, the cost "
+                                   "of one step called from Python through cffi, and the numpy reference step "
+                                   "with its ratio to C. --instructions adds instructions per step from valgrind "
+                                   "callgrind (a count that does not depend on the machine's noise).")
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--design", metavar="D.toml", default="gains/paper_case1.toml",
+                     help="design file, synthesized now (default gains/paper_case1.toml)")
+    src.add_argument("--header", metavar="H.h",
+                     help="generated gains header, compiled with the core (cached); the trace and w0 then come "
+                          "from gains/paper_case1.toml's plant")
+    p.add_argument("--precision", choices=("double", "float"), default="double",
+                   help="build of the core (default double)")
+    p.add_argument("--steps", type=int, default=100_000, metavar="N", help="timed steps (default 100000)")
+    p.add_argument("--trace-steps", type=int, default=10_000, metavar="N",
+                   help="length of the default case-1 trace (default 10000; it repeats over --steps)")
+    p.add_argument("--trace", metavar="IN.csv",
+                   help="use a recorded trace instead (replay input CSV: y1,y2,r1..r4,v1..v4, e.g. from a SIL run)")
+    p.add_argument("--xhat0", metavar="a,b,c,d", help="initial estimate for --trace (default 0,0,0,0)")
+    p.add_argument("--time-scale", type=float, metavar="S",
+                   help="seconds of wall time per model unit (default: the design's [timing].time_scale)")
+    p.add_argument("--instructions", action="store_true",
+                   help="also count instructions per step with valgrind --tool=callgrind (needs valgrind)")
+    p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
+    p.set_defaults(func=_cmd_bench)
     return ap
 
 
