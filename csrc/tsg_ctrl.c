@@ -3,7 +3,10 @@
  * @brief Fixed-step control law of tsgyro-rt (see tsg_ctrl.h and DESIGN.md section 6).
  *
  * The arithmetic order here is the contract with the numpy reference
- * (python/tsgyro_rt/reference.py): change one, change the other.
+ * (python/tsgyro_rt/reference.py, whose docstring spells it out): change one,
+ * change the other. tsg_init() derives the evaluation plan (tsg_plan_t); the
+ * step computes the switching terms first (the libm calls, while few values are
+ * live), then the bilinear blend of the rule matrices, u, xhat and lhat.
  */
 #include "tsg_ctrl.h"
 
@@ -11,50 +14,172 @@
 #include <stddef.h>
 
 #ifdef TSG_USE_FLOAT
-#define TSG_POW(a, b) powf((a), (b))
+#define TSG_EXP2(a) exp2f(a)
+#define TSG_LOG2(a) log2f(a)
+#define TSG_SQRT(a) sqrtf(a)
 #define TSG_FABS(a) fabsf(a)
 #else
-#define TSG_POW(a, b) pow((a), (b))
+#define TSG_EXP2(a) exp2(a)
+#define TSG_LOG2(a) log2(a)
+#define TSG_SQRT(a) sqrt(a)
 #define TSG_FABS(a) fabs(a)
 #endif
 
 #define TSG_ZERO TSG_R(0)
 #define TSG_ONE TSG_R(1)
 
-/** @brief True when all n values are finite.
+/** @brief True when all n values are finite (branch-free: x - x is 0 for finite x, NaN otherwise).
  *  @param[in] x values
  *  @param[in] n count
  *  @return 1 if every x[i] is finite, else 0 */
 static int tsg_all_finite(const tsg_real_t *x, int n)
 {
     int i;
-    int ok = 1;
+    tsg_real_t z = TSG_ZERO;
     for (i = 0; i < n; ++i) {
-        if (!isfinite(x[i])) {
-            ok = 0;
-        }
+        z = z + (x[i] - x[i]);
     }
-    return ok;
+    return z == z;
 }
 
-/** @brief Switching term eta*sig^alpha(s) + chi*sig^beta(s), with sig(0) = 0.
- *  @param[in] s     sliding variable
- *  @param[in] eta   gain of |s|^alpha
- *  @param[in] chi   gain of |s|^beta
- *  @param[in] alpha exponent in (0, 1)
- *  @param[in] beta  exponent > 1
- *  @return the switching term */
-static tsg_real_t tsg_switching(tsg_real_t s, tsg_real_t eta, tsg_real_t chi, tsg_real_t alpha,
-                                tsg_real_t beta)
+/** @brief Plans |s|^e: the factors of a product of |s| and its square roots, if e allows.
+ *
+ *  e = q + b2/2 + b1/4 + b0/8 (a multiple of 1/8 below 4) with at most 4 factors
+ *  (q times |s|, then sqrt|s| if b2, |s|^(1/4) if b1, |s|^(1/8) if b0) is evaluated as that
+ *  product; any other e as exp2(e log2|s|).
+ *  @param[in]  e   exponent
+ *  @param[out] idx 4 factor indices into {1, |s|, |s|^(1/2), |s|^(1/4), |s|^(1/8)}, padded with 0
+ *  @return square roots the product needs (0..3), or -1 for the exp2/log2 evaluation */
+static int tsg_plan_power(tsg_real_t e, uint8_t idx[4])
 {
-    tsg_real_t a;
+    tsg_real_t n8;
+    unsigned n;
+    unsigned q;
+    int k = 0;
+    int roots = 0;
+    idx[0] = idx[1] = idx[2] = idx[3] = 0u;
+    if (!(e > TSG_ZERO) || !(e < TSG_R(4))) {
+        return -1;
+    }
+    n8 = e * TSG_R(8);
+    n = (unsigned)n8;
+    if ((tsg_real_t)n != n8) {
+        return -1;
+    }
+    q = n >> 3; /* 0..3 copies of |s| (written out: a loop here becomes a memset call) */
+    if (q >= 1u) {
+        idx[k++] = 1u;
+    }
+    if (q >= 2u) {
+        idx[k++] = 1u;
+    }
+    if (q >= 3u) {
+        idx[k++] = 1u;
+    }
+    if ((n & 4u) != 0u) {
+        if (k == 4) {
+            return -1;
+        }
+        idx[k++] = 2u;
+        roots = 1;
+    }
+    if ((n & 2u) != 0u) {
+        if (k == 4) {
+            return -1;
+        }
+        idx[k++] = 3u;
+        roots = 2;
+    }
+    if ((n & 1u) != 0u) {
+        if (k == 4) {
+            return -1;
+        }
+        idx[k++] = 4u;
+        roots = 3;
+    }
+    return roots;
+}
+
+/** @brief Switching term eta*sig^alpha(s) + chi*sig^beta(s) of state j, with sig(0) = 0.
+ *
+ *  Exponents planned as products (tsg_plan_power) multiply |s| and its square roots,
+ *  ((F[i0] * F[i1]) * F[i2]) * F[i3]; the others are exp2(e log2|s|), one log2 per state.
+ *  @param[in] s  sliding variable
+ *  @param[in] p  parameters
+ *  @param[in] pl plan
+ *  @param[in] j  state index
+ *  @return the switching term */
+static tsg_real_t tsg_switching(tsg_real_t s, const tsg_params_t *p, const tsg_plan_t *pl, int j)
+{
+    tsg_real_t fac[5];
+    tsg_real_t lg = TSG_ZERO;
+    tsg_real_t pa;
+    tsg_real_t pb;
     tsg_real_t g;
+    const uint8_t *ia = pl->pw_idx[j][0];
+    const uint8_t *ib = pl->pw_idx[j][1];
+    unsigned kind = pl->pw_kind[j];
     if (s == TSG_ZERO) {
         return TSG_ZERO;
     }
-    a = TSG_FABS(s);
-    g = eta * TSG_POW(a, alpha) + chi * TSG_POW(a, beta);
+    fac[0] = TSG_ONE;
+    fac[1] = TSG_FABS(s);
+    fac[2] = (kind & 0x04u) != 0u ? TSG_SQRT(fac[1]) : TSG_ONE;
+    fac[3] = (kind & 0x08u) != 0u ? TSG_SQRT(fac[2]) : TSG_ONE;
+    fac[4] = (kind & 0x10u) != 0u ? TSG_SQRT(fac[3]) : TSG_ONE;
+    if ((kind & 0x03u) != 0u) {
+        lg = TSG_LOG2(fac[1]);
+    }
+    pa = ((kind & 0x01u) != 0u) ? TSG_EXP2(p->alpha[j] * lg) : ((fac[ia[0]] * fac[ia[1]]) * fac[ia[2]]) * fac[ia[3]];
+    pb = ((kind & 0x02u) != 0u) ? TSG_EXP2(p->beta[j] * lg) : ((fac[ib[0]] * fac[ib[1]]) * fac[ib[2]]) * fac[ib[3]];
+    g = p->eta[j] * pa + p->chi[j] * pb;
     return (s > TSG_ZERO) ? g : -g;
+}
+
+/** @brief Derives the blend plan of the rule matrices (see tsg_plan_t).
+ *  @param[out] plan the plan
+ *  @param[in]  p    parameters */
+static void tsg_make_plan(tsg_plan_t *plan, const tsg_params_t *p)
+{
+    int j;
+    int k;
+    int n = 0;
+    for (j = 0; j < TSG_NX; ++j) {
+        for (k = 0; k < TSG_NX; ++k) {
+            tsg_real_t cx = p->A[2][j][k] - p->A[3][j][k];
+            tsg_real_t cy = p->A[1][j][k] - p->A[3][j][k];
+            tsg_real_t cxy = (p->A[0][j][k] - p->A[1][j][k]) - cx;
+            if (cx != TSG_ZERO || cy != TSG_ZERO || cxy != TSG_ZERO) {
+                plan->a_c[n][0] = cx;
+                plan->a_c[n][1] = cy;
+                plan->a_c[n][2] = cxy;
+                plan->a_idx[n] = (uint8_t)(j * TSG_NX + k);
+                ++n;
+            }
+        }
+        for (k = 0; k < TSG_NY; ++k) {
+            plan->l_c[0][j][k] = p->L[2][j][k] - p->L[3][j][k];
+            plan->l_c[1][j][k] = p->L[1][j][k] - p->L[3][j][k];
+            plan->l_c[2][j][k] = (p->L[0][j][k] - p->L[1][j][k]) - plan->l_c[0][j][k];
+        }
+    }
+    plan->a_n = (uint8_t)n;
+    for (j = 0; j < TSG_NX; ++j) {
+        int ra = tsg_plan_power(p->alpha[j], plan->pw_idx[j][0]);
+        int rb = tsg_plan_power(p->beta[j], plan->pw_idx[j][1]);
+        int roots = (ra > rb) ? ra : rb;
+        unsigned kind = ((ra < 0) ? 0x01u : 0u) | ((rb < 0) ? 0x02u : 0u);
+        kind |= (roots >= 1) ? 0x04u : 0u;
+        kind |= (roots >= 2) ? 0x08u : 0u;
+        kind |= (roots >= 3) ? 0x10u : 0u;
+        plan->pw_kind[j] = (uint8_t)kind;
+    }
+    plan->limited = 0u;
+    for (j = 0; j < TSG_NU; ++j) {
+        if (p->u_max[j] > TSG_ZERO) {
+            plan->limited = 1u;
+        }
+    }
 }
 
 tsg_status_t tsg_init(tsg_instance_t *inst, const tsg_params_t *params)
@@ -87,6 +212,7 @@ tsg_status_t tsg_init(tsg_instance_t *inst, const tsg_params_t *params)
             return TSG_STATUS_ERR_ARG;
         }
     }
+    tsg_make_plan(&inst->plan, params);
     inst->params = params;
     return tsg_reset(inst, NULL);
 }
@@ -113,30 +239,46 @@ tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[TSG_NY], const ts
                       const tsg_real_t v[TSG_NX], tsg_real_t u[TSG_NU])
 {
     const tsg_params_t *p;
+    const tsg_plan_t *pl;
     tsg_status_t st = TSG_STATUS_OK;
+    tsg_real_t z;
     tsg_real_t sx;
     tsg_real_t sy;
-    tsg_real_t w[TSG_NR];
-    tsg_real_t ey[TSG_NY];
+    tsg_real_t sxy;
+    tsg_real_t g[TSG_NX]; /* switching terms */
     tsg_real_t f[TSG_NX];
-    tsg_real_t uk[TSG_NU];
+    tsg_real_t ey0;
+    tsg_real_t ey1;
+    tsg_real_t un[TSG_NU];
     tsg_real_t xn[TSG_NX];
-    tsg_real_t ln[TSG_NY];
-    int i;
+    tsg_real_t ln0;
+    tsg_real_t ln1;
+    unsigned e;
     int j;
 
     if (inst == NULL || inst->params == NULL || y == NULL || r == NULL || v == NULL || u == NULL) {
         return TSG_STATUS_ERR_ARG;
     }
     p = inst->params;
-    if (!tsg_all_finite(y, TSG_NY) || !tsg_all_finite(r, TSG_NX) || !tsg_all_finite(v, TSG_NX)) {
-        for (j = 0; j < TSG_NU; ++j) {
-            u[j] = TSG_ZERO;
-        }
+    pl = &inst->plan;
+
+    /* finite inputs: x - x is 0 for a finite x and NaN for Inf/NaN */
+    z = (((((((((y[0] - y[0]) + (y[1] - y[1])) + (r[0] - r[0])) + (r[1] - r[1])) + (r[2] - r[2])) +
+            (r[3] - r[3])) + (v[0] - v[0])) + (v[1] - v[1])) + (v[2] - v[2])) + (v[3] - v[3]);
+    if (!(z == z)) {
+        u[0] = TSG_ZERO;
+        u[1] = TSG_ZERO;
+        u[2] = TSG_ZERO;
+        u[3] = TSG_ZERO;
         return TSG_STATUS_ERR_INPUT;
     }
 
-    /* T-S weights of the measured positions, premises clamped to the sector */
+    /* switching terms first, while few values are live across the libm calls */
+    for (j = 0; j < TSG_NX; ++j) {
+        g[j] = tsg_switching(r[j] - inst->xhat[j], p, pl, j);
+    }
+
+    /* premises of the measured positions, clamped to the sector */
     sx = y[0] * y[0] * p->inv_xmax2;
     sy = y[1] * y[1] * p->inv_ymax2;
     if (sx > TSG_ONE) {
@@ -147,64 +289,73 @@ tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[TSG_NY], const ts
         sy = TSG_ONE;
         st |= TSG_STATUS_CLAMP_Y;
     }
-    w[0] = sx * sy;
-    w[1] = (TSG_ONE - sx) * sy;
-    w[2] = sx * (TSG_ONE - sy);
-    w[3] = (TSG_ONE - sx) * (TSG_ONE - sy);
+    sxy = sx * sy;
+    ey0 = y[0] - inst->xhat[0];
+    ey1 = y[1] - inst->xhat[1];
 
-    ey[0] = y[0] - inst->xhat[0];
-    ey[1] = y[1] - inst->xhat[1];
-
-    /* f = sum_i w_i (A_i xhat + L_i ey) + E lhat */
+    /* f = sum_i w_i (A_i xhat + L_i ey) + E lhat, blended as M_4 + sx Mx + sy My + sxy Mxy:
+     * the entries of A that differ between rules, then rule 4's rows of A, then the blended L */
+    f[0] = TSG_ZERO;
+    f[1] = TSG_ZERO;
+    f[2] = TSG_ZERO;
+    f[3] = TSG_ZERO;
+    for (e = 0; e < (unsigned)pl->a_n; ++e) {
+        const tsg_real_t *c = pl->a_c[e];
+        unsigned jk = pl->a_idx[e];
+        f[jk / TSG_NX] = f[jk / TSG_NX] + ((sx * c[0] + sy * c[1]) + sxy * c[2]) * inst->xhat[jk % TSG_NX];
+    }
     for (j = 0; j < TSG_NX; ++j) {
-        tsg_real_t acc = TSG_ZERO;
-        for (i = 0; i < TSG_NR; ++i) {
-            const tsg_real_t *a = p->A[i][j];
-            const tsg_real_t *l = p->L[i][j];
-            tsg_real_t row = a[0] * inst->xhat[0] + a[1] * inst->xhat[1] + a[2] * inst->xhat[2] +
-                             a[3] * inst->xhat[3] + l[0] * ey[0] + l[1] * ey[1];
-            acc = acc + w[i] * row;
-        }
-        f[j] = acc;
+        const tsg_real_t *a = p->A[TSG_NR - 1][j];
+        const tsg_real_t *l = p->L[TSG_NR - 1][j];
+        const tsg_real_t *xh = inst->xhat;
+        tsg_real_t l0 = ((l[0] + sx * pl->l_c[0][j][0]) + sy * pl->l_c[1][j][0]) + sxy * pl->l_c[2][j][0];
+        tsg_real_t l1 = ((l[1] + sx * pl->l_c[0][j][1]) + sy * pl->l_c[1][j][1]) + sxy * pl->l_c[2][j][1];
+        f[j] = ((((((f[j] + a[0] * xh[0]) + a[1] * xh[1]) + a[2] * xh[2]) + a[3] * xh[3]) + l0 * ey0) + l1 * ey1);
     }
     f[2] = f[2] + inst->lhat[0];
     f[3] = f[3] + inst->lhat[1];
 
-    /* u = v - f + eta sig^alpha(s) + chi sig^beta(s), s = r - xhat */
+    /* u = v - f + sign(s) (eta |s|^alpha + chi |s|^beta); saturation; observer (forward Euler) */
     for (j = 0; j < TSG_NU; ++j) {
-        tsg_real_t s = r[j] - inst->xhat[j];
-        uk[j] = (v[j] - f[j]) + tsg_switching(s, p->eta[j], p->chi[j], p->alpha[j], p->beta[j]);
-        if (p->u_max[j] > TSG_ZERO) {
-            if (uk[j] > p->u_max[j]) {
-                uk[j] = p->u_max[j];
-                st |= TSG_STATUS_SATURATED;
-            } else if (uk[j] < -p->u_max[j]) {
-                uk[j] = -p->u_max[j];
-                st |= TSG_STATUS_SATURATED;
-            } else {
-                /* inside the limits */
+        un[j] = (v[j] - f[j]) + g[j];
+    }
+    if (pl->limited) {
+        for (j = 0; j < TSG_NU; ++j) {
+            if (p->u_max[j] > TSG_ZERO) {
+                if (un[j] > p->u_max[j]) {
+                    un[j] = p->u_max[j];
+                    st |= TSG_STATUS_SATURATED;
+                } else if (un[j] < -p->u_max[j]) {
+                    un[j] = -p->u_max[j];
+                    st |= TSG_STATUS_SATURATED;
+                } else {
+                    /* inside the limits */
+                }
             }
         }
     }
-
-    /* observer (forward Euler) and DOB filter (exact ZOH) */
     for (j = 0; j < TSG_NX; ++j) {
-        xn[j] = inst->xhat[j] + p->h * (f[j] + uk[j]);
+        xn[j] = inst->xhat[j] + p->h * (f[j] + un[j]);
     }
-    ln[0] = p->ad * inst->lhat[0] + p->bd * ey[0];
-    ln[1] = p->ad * inst->lhat[1] + p->bd * ey[1];
+    /* DOB filter (exact ZOH) */
+    ln0 = p->ad * inst->lhat[0] + p->bd * ey0;
+    ln1 = p->ad * inst->lhat[1] + p->bd * ey1;
 
-    if (!tsg_all_finite(uk, TSG_NU) || !tsg_all_finite(xn, TSG_NX) || !tsg_all_finite(ln, TSG_NY)) {
-        for (j = 0; j < TSG_NU; ++j) {
-            u[j] = TSG_ZERO;
-        }
+    /* finite results (a non-finite u makes xhat non-finite too, but u is checked as well) */
+    z = (((((((((un[0] - un[0]) + (un[1] - un[1])) + (un[2] - un[2])) + (un[3] - un[3])) + (xn[0] - xn[0])) +
+            (xn[1] - xn[1])) + (xn[2] - xn[2])) + (xn[3] - xn[3])) + (ln0 - ln0)) + (ln1 - ln1);
+    if (!(z == z)) {
+        u[0] = TSG_ZERO;
+        u[1] = TSG_ZERO;
+        u[2] = TSG_ZERO;
+        u[3] = TSG_ZERO;
         return TSG_STATUS_ERR_NUMERIC;
     }
     for (j = 0; j < TSG_NX; ++j) {
         inst->xhat[j] = xn[j];
-        u[j] = uk[j];
+        u[j] = un[j];
     }
-    inst->lhat[0] = ln[0];
-    inst->lhat[1] = ln[1];
+    inst->lhat[0] = ln0;
+    inst->lhat[1] = ln1;
     return st;
 }

@@ -74,15 +74,44 @@ typedef struct {
     tsg_real_t u_max[TSG_NU];             /**< |u_j| <= u_max[j]; 0 disables the limit */
 } tsg_params_t;
 
-/** One controller instance: a pointer to its constant parameters and its RAM state. */
+/**
+ * Evaluation plan of the step, derived from the parameters by tsg_init() (RAM, not state).
+ *
+ * Blend: the T-S blend sum_i w_i M_i is bilinear in the premises sx, sy:
+ *   sum_i w_i M_i = M_4 + sx Mx + sy My + sx sy Mxy,
+ *   Mx = M_3 - M_4, My = M_2 - M_4, Mxy = (M_1 - M_2) - (M_3 - M_4),
+ * so an entry that is the same in all rules blends to itself and costs nothing.
+ * The plan keeps (Mx, My, Mxy) of the entries of A that differ between rules
+ * (for model.rule_matrices only (3,1) and (4,2)) and of all of L.
+ *
+ * Powers: |s|^e for an exponent that is a multiple of 1/8 below 4 (the paper's
+ * 3/4, 7/4, 5/4, 7/8, 3/2) is a product of at most 4 factors taken from |s| and its
+ * square roots |s|^(1/2), |s|^(1/4), |s|^(1/8); any other e is exp2(e log2|s|),
+ * with one log2 per state shared by alpha and beta.
+ *
+ * tsg_reset() keeps the plan; bind new parameters with tsg_init().
+ */
+typedef struct {
+    tsg_real_t a_c[TSG_NX * TSG_NX][3];  /**< (Mx, My, Mxy) of the entries of A that differ */
+    tsg_real_t l_c[3][TSG_NX][TSG_NY];   /**< Mx, My, Mxy of L */
+    uint8_t a_idx[TSG_NX * TSG_NX];      /**< positions row * TSG_NX + col of those entries, ascending */
+    uint8_t a_n;                         /**< number of entries of A that differ between rules */
+    uint8_t limited;                     /**< 1 if some u_max[j] > 0 (saturation active) */
+    uint8_t pw_idx[TSG_NX][2][4];        /**< factors of |s_j|^alpha_j, |s_j|^beta_j in {1, |s|, |s|^(1/2), |s|^(1/4), |s|^(1/8)} */
+    uint8_t pw_kind[TSG_NX];             /**< bit 0/1: alpha/beta by exp2(e log2|s|); bits 2-4: 1, 2, 3 square roots */
+} tsg_plan_t;
+
+/** One controller instance: its constant parameters, the blend plan derived from them, its RAM state. */
 typedef struct {
     const tsg_params_t *params; /**< parameters (not owned) */
     tsg_real_t xhat[TSG_NX];    /**< state estimate */
     tsg_real_t lhat[TSG_NY];    /**< disturbance estimate */
+    tsg_plan_t plan;            /**< blend plan, derived from params by tsg_init() */
 } tsg_instance_t;
 
 /**
- * @brief Checks the parameters, binds them to the instance and resets the state to zero.
+ * @brief Checks the parameters, binds them to the instance, derives the blend plan and
+ *        resets the state to zero.
  * @param[out] inst   instance to initialize
  * @param[in]  params constant parameters; must outlive the instance
  * @return TSG_STATUS_OK, or TSG_STATUS_ERR_ARG for a NULL pointer or invalid

@@ -47,7 +47,7 @@ def test_strict_build_of_the_callgrind_runner(tmp_path, cc, precision):
     assert p.returncode == 0 and p.stderr == "", p.stderr
 
 
-@pytest.mark.parametrize("precision,libm", [("double", {"pow"}), ("float", {"powf"})])
+@pytest.mark.parametrize("precision,libm", [("double", {"exp2", "log2", "sqrt"}), ("float", {"exp2f", "log2f", "sqrtf"})])
 def test_core_object_has_no_state_and_needs_only_libm(tmp_path, precision, libm):
     """No data/bss symbols (no globals with state); undefined symbols are libm's only (no malloc, no stdio)."""
     obj = tmp_path / "core.o"

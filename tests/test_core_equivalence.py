@@ -110,3 +110,72 @@ def test_discrete_sliding_law_holds_exactly(case1_params):
         s_next = R[k + 1] - ref.xhat
         law = s - h * (p.eta * np.sign(s) * np.abs(s) ** p.alpha + p.chi * np.sign(s) * np.abs(s) ** p.beta)
         np.testing.assert_allclose(s_next, law, rtol=1e-9, atol=1e-15)
+
+
+# --- the step's evaluation plan: bilinear blend of the rule matrices, |s|^e by roots or exp2/log2 ---
+
+from tsgyro_rt.reference import blend_plan, power_plan, switching  # noqa: E402
+
+
+@pytest.mark.parametrize("e,want", [
+    (0.75, (2, 3, 0, 0)), (1.75, (1, 2, 3, 0)), (1.25, (1, 3, 0, 0)), (0.875, (2, 3, 4, 0)), (1.5, (1, 2, 0, 0)),
+    (3.0, (1, 1, 1, 0)), (2.625, (1, 1, 2, 4)), (0.8, None), (1.4, None), (3.875, None), (4.0, None), (1 / 3, None),
+])
+def test_power_plan(e, want):
+    assert power_plan(e) == want
+
+
+@pytest.mark.parametrize("alpha,beta", [(0.75, 1.75), (0.875, 1.5), (0.8, 1.4), (0.125, 3.0), (0.625, 2.625),
+                                        (0.3, 3.875), (0.5, 1.125)])
+def test_switching_term_is_accurate(alpha, beta):
+    """Both evaluations (roots and products, exp2/log2) agree with pow to a few ulps times |e log2|s||."""
+    for s in (1e-300, -3.7e-200, 1e-15, -2.5e-8, 0.01, -0.7, 1.0, 3.3, -1e6):
+        want = 2.5 * abs(s) ** alpha + 1.5 * abs(s) ** beta
+        got = switching(s, 2.5, 1.5, alpha, beta)
+        assert got == pytest.approx(want if s > 0 else -want, rel=1e-13, abs=0.0), (s, alpha, beta)
+    assert switching(0.0, 2.5, 1.5, alpha, beta) == 0.0
+
+
+def _generic(params, seed, exps=None):
+    """params with dense random A_i, L_i (every entry differs between rules) and the given exponents."""
+    rng = np.random.default_rng(seed)
+    A = rng.normal(scale=50.0, size=(4, 4, 4))
+    A[:, 0, 3] = 1.25  # an entry common to all rules
+    A[1:, 2, 2] = A[0, 2, 2]
+    L = rng.normal(scale=30.0, size=(4, 4, 2))
+    kw = {"A": A, "L": L}
+    if exps is not None:
+        kw["alpha"], kw["beta"] = (np.array(x, dtype=float) for x in exps)
+    return params.with_(**kw)
+
+
+@pytest.mark.parametrize("exps", [
+    None,  # the paper's: three states by roots, one by exp2/log2
+    ([0.8, 0.7, 0.6, 0.55], [1.4, 1.3, 2.2, 1.1]),  # all exp2/log2
+    ([0.125, 0.5, 0.875, 0.625], [3.0, 2.625, 1.125, 3.875]),  # roots, products, one fallback
+])
+def test_double_is_bit_identical_for_dense_rules_and_any_exponents(case1_params, exps):
+    p = _generic(case1_params, 3, exps)
+    plan = blend_plan(p)
+    assert len(plan.a_entries) == 14  # 16 entries, 2 the same in every rule
+    c = eq.compare_random(p, n=600, seed=4)
+    assert c.identical == c.steps == 1200, f"max rel diff {c.max_rel_diff:.3g}"
+    Y, R, V = eq.random_walk(3000, seed=9)
+    c = eq.compare_run(p, Y, R, V)
+    assert c.identical == c.steps, f"max rel diff {c.max_rel_diff:.3g}"
+
+
+def test_blend_plan_of_the_paper_model(case1_params):
+    """model.rule_matrices: A differs between rules only in (3,1) and (4,2); the blend equals sum_i w_i M_i."""
+    plan = blend_plan(case1_params)
+    assert [(j, k) for j, k, *_ in plan.a_entries] == [(2, 0), (3, 1)]
+    rng = np.random.default_rng(0)
+    for sx, sy in rng.uniform(0, 1, size=(20, 2)):
+        w = np.array([sx * sy, (1 - sx) * sy, sx * (1 - sy), (1 - sx) * (1 - sy)])
+        for M, mx in ((case1_params.L, plan.l_c),):
+            blend = M[3] + sx * np.array(mx[0]) + sy * np.array(mx[1]) + sx * sy * np.array(mx[2])
+            np.testing.assert_allclose(blend, np.einsum("i,ijk->jk", w, M), rtol=1e-12, atol=1e-12)
+        A = case1_params.A[3].copy()
+        for j, k, cx, cy, cxy in plan.a_entries:
+            A[j, k] += sx * cx + sy * cy + sx * sy * cxy
+        np.testing.assert_allclose(A, np.einsum("i,ijk->jk", w, case1_params.A), rtol=1e-13, atol=1e-9)

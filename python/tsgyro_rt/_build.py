@@ -60,6 +60,7 @@ typedef struct {{
     const tsg_params_t *params;
     tsg_real_t xhat[4];
     tsg_real_t lhat[2];
+    ...;  /* the blend plan (tsg_plan_t): laid out by the C compiler, not used from Python */
 }} tsg_instance_t;
 tsg_status_t tsg_init(tsg_instance_t *inst, const tsg_params_t *params);
 tsg_status_t tsg_reset(tsg_instance_t *inst, const tsg_real_t xhat0[4]);

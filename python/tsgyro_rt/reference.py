@@ -2,20 +2,38 @@
 
 Written from DESIGN.md, in the same arithmetic order as ``csrc/tsg_ctrl.c``, so
 that the double build of the C core reproduces it bit for bit (IEEE-754 double,
-no FMA contraction, the same libm ``pow``). Scalars are Python floats (IEEE
-double) and powers go through :func:`math.pow`, which calls the C library's
-``pow``: numpy's vectorized ``power`` may use other kernels and is not used here.
+no FMA contraction, the same libm ``exp2``/``log2``/``sqrt``). Scalars are Python
+floats (IEEE double); :func:`math.exp2`, :func:`math.log2` and :func:`math.sqrt`
+call the C library's functions (numpy's vectorized kernels may differ and are not
+used here).
+
+Constants derived once from the parameters (:func:`blend_plan`, the C core's
+``tsg_plan_t`` computed by ``tsg_init``):
+
+- the T-S blend is bilinear in the premises: ``sum_i w_i M_i = M_4 + sx Mx + sy My
+  + sx sy Mxy`` with ``Mx = M_3 - M_4``, ``My = M_2 - M_4``, ``Mxy = (M_1 - M_2) -
+  (M_3 - M_4)``, for M = A and M = L; the entries of A with ``(Mx, My, Mxy) != 0``
+  (those that differ between rules) are listed in row-major order;
+- each exponent e of ``|s|^e`` that is a multiple of 1/8 in (0, 4) whose product
+  form has at most 4 factors (``q`` copies of ``|s|``, then ``|s|^(1/2)``,
+  ``|s|^(1/4)``, ``|s|^(1/8)`` for the set bits of ``8e - 8q``) is evaluated as that
+  product; any other e as ``exp2(e log2|s|)``.
 
 The arithmetic order, which C and Python share:
 
 1. ``sx = y1*y1*inv_xmax2``, ``sy = y2*y2*inv_ymax2``, each clamped to 1 (flagged);
-   ``w = [sx*sy, (1-sx)*sy, sx*(1-sy), (1-sx)*(1-sy)]``.
-2. ``ey_l = y_l - xhat_l``.
-3. For each row j: ``row_i = ((((A_i[j,0] xh0 + A_i[j,1] xh1) + A_i[j,2] xh2) + A_i[j,3] xh3)
-   + L_i[j,0] ey0) + L_i[j,1] ey1``; ``f_j = (((0 + w1 row_1) + w2 row_2) + w3 row_3) + w4 row_4``;
-   then ``f_3 += lhat_1``, ``f_4 += lhat_2``.
-4. ``s_j = r_j - xh_j``; ``g = eta_j pow(|s|, alpha_j) + chi_j pow(|s|, beta_j)``;
-   ``u_j = (v_j - f_j) + sign(s) g`` (0 for s = 0); clamp to +-u_max_j if u_max_j > 0.
+   ``sxy = sx*sy``; ``ey_l = y_l - xhat_l``.
+2. Switching term of each state j: ``s = r_j - xh_j``; 0 if ``s == 0``; else with
+   ``F = [1, |s|, sqrt|s|, sqrt(sqrt|s|), sqrt(sqrt(sqrt|s|))]`` (the roots a plan
+   needs) and ``lg = log2|s|`` (if an exponent needs it):
+   ``p_e = ((F[i0] F[i1]) F[i2]) F[i3]`` or ``exp2(e lg)``;
+   ``g = eta_j p_alpha + chi_j p_beta``, negated for s < 0.
+3. For each row j: ``f_j = 0``; for each listed entry (j, k) of A:
+   ``f_j = f_j + ((sx cx + sy cy) + sxy cxy) xh_k``; then
+   ``lb_l = ((L_4[j,l] + sx Lx[j,l]) + sy Ly[j,l]) + sxy Lxy[j,l]`` and
+   ``f_j = (((((f_j + A_4[j,0] xh0) + A_4[j,1] xh1) + A_4[j,2] xh2) + A_4[j,3] xh3)
+   + lb_0 ey0) + lb_1 ey1``; then ``f_3 += lhat_1``, ``f_4 += lhat_2``.
+4. ``u_j = (v_j - f_j) + g_j``; clamp to +-u_max_j if u_max_j > 0.
 5. ``xh_j <- xh_j + h (f_j + u_j)``; ``lhat_l <- ad lhat_l + bd ey_l``.
 """
 
@@ -38,13 +56,85 @@ STATUS_ERR_ARG = 0x0400
 STATUS_ERR_MASK = 0xFF00
 
 
-def switching(s: float, eta: float, chi: float, alpha: float, beta: float) -> float:
-    """``eta sig^alpha(s) + chi sig^beta(s)`` with ``sig(0) = 0``, as the C core computes it."""
+def power_plan(e: float) -> tuple[int, int, int, int] | None:
+    """Factor indices of ``|s|^e`` into ``[1, |s|, |s|^(1/2), |s|^(1/4), |s|^(1/8)]``, or None.
+
+    None means ``exp2(e log2|s|)``; as ``tsg_plan_power`` in the C core.
+    """
+    if not (0.0 < e < 4.0):
+        return None
+    n8 = e * 8.0
+    n = int(n8)
+    if float(n) != n8:
+        return None
+    idx = [1] * (n >> 3)
+    for bit, factor in ((4, 2), (2, 3), (1, 4)):
+        if n & bit:
+            if len(idx) == 4:
+                return None
+            idx.append(factor)
+    idx += [0] * (4 - len(idx))
+    return (idx[0], idx[1], idx[2], idx[3])
+
+
+def _roots(idx: tuple[int, int, int, int] | None) -> int:
+    return max(idx) - 1 if idx is not None and max(idx) >= 2 else 0
+
+
+def switching(s: float, eta: float, chi: float, alpha: float, beta: float,
+              plans: tuple[tuple[int, int, int, int] | None, tuple[int, int, int, int] | None] | None = None
+              ) -> float:
+    """``eta sig^alpha(s) + chi sig^beta(s)`` with ``sig(0) = 0``, as the C core computes it.
+
+    ``plans`` are :func:`power_plan` of alpha and beta (computed here when not given).
+    """
     if s == 0.0:
         return 0.0
+    ia, ib = (power_plan(alpha), power_plan(beta)) if plans is None else plans
     a = abs(s)
-    g = eta * math.pow(a, alpha) + chi * math.pow(a, beta)
+    fac = [1.0, a, 1.0, 1.0, 1.0]
+    roots = max(_roots(ia), _roots(ib))
+    for k in range(roots):
+        fac[2 + k] = math.sqrt(fac[1 + k])
+    lg = math.log2(a) if ia is None or ib is None else 0.0
+    pa = math.exp2(alpha * lg) if ia is None else ((fac[ia[0]] * fac[ia[1]]) * fac[ia[2]]) * fac[ia[3]]
+    pb = math.exp2(beta * lg) if ib is None else ((fac[ib[0]] * fac[ib[1]]) * fac[ib[2]]) * fac[ib[3]]
+    g = eta * pa + chi * pb
     return g if s > 0.0 else -g
+
+
+@dataclass(frozen=True)
+class BlendPlan:
+    """Bilinear blend coefficients of the rule matrices (the C core's ``tsg_plan_t``).
+
+    Attributes
+    ----------
+    a_entries : tuple of (row, col, cx, cy, cxy)
+        Entries of A that differ between rules, row-major.
+    l_c : list
+        ``[Lx, Ly, Lxy]`` as nested lists, each 4 x 2.
+    """
+
+    a_entries: tuple[tuple[int, int, float, float, float], ...]
+    l_c: list[list[list[float]]]
+
+
+def blend_plan(params: StepParams) -> BlendPlan:
+    """Derive the blend plan as ``tsg_init`` does (same double operations)."""
+    A = params.A.tolist()
+    L = params.L.tolist()
+    entries = []
+    for j in range(4):
+        for k in range(4):
+            cx = A[2][j][k] - A[3][j][k]
+            cy = A[1][j][k] - A[3][j][k]
+            cxy = (A[0][j][k] - A[1][j][k]) - cx
+            if cx != 0.0 or cy != 0.0 or cxy != 0.0:
+                entries.append((j, k, cx, cy, cxy))
+    lx = [[L[2][j][k] - L[3][j][k] for k in range(2)] for j in range(4)]
+    ly = [[L[1][j][k] - L[3][j][k] for k in range(2)] for j in range(4)]
+    lxy = [[(L[0][j][k] - L[1][j][k]) - lx[j][k] for k in range(2)] for j in range(4)]
+    return BlendPlan(tuple(entries), [lx, ly, lxy])
 
 
 @dataclass
@@ -63,6 +153,9 @@ class ReferenceController:
     lhat: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        self._plan = blend_plan(self.params)
+        self._powers = [(power_plan(float(a)), power_plan(float(b)))
+                        for a, b in zip(self.params.alpha, self.params.beta)]
         self.reset(self.xhat)
 
     def reset(self, xhat0: np.ndarray | None = None) -> None:
@@ -106,27 +199,28 @@ class ReferenceController:
         if sy > 1.0:
             sy = 1.0
             st |= STATUS_CLAMP_Y
-        w = (sx * sy, (1.0 - sx) * sy, sx * (1.0 - sy), (1.0 - sx) * (1.0 - sy))
+        sxy = sx * sy
         ey = (y[0] - xh[0], y[1] - xh[1])
-        A = p.A.tolist()
-        L = p.L.tolist()
+        g = [switching(r[j] - xh[j], float(p.eta[j]), float(p.chi[j]), float(p.alpha[j]), float(p.beta[j]),
+                       self._powers[j]) for j in range(4)]
+        plan = self._plan
+        A4 = p.A[3].tolist()
+        L4 = p.L[3].tolist()
+        lx, ly, lxy = plan.l_c
         f = [0.0] * 4
+        for j, k, cx, cy, cxy in plan.a_entries:
+            f[j] = f[j] + ((sx * cx + sy * cy) + sxy * cxy) * xh[k]
         for j in range(4):
-            acc = 0.0
-            for i in range(4):
-                a = A[i][j]
-                lg = L[i][j]
-                row = a[0] * xh[0] + a[1] * xh[1] + a[2] * xh[2] + a[3] * xh[3] + lg[0] * ey[0] + lg[1] * ey[1]
-                acc = acc + w[i] * row
-            f[j] = acc
+            a = A4[j]
+            lb0 = ((L4[j][0] + sx * lx[j][0]) + sy * ly[j][0]) + sxy * lxy[j][0]
+            lb1 = ((L4[j][1] + sx * lx[j][1]) + sy * ly[j][1]) + sxy * lxy[j][1]
+            f[j] = (((((f[j] + a[0] * xh[0]) + a[1] * xh[1]) + a[2] * xh[2]) + a[3] * xh[3]) + lb0 * ey[0]) + lb1 * ey[1]
         f[2] = f[2] + lh[0]
         f[3] = f[3] + lh[1]
         u = [0.0] * 4
         umax = p.u_max.tolist()
         for j in range(4):
-            s = r[j] - xh[j]
-            uj = (v[j] - f[j]) + switching(s, float(p.eta[j]), float(p.chi[j]),
-                                           float(p.alpha[j]), float(p.beta[j]))
+            uj = (v[j] - f[j]) + g[j]
             if umax[j] > 0.0:
                 if uj > umax[j]:
                     uj = umax[j]
