@@ -39,6 +39,12 @@ sysdeps:
 test: $(STAMP) sysdeps
 	$(PY) -m pytest -q
 
+## bench: pytest-benchmark timings of bench/ (one step via cffi, the C loop, numpy reference, LMI synthesis)
+bench: $(STAMP)
+	mkdir -p $(OUT)
+	$(PY) -m pytest bench/ -q -p no:cacheprovider --benchmark-json=$(OUT)/bench.json
+	@echo "wrote $(OUT)/bench.json"
+
 ## gains: regenerate the committed headers in gains/ from their TOML files
 gains: $(STAMP)
 	for f in gains/*.toml; do $(VENV)/bin/tsgyro-rt synth $$f --header $${f%.toml}.h --json $${f%.toml}.json > /dev/null || exit 1; done
