@@ -92,6 +92,7 @@ def test_bench_command_prints_and_writes_the_figures(tmp_path, capsys):
     (["--trace-steps", "0"], r"--trace-steps: need at least 1"),
     (["--time-scale", "-1"], r"--time-scale: must be a positive"),
     (["--header", "nonexistent.h"], r"nonexistent\.h: header file not found"),
+    (["--xhat0", "1,2,3,4"], r"--xhat0: only with --trace"),
 ])
 def test_bench_bad_inputs_are_one_line_errors(capsys, argv, pattern):
     assert main(["bench", *argv]) == 2
@@ -145,3 +146,15 @@ def test_step_instruction_budget_on_the_case1_trace(case1_trace, precision, limi
     t = bench.Trace(Y, R, V, X0.copy(), "case-1")
     n = bench.instructions_per_step(GAINS / "paper_case1.h", t, precision)
     assert n <= limit, f"{precision}: {n:.0f} instructions per step"
+
+
+@needs_valgrind
+def test_bench_command_with_instructions(tmp_path, capsys):
+    out = tmp_path / "b.json"
+    assert main(["bench", "--header", str(GAINS / "paper_case1.h"), "--steps", "500", "--trace-steps", "100",
+                 "--instructions", "--json", str(out)]) == 0
+    text = capsys.readouterr().out
+    m = re.search(r"instructions per step \(callgrind, tsg_step incl\. libm\): ([0-9.]+)", text)
+    d = json.loads(out.read_text())
+    assert m and d["instructions_per_step"] == pytest.approx(float(m.group(1)), abs=0.06)
+    assert 100 < d["instructions_per_step"] <= 1000

@@ -146,6 +146,8 @@ def _header_time_scale(header: Path) -> float | None:
 def _cmd_bench(args: argparse.Namespace) -> int:
     import tempfile
 
+    import numpy as np
+
     from ._build import CSRC
     from .bench import Budget, Trace, case1_trace, report_text, run_bench, write_json
     from .controller import Controller
@@ -159,6 +161,8 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         raise TsgError(f"--steps: need at least 1 timed step, got {args.steps}")
     if args.trace_steps < 1:
         raise TsgError(f"--trace-steps: need at least 1 step, got {args.trace_steps}")
+    if args.xhat0 is not None and not args.trace:
+        raise TsgError("--xhat0: only with --trace (the default case-1 trace starts at the case-1 state)")
     if args.time_scale is not None and not (args.time_scale > 0 and args.time_scale < float("inf")):
         raise TsgError(f"--time-scale: must be a positive number of seconds per model unit, got {args.time_scale}")
     with tempfile.TemporaryDirectory(prefix="tsg-bench-") as tmp:
@@ -186,8 +190,6 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         if args.trace:
             Y, R, V = read_inputs(args.trace)
             x0 = _xhat0(args.xhat0)
-            import numpy as np
-
             trace = Trace(Y, R, V, np.zeros(4) if x0 is None else x0, f"{args.trace} ({len(Y)} steps)")
         else:
             trace = case1_trace(ctl.params, plant_design, args.trace_steps)
