@@ -19,13 +19,11 @@ FUZZ_SECONDS ?= 300
 
 all: test
 
-$(STAMP): pyproject.toml setup.py python/tsgyro_rt/_build.py csrc/tsg_ctrl.c csrc/tsg_ctrl.h csrc/host/tsg_host.c csrc/host/tsg_host.h csrc/host/tsg_sil.c csrc/host/tsg_sil.h
+$(STAMP): pyproject.toml setup.py python/tsgyro_rt/_build.py $(wildcard csrc/*.c csrc/*.h csrc/host/*.c csrc/host/*.h)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip setuptools wheel
 	$(PY) -m pip install --quiet -e '.[test]'
 	touch $@
-# the fast sig^alpha sources (issue 6) are compiled into the cffi modules as well
-$(STAMP): csrc/tsg_fastmath.c csrc/tsg_fastmath.h csrc/host/tsg_fastmath_host.c csrc/host/tsg_fastmath_host.h
 
 ## demo: synthesize the paper design (header, JSON, report) and run the paper's case 1 in the loop, to $(OUT)/
 demo: $(STAMP)
@@ -50,6 +48,12 @@ sysdeps:
 ## test: the whole test suite
 test: $(STAMP) sysdeps
 	$(PY) -m pytest -q
+
+## bench: pytest-benchmark timings of bench/ (one step via cffi, the C loop, numpy reference, LMI synthesis)
+bench: $(STAMP)
+	mkdir -p $(OUT)
+	$(PY) -m pytest bench/ -q -p no:cacheprovider --benchmark-json=$(OUT)/bench.json
+	@echo "wrote $(OUT)/bench.json"
 
 ## gains: regenerate the committed headers in gains/ from their TOML files
 gains: $(STAMP)

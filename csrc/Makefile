@@ -10,7 +10,8 @@
 #
 # Variables: BUILD (output folder, default build/$(PLATFORM)), HEADER (gains header of the
 # benchmark image, default ../gains/paper_case1.h), CROSS (toolchain prefix), PYTHON (for the
-# stack report), OPT (default -O2).
+# stack report), OPT (default -O2), FAST_POW (1: -DTSG_FAST_POW, the fast float powers of
+# tsg_fastmath.c instead of libm's exp2f/log2f; default 1 for cortex-m4f, 0 for the host).
 # Every object is compiled with the project's strict warning set and without FMA contraction.
 
 PLATFORM  ?= host
@@ -19,6 +20,12 @@ OPT       ?= -O2
 PYTHON    ?= python3
 HEADER    ?= ../gains/paper_case1.h
 PRECISION ?= double
+ifeq ($(PLATFORM),cortex-m4f)
+  FAST_POW ?= 1
+else
+  FAST_POW ?= 0
+endif
+FAST_FLAGS := $(if $(filter 1,$(FAST_POW)),-DTSG_FAST_POW,)
 
 STRICT := -std=c99 -pedantic -Wall -Wextra -Wconversion -Wdouble-promotion -Wshadow \
           -Wstrict-prototypes -Werror
@@ -30,7 +37,7 @@ CORE_OBJS  = $(patsubst $(SRCDIR)/%.c,$(BUILD)/%.o,$(CORE_SRCS))
 
 ifeq ($(PLATFORM),host)
   PREC_FLAGS := $(if $(filter float,$(PRECISION)),-DTSG_USE_FLOAT,)
-  ALL_CFLAGS := $(STRICT) $(OPT) -ffp-contract=off $(PREC_FLAGS) $(CFLAGS)
+  ALL_CFLAGS := $(STRICT) $(OPT) -ffp-contract=off $(PREC_FLAGS) $(FAST_FLAGS) $(CFLAGS)
   AR_TOOL    := $(AR)
   GOALS      := $(BUILD)/libtsg.a
 else ifeq ($(PLATFORM),cortex-m4f)
@@ -42,7 +49,7 @@ else ifeq ($(PLATFORM),cortex-m4f)
   NM         := $(CROSS)nm
   ARCH       := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
   ALL_CFLAGS := $(STRICT) $(ARCH) $(OPT) -ffunction-sections -fdata-sections -ffp-contract=off \
-                -DTSG_USE_FLOAT -fstack-usage -fcallgraph-info=su $(CFLAGS)
+                -DTSG_USE_FLOAT $(FAST_FLAGS) -fstack-usage -fcallgraph-info=su $(CFLAGS)
   LDFLAGS_M4 := $(ARCH) -nostartfiles --specs=nosys.specs -Wl,--gc-sections \
                 -T $(SRCDIR)/host/tsg_target.ld -Wl,-Map=$(BUILD)/tsg_bench.map
   PARAMS_INIT := $(shell sed -n 's/^\#define[ \t]*\(TSG_[A-Z0-9_]*_PARAMS_INIT\).*/\1/p' $(HEADER) 2>/dev/null)

@@ -11,7 +11,7 @@ from conftest import CSRC
 
 STRICT = ["-std=c99", "-pedantic", "-Wall", "-Wextra", "-Wconversion", "-Wdouble-promotion", "-Wshadow",
           "-Wstrict-prototypes", "-Werror"]
-SOURCES = ["tsg_ctrl.c", "tsg_fastmath.c", "host/tsg_host.c", "host/tsg_fastmath_host.c"]
+SOURCES = ["tsg_ctrl.c", "tsg_fastmath.c", "host/tsg_host.c", "host/tsg_fastmath_host.c", "host/tsg_bench.c"]
 
 
 def _need(cc: str) -> None:
@@ -22,21 +22,43 @@ def _need(cc: str) -> None:
 @pytest.mark.parametrize("cc", ["gcc", "clang"])
 @pytest.mark.parametrize("precision", ["double", "float"])
 @pytest.mark.parametrize("opt", ["-O0", "-O2"])
+@pytest.mark.parametrize("fast", [False, True], ids=["libm", "fastpow"])
 @pytest.mark.parametrize("src", SOURCES)
-def test_strict_build(tmp_path, cc, precision, opt, src):
+def test_strict_build(tmp_path, cc, precision, opt, fast, src):
     _need(cc)
-    flags = STRICT + [opt] + (["-DTSG_USE_FLOAT"] if precision == "float" else [])
+    flags = STRICT + [opt] + (["-DTSG_USE_FLOAT"] if precision == "float" else []) + (["-DTSG_FAST_POW"] if fast else [])
     obj = tmp_path / "x.o"
     p = subprocess.run([cc, *flags, "-c", str(CSRC / src), "-o", str(obj)], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     assert p.stderr == ""
 
 
-@pytest.mark.parametrize("precision,libm", [("double", {"pow"}), ("float", {"powf"})])
-def test_core_object_has_no_state_and_needs_only_libm(tmp_path, precision, libm):
-    """No data/bss symbols (no globals with state); undefined symbols are libm's only (no malloc, no stdio)."""
+@pytest.mark.parametrize("cc", ["gcc", "clang"])
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_strict_build_of_the_callgrind_runner(tmp_path, cc, precision):
+    """csrc/host/tsg_bench_main.c (host program, stdio) with a generated header, strict flags."""
+    from conftest import GAINS
+
+    _need(cc)
+    flags = STRICT + ["-O2", f"-I{CSRC}", f"-I{GAINS}", '-DTSG_BENCH_HEADER="paper_case1.h"',
+                      "-DTSG_BENCH_PARAMS=TSG_PAPER_CASE1_PARAMS_INIT"]
+    flags += ["-DTSG_USE_FLOAT"] if precision == "float" else []
+    p = subprocess.run([cc, *flags, "-c", str(CSRC / "host" / "tsg_bench_main.c"), "-o", str(tmp_path / "m.o")],
+                       capture_output=True, text=True)
+    assert p.returncode == 0 and p.stderr == "", p.stderr
+
+
+@pytest.mark.parametrize("precision,fast,libm", [
+    ("double", False, {"exp2", "log2", "sqrt"}), ("float", False, {"exp2f", "log2f", "sqrtf"}),
+    ("float", True, {"sqrtf", "tsg_fast_pow2f"}), ("double", True, {"sqrt", "tsg_fast_pow2f"})])
+def test_core_object_has_no_state_and_needs_only_libm(tmp_path, precision, fast, libm):
+    """No data/bss symbols (no globals with state); undefined symbols are libm's only (no malloc, no stdio).
+
+    With -DTSG_FAST_POW the exp2/log2 calls are replaced by tsg_fast_pow2f (csrc/tsg_fastmath.c).
+    """
     obj = tmp_path / "core.o"
-    flags = ["-std=c99", "-O2"] + (["-DTSG_USE_FLOAT"] if precision == "float" else [])
+    flags = ["-std=c99", "-O2"] + (["-DTSG_USE_FLOAT"] if precision == "float" else []) + (
+        ["-DTSG_FAST_POW"] if fast else [])
     subprocess.run(["gcc", *flags, "-c", str(CSRC / "tsg_ctrl.c"), "-o", str(obj)], check=True)
     out = subprocess.run(["nm", str(obj)], capture_output=True, text=True, check=True).stdout
     syms = [(f[-2], f[-1]) for f in (ln.split() for ln in out.splitlines()) if len(f) >= 2]

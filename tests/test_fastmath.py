@@ -210,18 +210,9 @@ def test_bound_test_catches_a_wrong_polynomial():
 # closed loop: exact vs fast switching powers
 # --------------------------------------------------------------------------------------
 
-def test_switched_reference_with_exact_pow_is_the_reference(case1_params, case1_trace):
-    from tsgyro_rt.reference import ReferenceController
-
-    Y, R, V = case1_trace
-    ref = ReferenceController(case1_params).run(Y, R, V)
-    sw = fm.SwitchedReferenceController(case1_params, fm.exact_pow_pair).run(Y, R, V)
-    for key in ("u", "xhat", "lhat", "status"):
-        assert np.array_equal(ref[key], sw[key]), key
-
-
-def test_closed_loop_unchanged_within_the_bound(case1_params):
-    """Paper case 1, 0.3 model time: the fast powers leave settling time and error bands unchanged.
+@pytest.mark.parametrize("precision,floor", [("float", 1e-6), ("double", 1e-12)])
+def test_closed_loop_unchanged_within_the_bound(precision, floor):
+    """SIL, paper case 1, 0.3 model time, float core: the fast powers leave settling time and error bands unchanged.
 
     Tolerances from the bound E = REL_ERROR_BOUND + 2^-23 (the fast path's error plus the
     rounding of |s| to float):
@@ -235,11 +226,7 @@ def test_closed_loop_unchanged_within_the_bound(case1_params):
       a factor 2 covers the second-order coupling through the observer gains and the plant's
       cubic springs.
     """
-    from tsgyro_rt.design import load_design
-    from tsgyro_rt.model import coefficients
-
-    coef = coefficients(load_design(GAINS / "paper_case1.toml").plant)
-    c = fm.closed_loop_compare(case1_params, coef, 30000)
+    c = fm.closed_loop_compare("paper_case1", 0.3, precision)
     h = c.h
     assert math.isfinite(c.t_e1_exact) and abs(c.t_e1_exact - 0.0936) < 5e-4
     assert abs(c.t_e1_fast - c.t_e1_exact) <= c.t_e1_exact * E_EFF / (1 - E_EFF) + h * (1 + 1e-9)
@@ -247,5 +234,5 @@ def test_closed_loop_unchanged_within_the_bound(case1_params):
     assert np.all(np.abs(c.err_band_fast - c.err_band_exact) <= tol), (c.err_band_fast - c.err_band_exact, tol)
     assert np.all(c.max_dx <= tol), (c.max_dx, tol)
     assert np.all(np.abs(c.s_final_fast - c.s_final_exact) <= tol)
-    # the settled states stay at the discrete law's chattering level
-    assert c.s_final_fast[0] < 1e-12 and c.s_final_fast[2] < 1e-12
+    # the settled states stay at the discrete law's chattering level (float: the float resolution)
+    assert c.s_final_fast[0] < floor and c.s_final_fast[2] < floor

@@ -71,14 +71,15 @@ def test_cross_build_is_warning_free_and_reports_sizes(build):
     assert 500 < build.text_bytes < 8000
     assert build.data_bytes == 0 and build.bss_bytes == 0  # no state in the core
     assert 0 < build.step_text_bytes < build.text_bytes
-    assert build.libm_text_bytes > 0  # powf and its helpers are counted separately
+    assert build.libm_text_bytes > 0  # libm callees (sqrtf) are counted separately
 
 
 def test_core_object_needs_only_libm(build):
     out = subprocess.run(["arm-none-eabi-nm", str(build.build_dir / "tsg_ctrl.o")], capture_output=True, text=True,
                          check=True).stdout
     undefined = {ln.split()[-1] for ln in out.splitlines() if ln.split()[-2:-1] == ["U"]}
-    assert undefined <= {"powf", "fabsf"}, undefined
+    # -DTSG_FAST_POW (the default of the M4F build): libm's sqrtf and our own tsg_fast_pow2f only
+    assert undefined <= {"sqrtf", "tsg_fast_pow2f"}, undefined
 
 
 def test_worst_case_stack_counts_libm_callees(build):
@@ -87,7 +88,8 @@ def test_worst_case_stack_counts_libm_callees(build):
     names = [p[0] for p in st.path]
     assert names[0] == "tsg_step"
     assert st.path[0] == ("tsg_step", build.step_frame_bytes, "su")
-    assert all(src == "disasm" for _, _, src in st.path[1:])
+    # callees: our own (frames from gcc's .su files) or libm's (frames from the disassembly)
+    assert all(src in ("disasm", "su") for _, _, src in st.path[1:])
     assert st.total == sum(b for _, b, _ in st.path)
     callees = cm4.call_graph(dis)["tsg_step"]
     if callees:  # e.g. powf: the chain goes through a library frame

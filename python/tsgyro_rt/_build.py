@@ -21,9 +21,10 @@ from cffi import FFI
 
 #: The C sources of the core and of the host helpers.
 CSRC = Path(__file__).resolve().parents[2] / "csrc"
-CORE_SOURCES = ("tsg_ctrl.c", "tsg_fastmath.c", "host/tsg_host.c", "host/tsg_sil.c", "host/tsg_fastmath_host.c")
-CORE_HEADERS = ("tsg_ctrl.h", "tsg_fastmath.h", "host/tsg_host.h", "host/tsg_sil.h", "host/tsg_clock.h",
-                "host/tsg_fastmath_host.h")
+CORE_SOURCES = ("tsg_ctrl.c", "tsg_fastmath.c", "host/tsg_host.c", "host/tsg_sil.c", "host/tsg_bench.c",
+                "host/tsg_fastmath_host.c")
+CORE_HEADERS = ("tsg_ctrl.h", "tsg_fastmath.h", "host/tsg_host.h", "host/tsg_sil.h", "host/tsg_bench.h",
+                "host/tsg_clock.h", "host/tsg_fastmath_host.h")
 #: Compile flags: ISO C99 and no FMA contraction (bit-exact against the reference).
 CFLAGS = ["-std=c99", "-O2", "-ffp-contract=off"]
 PRECISIONS = ("double", "float")
@@ -61,6 +62,7 @@ typedef struct {{
     const tsg_params_t *params;
     tsg_real_t xhat[4];
     tsg_real_t lhat[2];
+    ...;  /* the blend plan (tsg_plan_t): laid out by the C compiler, not used from Python */
 }} tsg_instance_t;
 tsg_status_t tsg_init(tsg_instance_t *inst, const tsg_params_t *params);
 tsg_status_t tsg_reset(tsg_instance_t *inst, const tsg_real_t xhat0[4]);
@@ -97,6 +99,12 @@ void tsg_plant_rhs(const tsg_plant_coef_t *c, const double X[4], const double u[
                    double dX[4]);
 void tsg_fast_pow2f(float a, float alpha, float beta, float *pa, float *pb);
 void tsg_fast_pow2f_n(size_t n, const float *a, const float *alpha, const float *beta, float *pa, float *pb);
+tsg_status_t tsg_bench_steps(tsg_instance_t *inst, const tsg_real_t xhat0[4], size_t n_trace,
+                             const tsg_real_t *y, const tsg_real_t *r, const tsg_real_t *v, size_t warmup,
+                             size_t n, int64_t *ns);
+void tsg_bench_clock(size_t n, int64_t *ns);
+int64_t tsg_bench_loop(tsg_instance_t *inst, const tsg_real_t xhat0[4], size_t n_trace, const tsg_real_t *y,
+                       const tsg_real_t *r, const tsg_real_t *v, size_t n);
 {extra}
 """
 
@@ -105,7 +113,7 @@ _GUARD_RE = re.compile(r"^#define\s+TSG_([A-Z0-9_]+)_PARAMS_INIT\b", re.MULTILIN
 
 
 def make_ffi(precision: str, module_name: str, header: Path | None = None,
-             relative_to: Path | None = None) -> FFI:
+             relative_to: Path | None = None, fast_pow: bool = False) -> FFI:
     """An FFI builder for the core in one precision, optionally with a gains header.
 
     Parameters
@@ -117,6 +125,8 @@ def make_ffi(precision: str, module_name: str, header: Path | None = None,
         Generated gains header; the module then exports ``tsg_header_params()``.
     relative_to : Path, optional
         Write source paths relative to this folder (setuptools wants relative paths).
+    fast_pow : bool
+        Build with ``-DTSG_FAST_POW`` (the fast float powers of csrc/tsg_fastmath.c).
 
     Returns
     -------
@@ -127,7 +137,7 @@ def make_ffi(precision: str, module_name: str, header: Path | None = None,
     ffi = FFI()
     ffi.cdef(_CDEF.format(real=precision, extra=_HEADER_CDEF if header else ""))
     src = ('#include "tsg_ctrl.h"\n#include "tsg_fastmath.h"\n#include "host/tsg_host.h"\n'
-           '#include "host/tsg_sil.h"\n#include "host/tsg_fastmath_host.h"\n')
+           '#include "host/tsg_sil.h"\n#include "host/tsg_bench.h"\n#include "host/tsg_fastmath_host.h"\n')
     if header is not None:
         text = header.read_text(encoding="utf-8")
         m = _GUARD_RE.search(text)
@@ -142,7 +152,8 @@ def make_ffi(precision: str, module_name: str, header: Path | None = None,
         module_name, src,
         sources=[str(base / s) for s in CORE_SOURCES],
         include_dirs=include_dirs,
-        define_macros=[("TSG_USE_FLOAT", "1")] if precision == "float" else [],
+        define_macros=([("TSG_USE_FLOAT", "1")] if precision == "float" else [])
+        + ([("TSG_FAST_POW", "1")] if fast_pow else []),
         extra_compile_args=CFLAGS,
         libraries=["m"],
     )
@@ -159,6 +170,21 @@ def ffi_float() -> FFI:
     return make_ffi("float", "tsgyro_rt._tsg_float", relative_to=Path.cwd())
 
 
+def ffi_double_fastpow() -> FFI:
+    """Install-time builder of ``tsgyro_rt._tsg_double_fastpow`` (-DTSG_FAST_POW; for the equivalence tests)."""
+    return make_ffi("double", "tsgyro_rt._tsg_double_fastpow", relative_to=Path.cwd(), fast_pow=True)
+
+
+def ffi_float_fastpow() -> FFI:
+    """Install-time builder of ``tsgyro_rt._tsg_float_fastpow`` (-DTSG_FAST_POW: the float firmware build)."""
+    return make_ffi("float", "tsgyro_rt._tsg_float_fastpow", relative_to=Path.cwd(), fast_pow=True)
+
+
+def module_name(precision: str, fast_pow: bool = False) -> str:
+    """Name of the install-time module of a build variant, e.g. ``tsgyro_rt._tsg_float_fastpow``."""
+    return f"tsgyro_rt._tsg_{precision}{'_fastpow' if fast_pow else ''}"
+
+
 def cache_dir() -> Path:
     """Where run-time builds are cached: ``$TSGYRO_RT_CACHE`` or ``~/.cache/tsgyro-rt``."""
     env = os.environ.get("TSGYRO_RT_CACHE")
@@ -168,9 +194,9 @@ def cache_dir() -> Path:
     return Path(base) / "tsgyro-rt"
 
 
-def _build_key(precision: str, header: Path) -> str:
+def _build_key(precision: str, header: Path, fast_pow: bool = False) -> str:
     h = hashlib.sha256()
-    for part in (precision, " ".join(CFLAGS), sys.version, sys.platform):
+    for part in (precision, "fast_pow" if fast_pow else "libm", " ".join(CFLAGS), sys.version, sys.platform):
         h.update(part.encode())
     for name in CORE_SOURCES + CORE_HEADERS:
         h.update((CSRC / name).read_bytes())
@@ -178,7 +204,7 @@ def _build_key(precision: str, header: Path) -> str:
     return h.hexdigest()[:20]
 
 
-def compile_with_header(header: str | Path, precision: str = "double") -> ModuleType:
+def compile_with_header(header: str | Path, precision: str = "double", fast_pow: bool = False) -> ModuleType:
     """Compile the core with a gains header (cached by content hash) and import it.
 
     Parameters
@@ -186,6 +212,8 @@ def compile_with_header(header: str | Path, precision: str = "double") -> Module
     header : str or Path
         A header written by ``tsgyro-rt synth --header``.
     precision : {"double", "float"}
+    fast_pow : bool
+        Build with ``-DTSG_FAST_POW``.
 
     Returns
     -------
@@ -200,8 +228,8 @@ def compile_with_header(header: str | Path, precision: str = "double") -> Module
         raise BuildError(f"{header}: header file not found")
     if not (CSRC / "tsg_ctrl.c").is_file():
         raise BuildError(f"C sources not found in {CSRC}; install tsgyro-rt from its source tree (pip install -e .)")
-    key = _build_key(precision, header)
-    name = f"_tsg_hdr_{precision}_{key}"
+    key = _build_key(precision, header, fast_pow)
+    name = f"_tsg_hdr_{precision}{'_fastpow' if fast_pow else ''}_{key}"
     if name in sys.modules:
         return sys.modules[name]
     out = cache_dir() / name
@@ -209,7 +237,7 @@ def compile_with_header(header: str | Path, precision: str = "double") -> Module
     found = [p for p in out.glob(f"{name}*.so")] + [p for p in out.glob(f"{name}*.pyd")]
     if not found:
         try:
-            ffi = make_ffi(precision, name, header=header)
+            ffi = make_ffi(precision, name, header=header, fast_pow=fast_pow)
         except ValueError as exc:
             raise BuildError(str(exc)) from None
         try:

@@ -48,12 +48,14 @@ def _np_dtype(precision: str) -> type:
     return np.float64 if precision == "double" else np.float32
 
 
-def core_module(precision: str = "double") -> ModuleType:
-    """The install-time extension module of the core for a precision."""
+def core_module(precision: str = "double", fast_pow: bool = False) -> ModuleType:
+    """The install-time extension module of the core for a precision (and ``-DTSG_FAST_POW``)."""
+    from ._build import module_name
+
     if precision not in ("double", "float"):
         raise ValueError(f"precision must be 'double' or 'float', got {precision!r}")
     try:
-        return importlib.import_module(f"tsgyro_rt._tsg_{precision}")
+        return importlib.import_module(module_name(precision, fast_pow))
     except ImportError as exc:  # pragma: no cover - only without an install
         raise BuildError(f"the compiled core is missing ({exc}); install the package with "
                          "'pip install -e .' (make test does this)") from None
@@ -98,6 +100,8 @@ class Controller:
     raise_on_error : bool
         If True, :meth:`step` raises :class:`StepError` on an error status;
         by default the status is returned and u is zero (state unchanged).
+    fast_pow : bool
+        Use the build with ``-DTSG_FAST_POW`` (fast float powers; in double only for tests).
 
     Examples
     --------
@@ -106,9 +110,11 @@ class Controller:
     """
 
     def __init__(self, params: StepParams, precision: str = "double", raise_on_error: bool = False,
+                 fast_pow: bool = False,
                  _module: ModuleType | None = None, _struct: Any = None) -> None:
-        self._mod = _module if _module is not None else core_module(precision)
+        self._mod = _module if _module is not None else core_module(precision, fast_pow)
         self.precision = precision
+        self.fast_pow = fast_pow
         self.raise_on_error = raise_on_error
         self._dtype = _np_dtype(precision)
         ffi = self._mod.ffi
@@ -152,9 +158,11 @@ class Controller:
         """
         from ._build import compile_with_header
 
-        mod = compile_with_header(header, precision)
+        fast_pow = bool(kw.pop("fast_pow", False))
+        mod = compile_with_header(header, precision, fast_pow)
         struct = mod.lib.tsg_header_params()
-        return cls(params_from_struct(mod.ffi, struct), precision=precision, _module=mod, _struct=struct, **kw)
+        return cls(params_from_struct(mod.ffi, struct), precision=precision, fast_pow=fast_pow, _module=mod,
+                   _struct=struct, **kw)
 
     def reset(self, xhat0: np.ndarray | None = None) -> None:
         """Set the state estimate (default zero) and clear the disturbance estimate.

@@ -86,10 +86,14 @@ def random_cases(n: int, seed: int = 0) -> list[tuple[np.ndarray, list[tuple[np.
     return out
 
 
-def compare_random(params: StepParams, n: int = 5000, seed: int = 0, precision: str = "double") -> Comparison:
-    """Compare C and reference step by step on :func:`random_cases` (2 n steps)."""
-    c = Controller(params, precision=precision)
-    ref = ReferenceController(params)
+def compare_random(params: StepParams, n: int = 5000, seed: int = 0, precision: str = "double",
+                   fast_pow: bool = False) -> Comparison:
+    """Compare C and reference step by step on :func:`random_cases` (2 n steps).
+
+    ``fast_pow`` compares the ``-DTSG_FAST_POW`` build with the reference's emulation of it.
+    """
+    c = Controller(params, precision=precision, fast_pow=fast_pow)
+    ref = ReferenceController(params, fast_pow=fast_pow)
     worst, same, bad_status, steps = 0.0, 0, 0, 0
     for x0, seq in random_cases(n, seed):
         c.reset(x0)
@@ -107,11 +111,11 @@ def compare_random(params: StepParams, n: int = 5000, seed: int = 0, precision: 
 
 
 def compare_run(params: StepParams, Y: np.ndarray, R: np.ndarray, V: np.ndarray,
-                xhat0: np.ndarray | None = None, precision: str = "double") -> Comparison:
+                xhat0: np.ndarray | None = None, precision: str = "double", fast_pow: bool = False) -> Comparison:
     """Compare a whole run (C loop via :meth:`Controller.run`) with the reference."""
-    c = Controller(params, precision=precision)
+    c = Controller(params, precision=precision, fast_pow=fast_pow)
     c.reset(xhat0)
-    ref = ReferenceController(params)
+    ref = ReferenceController(params, fast_pow=fast_pow)
     ref.reset(xhat0)
     rc = c.run(Y, R, V)
     rr = ref.run(Y, R, V)

@@ -45,10 +45,6 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .errors import TsgError
-from .model import Coefficients
-from .params import StepParams
-from .reference import STATUS_ERR_MASK, ReferenceController
-from .scenario import CASE1_DISTURBANCE, CASE1_X0, SineDisturbance, discrete_rate, paper_reference
 
 
 class FastMathError(TsgError):
@@ -411,229 +407,20 @@ SWEEP_BETAS = (1.0000001, 1.25, 1.4, 1.5, 1.75, 1.9999999, 2.0)
 
 
 # --------------------------------------------------------------------------------------
-# closed loop: exact vs fast switching term
+# closed loop: exact vs fast switching term, in the SIL (the compiled C step)
 # --------------------------------------------------------------------------------------
-
-PowPair = Callable[[float, float, float], tuple[float, float]]
-
-
-def exact_pow_pair(a: float, alpha: float, beta: float) -> tuple[float, float]:
-    """``a^alpha, a^beta`` by libm ``pow`` (what the double step does)."""
-    return math.pow(a, alpha), math.pow(a, beta)
-
-
-def fast_pow_pair(a: float, alpha: float, beta: float) -> tuple[float, float]:
-    """``a^alpha, a^beta`` by the float fast path (arguments rounded to float32), as doubles.
-
-    This is what a step with ``TSG_FAST_POW`` computes: ``tsg_fast_pow2f((float)a,
-    (float)alpha, (float)beta, ...)``.
-    """
-    pa, pb = fast_pow2f_scalar(a, alpha, beta)
-    return float(pa), float(pb)
-
-
-def float_pow_pair(a: float, alpha: float, beta: float) -> tuple[float, float]:
-    """Correctly rounded float ``powf`` of float32 arguments, as doubles (the float libm baseline)."""
-    a32, al, be = float(np.float32(a)), float(np.float32(alpha)), float(np.float32(beta))
-    return float(np.float32(math.pow(a32, al))), float(np.float32(math.pow(a32, be)))
-
-
-def switching_with(s: float, eta: float, chi: float, alpha: float, beta: float, pow_pair: PowPair) -> float:
-    """``eta sig^alpha(s) + chi sig^beta(s)`` with the powers from ``pow_pair`` (C operation order)."""
-    if s == 0.0:
-        return 0.0
-    pa, pb = pow_pair(abs(s), alpha, beta)
-    g = eta * pa + chi * pb
-    return g if s > 0.0 else -g
-
-
-class SwitchedReferenceController(ReferenceController):
-    """The numpy reference step with a replaceable pair of powers in the switching term.
-
-    The step of :class:`tsgyro_rt.reference.ReferenceController`, in its arithmetic
-    order, with :func:`switching_with` in place of :func:`tsgyro_rt.reference.switching`;
-    with ``pow_pair = exact_pow_pair`` it is the reference step bit for bit (tested).
-    Once the reference takes a pow pair itself (csrc/tsg_fastmath_integration.patch),
-    this class reduces to that option.
-
-    Parameters
-    ----------
-    params : StepParams
-    pow_pair : callable
-        ``(a, alpha, beta) -> (a^alpha, a^beta)``.
-    """
-
-    def __init__(self, params: StepParams, pow_pair: PowPair = exact_pow_pair) -> None:
-        self.pow_pair = pow_pair
-        super().__init__(params)
-
-    def step(self, y: np.ndarray, r: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, int]:  # noqa: D102
-        p = self.params
-        y = [float(t) for t in y]
-        r = [float(t) for t in r]
-        v = [float(t) for t in v]
-        if not all(math.isfinite(t) for t in y + r + v):
-            return np.zeros(4), 0x0100
-        st = 0
-        xh = [float(t) for t in self.xhat]  # type: ignore[union-attr]
-        lh = [float(t) for t in self.lhat]  # type: ignore[union-attr]
-        sx = y[0] * y[0] * p.inv_xmax2
-        sy = y[1] * y[1] * p.inv_ymax2
-        if sx > 1.0:
-            sx, st = 1.0, st | 0x0001
-        if sy > 1.0:
-            sy, st = 1.0, st | 0x0002
-        w = (sx * sy, (1.0 - sx) * sy, sx * (1.0 - sy), (1.0 - sx) * (1.0 - sy))
-        ey = (y[0] - xh[0], y[1] - xh[1])
-        A = p.A.tolist()
-        L = p.L.tolist()
-        f = [0.0] * 4
-        for j in range(4):
-            acc = 0.0
-            for i in range(4):
-                a = A[i][j]
-                lg = L[i][j]
-                row = a[0] * xh[0] + a[1] * xh[1] + a[2] * xh[2] + a[3] * xh[3] + lg[0] * ey[0] + lg[1] * ey[1]
-                acc = acc + w[i] * row
-            f[j] = acc
-        f[2] = f[2] + lh[0]
-        f[3] = f[3] + lh[1]
-        u = [0.0] * 4
-        umax = p.u_max.tolist()
-        for j in range(4):
-            s = r[j] - xh[j]
-            uj = (v[j] - f[j]) + switching_with(s, float(p.eta[j]), float(p.chi[j]), float(p.alpha[j]),
-                                                float(p.beta[j]), self.pow_pair)
-            if umax[j] > 0.0:
-                if uj > umax[j]:
-                    uj, st = umax[j], st | 0x0004
-                elif uj < -umax[j]:
-                    uj, st = -umax[j], st | 0x0004
-            u[j] = uj
-        xn = [xh[j] + p.h * (f[j] + u[j]) for j in range(4)]
-        ln = [p.ad * lh[0] + p.bd * ey[0], p.ad * lh[1] + p.bd * ey[1]]
-        if not all(math.isfinite(t) for t in u + xn + ln):
-            return np.zeros(4), 0x0200
-        self.xhat = np.array(xn)
-        self.lhat = np.array(ln)
-        return np.array(u), st
-
-
-@dataclass(frozen=True)
-class LoopResult:
-    """One closed-loop run (numpy step around the RK4 plant).
-
-    Attributes
-    ----------
-    t : ndarray, shape (n,)
-    s : ndarray, shape (n, 4)
-        Sliding variables r - xhat before each step.
-    err : ndarray, shape (n, 4)
-        True tracking error X_r - X before each step.
-    u : ndarray, shape (n, 4)
-    """
-
-    t: np.ndarray
-    s: np.ndarray
-    err: np.ndarray
-    u: np.ndarray
-
-
-def _rk4_period(c: Coefficients, x: list[float], u: list[float], t: float, h: float, dist: SineDisturbance,
-                substeps: int) -> list[float]:
-    """:meth:`tsgyro_rt.plant.Plant.advance` with Python floats (same model and stages, ~5x faster)."""
-    a1, a2, b1, b2, c1, c2, d1, d2, e1, e2 = c.a1, c.a2, c.b1, c.b2, c.c1, c.c2, c.d1, c.d2, c.e1, c.e2
-    u0, u1, u2, u3 = u
-
-    def rhs(z: list[float], dx: float, dy: float) -> list[float]:
-        px, py, vx, vy = z
-        return [vx + u0, vy + u1,
-                -a1 * vx - b1 * vy - c1 * px - d1 * py - e1 * px ** 3 + u2 + dx,
-                -a2 * vy - b2 * vx - c2 * py - d2 * px - e2 * py ** 3 + u3 + dy]
-
-    def dst(tt: float) -> tuple[float, float]:
-        return dist.ax * math.sin(dist.wx * tt), dist.ay * math.sin(dist.wy * tt)
-
-    dt = h / substeps
-    for i in range(substeps):
-        t0 = t + i * dt
-        d0, dm, d1_ = dst(t0), dst(t0 + 0.5 * dt), dst(t0 + dt)
-        k1 = rhs(x, *d0)
-        k2 = rhs([x[j] + 0.5 * dt * k1[j] for j in range(4)], *dm)
-        k3 = rhs([x[j] + 0.5 * dt * k2[j] for j in range(4)], *dm)
-        k4 = rhs([x[j] + dt * k3[j] for j in range(4)], *d1_)
-        x = [x[j] + (dt / 6.0) * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j]) for j in range(4)]
-    return x
-
-
-def run_loop(params: StepParams, coef: Coefficients, n: int, pow_pair: PowPair = exact_pow_pair,
-             x0: np.ndarray = CASE1_X0, dist: SineDisturbance = CASE1_DISTURBANCE, substeps: int = 4) -> LoopResult:
-    """Paper case-1 closed loop with the switching term's powers from ``pow_pair``.
-
-    The loop of :func:`tsgyro_rt.scenario.reference_closed_loop` (discrete reference
-    rate, estimate starting at the plant state, u held over the period, RK4 substeps
-    of the nonlinear plant), with the plant in Python floats for speed.
-
-    Parameters
-    ----------
-    params : StepParams
-    coef : Coefficients
-    n : int
-        Control periods.
-    pow_pair : callable
-        ``(a, alpha, beta) -> (a^alpha, a^beta)``.
-    x0, dist, substeps
-        As in :func:`tsgyro_rt.scenario.reference_closed_loop`.
-
-    Returns
-    -------
-    LoopResult
-
-    Raises
-    ------
-    FastMathError
-        If a step returns an error status.
-    """
-    h = params.h
-    ctl = SwitchedReferenceController(params, pow_pair)
-    ctl.reset(np.array(x0, dtype=float))
-    r_all = paper_reference(np.arange(n + 1) * h)
-    v = discrete_rate(r_all, h)
-    x = [float(t) for t in x0]
-    s = np.zeros((n, 4))
-    err = np.zeros((n, 4))
-    u_all = np.zeros((n, 4))
-    for k in range(n):
-        s[k] = r_all[k] - ctl.xhat  # type: ignore[operator]
-        err[k] = r_all[k] - np.array(x)
-        u, st = ctl.step(np.array(x[:2]), r_all[k], v[k])
-        if st & STATUS_ERR_MASK:
-            raise FastMathError(f"step {k}: error status {st:#06x}")
-        u_all[k] = u
-        x = _rk4_period(coef, x, [float(t) for t in u], k * h, h, dist, substeps)
-    return LoopResult(np.arange(n) * h, s, err, u_all)
-
-
-def settling_time(t: np.ndarray, e: np.ndarray, band: float) -> float:
-    """First time after which |e| stays <= band (nan if it never settles)."""
-    out = np.flatnonzero(np.abs(e) > band)
-    if out.size == 0:
-        return float(t[0])
-    if out[-1] + 1 >= len(t):
-        return math.nan
-    return float(t[out[-1] + 1])
 
 
 @dataclass(frozen=True)
 class LoopComparison:
-    """Exact vs fast switching powers in the same closed loop.
+    """The float core with libm powers vs with ``-DTSG_FAST_POW``, in the same SIL closed loop.
 
     Attributes
     ----------
     steps : int
     h : float
     t_e1_exact, t_e1_fast : float
-        Settling time of s_1 into |s_1| <= 1e-6.
+        Settling time of s_1 into |s_1| <= 1e-6 (nan if not settled).
     s_final_exact, s_final_fast : ndarray, shape (4,)
         max |s_j| over the last 10 % of the run.
     err_band_exact, err_band_fast : ndarray, shape (4,)
@@ -661,46 +448,61 @@ class LoopComparison:
     s_variation: np.ndarray
 
 
-def closed_loop_compare(params: StepParams, coef: Coefficients, n: int = 30000,
-                        fast: PowPair = fast_pow_pair, exact: PowPair = exact_pow_pair) -> LoopComparison:
-    """Run the closed loop with the exact and with the fast powers and compare.
+def settling_time(t: np.ndarray, e: np.ndarray, band: float) -> float:
+    """First time after which |e| stays <= band (nan if it never settles)."""
+    out = np.flatnonzero(np.abs(e) > band)
+    if out.size == 0:
+        return float(t[0])
+    if out[-1] + 1 >= len(t):
+        return math.nan
+    return float(t[out[-1] + 1])
+
+
+def closed_loop_compare(scenario: str = "paper_case1", duration: float = 0.3,
+                        precision: str = "float") -> LoopComparison:
+    """Run a SIL scenario with the core's libm powers and with ``-DTSG_FAST_POW``, and compare.
+
+    Both runs execute the compiled C step (compiled with the scenario's header), so
+    this is the closed loop a firmware build would see.
 
     Parameters
     ----------
-    params : StepParams
-    coef : Coefficients
-    n : int
-        Control periods (30,000 = 0.3 model time at h = 1e-5).
-    fast, exact : callable
-        The two pow pairs.
+    scenario : str
+        Built-in scenario name or scenario file.
+    duration : float
+        Model time (0.3 = 30,000 steps at h = 1e-5).
+    precision : {"float", "double"}
 
     Returns
     -------
     LoopComparison
     """
-    ra = run_loop(params, coef, n, exact)
-    rb = run_loop(params, coef, n, fast)
+    from dataclasses import replace
+
+    from . import sil
+    from .scenario import load_scenario
+
+    sc = replace(load_scenario(scenario), precision=precision)
+    ra = sil.run(replace(sc, fast_pow=False), duration=duration)
+    rb = sil.run(replace(sc, fast_pow=True), duration=duration)
+    n = len(ra.t)
     tail = slice(n - max(1, n // 10), n)
+    sa, sb = ra.Xr - ra.Xhat, rb.Xr - rb.Xhat
+    ea, eb = ra.Xr - ra.X, rb.Xr - rb.X
     return LoopComparison(
-        steps=n, h=params.h,
-        t_e1_exact=settling_time(ra.t, ra.s[:, 0], 1e-6), t_e1_fast=settling_time(rb.t, rb.s[:, 0], 1e-6),
-        s_final_exact=np.max(np.abs(ra.s[tail]), axis=0), s_final_fast=np.max(np.abs(rb.s[tail]), axis=0),
-        err_band_exact=np.max(np.abs(ra.err[tail]), axis=0), err_band_fast=np.max(np.abs(rb.err[tail]), axis=0),
+        steps=n, h=ra.h,
+        t_e1_exact=settling_time(ra.t, sa[:, 0], 1e-6), t_e1_fast=settling_time(rb.t, sb[:, 0], 1e-6),
+        s_final_exact=np.max(np.abs(sa[tail]), axis=0), s_final_fast=np.max(np.abs(sb[tail]), axis=0),
+        err_band_exact=np.max(np.abs(ea[tail]), axis=0), err_band_fast=np.max(np.abs(eb[tail]), axis=0),
         max_du=float(np.max(np.abs(ra.u - rb.u))),
-        max_dx=np.max(np.abs(ra.err - rb.err), axis=0),
-        s_variation=np.sum(np.abs(np.diff(ra.s, axis=0)), axis=0),
+        max_dx=np.max(np.abs(ra.X - rb.X), axis=0),
+        s_variation=np.sum(np.abs(np.diff(sa, axis=0)), axis=0),
     )
 
 
 def main() -> None:  # pragma: no cover - report printer
     """Print the derived coefficients (C literals), the error sweep and the closed-loop comparison."""
     import sys
-
-    from .design import load_design
-    from .model import coefficients
-    from .params import from_synthesis
-    from .scenario import GAINS_DIR
-    from .synth import synthesize
 
     co = derive_coefficients()
     print(f"log2: t P(t), {len(co.log2)} coefficients, minimax abs error {co.log2_abs_error:.3g}")
@@ -721,11 +523,9 @@ def main() -> None:  # pragma: no cover - report printer
             print(f"  a^{which:5s} p = {p:<10.8g} {sum(st.count for st in stats):>9d} values  max rel "
                   f"{worst.max_rel:.3g} (a = {worst.worst_a:.9g})  max {max(st.max_ulp for st in stats)} ulp",
                   flush=True)
-    params = from_synthesis(synthesize(load_design(GAINS_DIR / "paper_case1.toml")))
-    coef = coefficients(load_design(GAINS_DIR / "paper_case1.toml").plant)
-    for name, pair in (("fast", fast_pow_pair), ("float powf", float_pow_pair)):
-        c = closed_loop_compare(params, coef, 30000, fast=pair)
-        print(f"closed loop, paper case 1, {c.steps} steps, exact pow vs {name}:")
+    for prec in ("float", "double"):
+        c = closed_loop_compare("paper_case1", 0.3, prec)
+        print(f"SIL closed loop, paper case 1, {c.steps} steps, {prec} core: libm powers vs TSG_FAST_POW:")
         print(f"  T_e1 {c.t_e1_exact:.6g} vs {c.t_e1_fast:.6g}  (h = {c.h:g})")
         print(f"  max|s| last 10 %  {np.array2string(c.s_final_exact, precision=3)} vs "
               f"{np.array2string(c.s_final_fast, precision=3)}")

@@ -166,6 +166,7 @@ class Scenario:
     design: Path
     header: Path | None
     precision: str
+    fast_pow: bool
     duration: float
     substeps: int
     rate: str
@@ -226,6 +227,7 @@ def parse_scenario(text: str, source: str = "<memory>", base: Path | None = None
         design = "gains/paper_case1.toml"   # required: controller design and plant parameters
         header = "gains/paper_case1.h"      # optional: run the core compiled with this header
         precision = "double"                # or "float"
+        fast_pow = false                    # true: core built with -DTSG_FAST_POW (fast float powers)
         duration = 1.0                      # model time
         substeps = 4                        # RK4 steps per control period
         rate = "discrete"                   # reference rate: (r_{k+1}-r_k)/h, or "analytic"
@@ -285,7 +287,7 @@ def parse_scenario(text: str, source: str = "<memory>", base: Path | None = None
         raise DesignError(f"{source}: TOML syntax error: {exc}") from None
     r = TableReader(source, data)
     base = Path.cwd() if base is None else base
-    r.check_keys("", data, ("name", "design", "header", "precision", "duration", "substeps", "rate", "x0",
+    r.check_keys("", data, ("name", "design", "header", "precision", "fast_pow", "duration", "substeps", "rate", "x0",
                             "xhat0", "dob", "reference", "disturbance", "plant_uncertainty", "sensor",
                             "actuator", "metrics", "paper"))
     name = r.string(data, "", "name", "scenario")
@@ -298,6 +300,7 @@ def parse_scenario(text: str, source: str = "<memory>", base: Path | None = None
         if not header.is_file():
             raise r.fail("header", f"header file not found: {header}")
     precision = r.string(data, "", "precision", "double", ("double", "float"))
+    fast_pow = r.boolean(data, "", "fast_pow", False)
     duration = r.number(data, "", "duration", default=1.0, positive=True)
     substeps = r.integer(data, "", "substeps", 4, minimum=1)
     rate = r.string(data, "", "rate", "discrete", RATES)
@@ -375,7 +378,8 @@ def parse_scenario(text: str, source: str = "<memory>", base: Path | None = None
     if paper is not None and not isinstance(paper, dict):
         raise r.fail("[paper]", "must be a table")
 
-    return Scenario(name=name, design=design, header=header, precision=precision, duration=duration,
+    return Scenario(name=name, design=design, header=header, precision=precision, fast_pow=fast_pow,
+                    duration=duration,
                     substeps=substeps, rate=rate, x0=x0, xhat0=xhat0, ref_amplitude=amp, ref_frequency=freq,
                     disturbances=tuple(terms), plant_uncertainty=unc, noise_rms=noise, quantization=quant,
                     delay=delay, sensor_seed=seed, act_max=act_max, nan_steps=tuple(nan_steps),

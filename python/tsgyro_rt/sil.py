@@ -89,10 +89,12 @@ class SilRun:
                             lhat=self.lhat, status=self.status, step_ns=self.step_ns, u_applied=self.u_applied)
 
 
-def _header_time_scale(header: Path) -> float | None:
+def header_time_scale(header: Path) -> float | None:
+    """time_scale of a generated header (its ``TSG_<NAME>_TIME_SCALE`` macro), or None."""
     import re
 
-    m = re.search(r"#define\s+TSG_\w+_TIME_SCALE\s+TSG_R\(([^)]*)\)", header.read_text(encoding="utf-8"))
+    m = re.search(r"^#define\s+TSG_\w+_TIME_SCALE\s+TSG_R\(([^)]+)\)", header.read_text(encoding="utf-8"),
+                  re.MULTILINE)
     return float(m.group(1)) if m else None
 
 
@@ -105,15 +107,15 @@ def build_controller(sc: Scenario) -> tuple[Controller, Coefficients, float]:
     design = load_design(sc.design)
     coef = coefficients(design.plant).scaled(sc.plant_uncertainty)
     if sc.header is not None:
-        ctl = Controller.from_header(sc.header, precision=sc.precision)
-        ts = _header_time_scale(sc.header) or design.time_scale
+        ctl = Controller.from_header(sc.header, precision=sc.precision, fast_pow=sc.fast_pow)
+        ts = header_time_scale(sc.header) or design.time_scale
         if not sc.dob:
-            ctl = Controller(ctl.params.with_(bd=0.0), precision=sc.precision)
+            ctl = Controller(ctl.params.with_(bd=0.0), precision=sc.precision, fast_pow=sc.fast_pow)
     else:
         params: StepParams = from_synthesis(synthesize(design))
         if not sc.dob:
             params = params.with_(bd=0.0)
-        ctl = Controller(params, precision=sc.precision)
+        ctl = Controller(params, precision=sc.precision, fast_pow=sc.fast_pow)
         ts = design.time_scale
     return ctl, coef, ts
 

@@ -144,7 +144,7 @@ def _symbol_sizes(elf: Path) -> dict[str, tuple[int, int]]:
     return out
 
 
-def default_build_dir(header: Path, opt: str) -> Path:
+def default_build_dir(header: Path, opt: str, fast_pow: bool = True) -> Path:
     """Cache folder of a cross build, keyed by the sources, the header and the options."""
     h = hashlib.sha256()
     files = sorted(CSRC.glob("*.[ch]")) + [CSRC / n for n in (
@@ -155,11 +155,12 @@ def default_build_dir(header: Path, opt: str) -> Path:
         h.update(path.read_bytes())
     h.update(header.read_bytes())
     h.update(opt.encode())
+    h.update(b"fast_pow" if fast_pow else b"libm")
     return cache_dir() / f"target-cortex-m4f-{h.hexdigest()[:16]}"
 
 
 def cross_build(header: str | Path = DEFAULT_HEADER, out_dir: str | Path | None = None,
-                opt: str = "-O2") -> BuildInfo:
+                opt: str = "-O2", fast_pow: bool = True) -> BuildInfo:
     """Cross-compile the float core and the benchmark image for the Cortex-M4F.
 
     Runs ``make -C csrc PLATFORM=cortex-m4f BUILD=out_dir HEADER=header``: every object
@@ -173,6 +174,8 @@ def cross_build(header: str | Path = DEFAULT_HEADER, out_dir: str | Path | None 
         Build folder (default: a cache folder keyed by the sources and the header).
     opt : str
         Optimization flag.
+    fast_pow : bool
+        Build with ``-DTSG_FAST_POW`` (default: the float firmware configuration).
 
     Returns
     -------
@@ -189,8 +192,9 @@ def cross_build(header: str | Path = DEFAULT_HEADER, out_dir: str | Path | None 
     find_tool(CROSS + "gcc")
     size_exe = find_tool(CROSS + "size")
     make = find_tool("make")
-    build = Path(out_dir).resolve() if out_dir is not None else default_build_dir(header, opt)
+    build = Path(out_dir).resolve() if out_dir is not None else default_build_dir(header, opt, fast_pow)
     cmd = [make, "-C", str(CSRC), "PLATFORM=cortex-m4f", f"BUILD={build}", f"HEADER={header}", f"OPT={opt}",
+           f"FAST_POW={1 if fast_pow else 0}",
            f"PYTHON={sys.executable}"]
     p = subprocess.run(cmd, capture_output=True, text=True)
     output = p.stdout + p.stderr
@@ -606,7 +610,8 @@ DEFAULT_TOLERANCE_ULP = 4
 
 
 def compare_host(emu: EmulationResult, header: str | Path, Y: np.ndarray, R: np.ndarray, V: np.ndarray,
-                 xhat0: np.ndarray | None = None, tolerance_ulp: int = DEFAULT_TOLERANCE_ULP) -> HostComparison:
+                 xhat0: np.ndarray | None = None, tolerance_ulp: int = DEFAULT_TOLERANCE_ULP,
+                 fast_pow: bool = True) -> HostComparison:
     """Run the host float build (compiled with the same header) on the same float32 inputs and compare.
 
     Parameters
@@ -618,6 +623,8 @@ def compare_host(emu: EmulationResult, header: str | Path, Y: np.ndarray, R: np.
         The inputs given to :func:`emulate`.
     tolerance_ulp : int
         Accepted ulp distance (0 to demand bit identity).
+    fast_pow : bool
+        Whether the target image was built with ``-DTSG_FAST_POW`` (the host build matches it).
 
     Returns
     -------
@@ -625,7 +632,7 @@ def compare_host(emu: EmulationResult, header: str | Path, Y: np.ndarray, R: np.
     """
     from .controller import Controller
 
-    ctl = Controller.from_header(header, "float")
+    ctl = Controller.from_header(header, "float", fast_pow=fast_pow)
     x0 = np.zeros(4, dtype=np.float32) if xhat0 is None else np.asarray(xhat0, dtype=np.float32)
     ctl.reset(x0.astype(float))
     run = ctl.run(np.asarray(Y, dtype=np.float32), np.asarray(R, dtype=np.float32),
@@ -727,7 +734,7 @@ def summarize(build: BuildInfo, emu: EmulationResult, cmp: HostComparison | None
 def report(mhz: float = 168.0, loop_hz: float | None = None, steps: int = 1000,
            header: str | Path = DEFAULT_HEADER, design: str | Path = DEFAULT_DESIGN,
            model: CycleModel | None = None, out_dir: str | Path | None = None,
-           tolerance_ulp: int = DEFAULT_TOLERANCE_ULP) -> dict[str, Any]:
+           tolerance_ulp: int | None = None, fast_pow: bool = True) -> dict[str, Any]:
     """Cross build, emulate ``steps`` steps of the case-1 closed loop and compare with the host.
 
     Parameters
@@ -744,8 +751,12 @@ def report(mhz: float = 168.0, loop_hz: float | None = None, steps: int = 1000,
     model : CycleModel, optional
     out_dir : str or Path, optional
         Build folder (default: cached).
-    tolerance_ulp : int
-        Of the host comparison (reported in ``host_comparison.ok``; not raised).
+    tolerance_ulp : int, optional
+        Of the host comparison (reported in ``host_comparison.ok``; not raised); default
+        0 with ``fast_pow`` (the same C on both sides: bit identity), else 4 ulp.
+    fast_pow : bool
+        Build the target image with ``-DTSG_FAST_POW`` (default, the float firmware
+        configuration), or with libm's exp2f/log2f.
 
     Returns
     -------
@@ -765,18 +776,23 @@ def report(mhz: float = 168.0, loop_hz: float | None = None, steps: int = 1000,
     header = Path(header)
     h, ts = header_timing(header)
     rate = loop_hz if loop_hz is not None else 1.0 / (h * ts)
-    build = cross_build(header, out_dir)
+    build = cross_build(header, out_dir, fast_pow=fast_pow)
     Y, R, V, x0 = case1_trace(steps, header, design)
     emu = emulate(build.elf, Y, R, V, x0, model=model)
-    cmp = compare_host(emu, header, Y, R, V, x0, tolerance_ulp=tolerance_ulp)
-    return summarize(build, emu, cmp, mhz, rate, h, ts)
+    tol = tolerance_ulp if tolerance_ulp is not None else (0 if fast_pow else DEFAULT_TOLERANCE_ULP)
+    cmp = compare_host(emu, header, Y, R, V, x0, tolerance_ulp=tol, fast_pow=fast_pow)
+    out = summarize(build, emu, cmp, mhz, rate, h, ts)
+    out["fast_pow"] = fast_pow
+    return out
 
 
 def format_report(rep: dict[str, Any]) -> str:
     """Printable form of :func:`report`'s figures."""
     c = rep["host_comparison"] if "host_comparison" in rep else None
     lines = [
-        f"Cortex-M4F (emulated, unicorn), float core, {rep['steps']} steps of the case-1 closed loop",
+        f"Cortex-M4F (emulated, unicorn), float core "
+        f"({'-DTSG_FAST_POW' if rep.get('fast_pow') else 'libm exp2f/log2f'}), {rep['steps']} steps of the "
+        "case-1 closed loop",
         f"  code:   core text {rep['text_bytes']} data {rep['data_bytes']} bss {rep['bss_bytes']} bytes; "
         f"tsg_step {rep['step_text_bytes']} bytes; libm callees {rep['libm_text_bytes']} bytes",
         f"  stack:  worst case {rep['stack_bytes']} bytes (" +
@@ -815,9 +831,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--design", default=str(DEFAULT_DESIGN), help="design file of the trace's plant")
     ap.add_argument("--refill", type=int, default=2, help="pipeline refill P of a taken branch (1..3)")
     ap.add_argument("--json", default=None, help="write the figures as JSON to this file")
+    ap.add_argument("--libm-pow", action="store_true", help="build without -DTSG_FAST_POW (libm exp2f/log2f)")
     args = ap.parse_args(argv)
     try:
-        rep = report(args.mhz, args.loop_hz, args.steps, args.header, args.design, CycleModel(refill=args.refill))
+        rep = report(args.mhz, args.loop_hz, args.steps, args.header, args.design, CycleModel(refill=args.refill),
+                     fast_pow=not args.libm_pow)
     except TsgError as exc:
         print(f"tsgyro_rt.target: error: {exc}", file=sys.stderr)
         return 2

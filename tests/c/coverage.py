@@ -44,20 +44,24 @@ def measure(work: Path, vector_steps: int = 1000) -> dict[str, float]:
         raise RuntimeError("tsgyro-rt vectors failed")
     flags = ["-std=c99", "-O0", "--coverage", "-ffp-contract=off", f"-I{CSRC}", f"-I{CSRC / 'host'}",
              f"-I{ROOT / 'gains'}", f"-I{vec}"]
-    core = [str(CSRC / c) for c in CORE]
+    # one instrumented object of the core, linked into both programs: its .gcda sums both runs
+    core = []
+    for c in CORE:
+        obj = work / (Path(c).stem + ".o")
+        _run(["gcc", *flags, "-c", str(CSRC / c), "-o", str(obj)], work)
+        core.append(str(obj))
     _run(["gcc", *flags, *core, str(ROOT / "tests" / "c" / "tsg_unit.c"), "-lm", "-o", "unit"], work)
     _run(["gcc", *flags, *core, str(CSRC / "host" / "tsg_vector_replay.c"), str(vec / "tsg_vectors.c"), "-lm",
           "-o", "replay"], work)
     _run([str(work / "unit")], work)
     _run([str(work / "replay")], work)
     summary = work / "summary.json"
-    _run(["gcovr", "--root", str(ROOT), "--object-directory", str(work), "-f", r".*csrc/tsg_ctrl\.c",
-          "--json-summary", str(summary)], work)
-    _run(["gcovr", "--root", str(ROOT), "--object-directory", str(work), "-f", r".*csrc/tsg_ctrl\.c",
-          "--html-details", str(work / "coverage.html")], work)
+    # search only this build's folder: stale .gcda files elsewhere under the root would be merged in
+    base = ["gcovr", "--root", str(ROOT), "--object-directory", str(work), "-f", r".*csrc/tsg_ctrl\.c"]
+    _run([*base, "--json-summary", str(summary), str(work)], work)
+    _run([*base, "--html-details", str(work / "coverage.html"), str(work)], work)
     d = json.loads(summary.read_text())
-    detail = _run(["gcovr", "--root", str(ROOT), "--object-directory", str(work), "-f", r".*csrc/tsg_ctrl\.c",
-                   "--branches"], work)
+    detail = _run([*base, "--branches", str(work)], work)
     return {"line_percent": float(d["line_percent"]), "branch_percent": float(d["branch_percent"]),
             "lines": f"{d['line_covered']}/{d['line_total']}", "branches": f"{d['branch_covered']}/{d['branch_total']}",
             "branch_detail": detail}

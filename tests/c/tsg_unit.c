@@ -213,6 +213,32 @@ int main(void)
         }
     }
 
+    /* every exponent path of the switching terms: products of roots (1..3 roots, with and
+     * without |s| factors), exponents needing more than 4 factors, >= 4, not multiples of 1/8 */
+    {
+        static const tsg_real_t al[4] = {TSG_R(0.8), TSG_R(0.875), TSG_R(0.5), TSG_R(0.125)};
+        static const tsg_real_t be[4] = {TSG_R(3.875), TSG_R(4.5), TSG_R(2.0), TSG_R(1.4)};
+        tsg_params_t pe = base;
+        tsg_real_t rr[4] = {TSG_R(0.3), TSG_R(-0.2), TSG_R(2.0), TSG_R(-3.0)};
+        for (j = 0; j < 4; ++j) {
+            pe.alpha[j] = al[j];
+            pe.beta[j] = be[j];
+        }
+        check(tsg_init(&inst, &pe) == TSG_STATUS_OK, "init with other exponents");
+        for (k = 0; k < 3; ++k) {
+            check(tsg_step(&inst, y, rr, v, u) == TSG_STATUS_OK, "step with other exponents");
+            for (j = 0; j < 4; ++j) {
+                check(isfinite(u[j]) != 0, "finite u with other exponents");
+            }
+        }
+        pe.beta[1] = TSG_R(1.75);
+        pe.alpha[1] = TSG_R(0.25);
+        pe.beta[0] = TSG_R(3.5);
+        pe.beta[2] = TSG_R(3.375);
+        check(tsg_init(&inst, &pe) == TSG_STATUS_OK && tsg_step(&inst, y, rr, v, u) == TSG_STATUS_OK,
+              "exponents 0.25, 1.75, 3.5, 3.375");
+    }
+
     printf("%u passed, %u failed\n", passed, failed);
     return failed == 0u ? 0 : 1;
 }
