@@ -32,18 +32,18 @@
 #define TSG_ZERO TSG_R(0)
 #define TSG_ONE TSG_R(1)
 
-/** @brief True when all n values are finite (branch-free: x - x is 0 for finite x, NaN otherwise).
+/** @brief Finiteness probe of n values (branch-free: x - x is 0 for finite x, NaN otherwise).
  *  @param[in] x values
  *  @param[in] n count
- *  @return 1 if every x[i] is finite, else 0 */
-static int tsg_all_finite(const tsg_real_t *x, int n)
+ *  @return 0 if every x[i] is finite, else NaN (test with z == z) */
+static tsg_real_t tsg_nan_probe(const tsg_real_t *x, int n)
 {
     int i;
     tsg_real_t z = TSG_ZERO;
     for (i = 0; i < n; ++i) {
         z = z + (x[i] - x[i]);
     }
-    return z == z;
+    return z;
 }
 
 /** @brief Plans |s|^e: the factors of a product of |s| and its square roots, if e allows.
@@ -61,7 +61,10 @@ static int tsg_plan_power(tsg_real_t e, uint8_t idx[4])
     unsigned q;
     int k = 0;
     int roots = 0;
-    idx[0] = idx[1] = idx[2] = idx[3] = 0u;
+    idx[0] = 0u;
+    idx[1] = 0u;
+    idx[2] = 0u;
+    idx[3] = 0u;
     if (!(e > TSG_ZERO) || !(e < TSG_R(4))) {
         return -1;
     }
@@ -72,30 +75,35 @@ static int tsg_plan_power(tsg_real_t e, uint8_t idx[4])
     }
     q = n >> 3; /* 0..3 copies of |s| (written out: a loop here becomes a memset call) */
     if (q >= 1u) {
-        idx[k++] = 1u;
+        idx[k] = 1u;
+        ++k;
     }
     if (q >= 2u) {
-        idx[k++] = 1u;
+        idx[k] = 1u;
+        ++k;
     }
     if (q >= 3u) {
-        idx[k++] = 1u;
+        idx[k] = 1u;
+        ++k;
     }
     if ((n & 4u) != 0u) { /* k <= 3 here: q <= 3 */
-        idx[k++] = 2u;
+        idx[k] = 2u;
+        ++k;
         roots = 1;
     }
     if ((n & 2u) != 0u) {
         if (k == 4) {
             return -1;
         }
-        idx[k++] = 3u;
+        idx[k] = 3u;
+        ++k;
         roots = 2;
     }
     if ((n & 1u) != 0u) {
         if (k == 4) {
             return -1;
         }
-        idx[k++] = 4u;
+        idx[k] = 4u; /* the last factor: k is not needed further */
         roots = 3;
     }
     return roots;
@@ -129,9 +137,9 @@ static tsg_real_t tsg_switching(tsg_real_t s, const tsg_params_t *p, const tsg_p
     }
     fac[0] = TSG_ONE;
     fac[1] = TSG_FABS(s);
-    fac[2] = (kind & 0x04u) != 0u ? TSG_SQRT(fac[1]) : TSG_ONE;
-    fac[3] = (kind & 0x08u) != 0u ? TSG_SQRT(fac[2]) : TSG_ONE;
-    fac[4] = (kind & 0x10u) != 0u ? TSG_SQRT(fac[3]) : TSG_ONE;
+    fac[2] = ((kind & 0x04u) != 0u) ? TSG_SQRT(fac[1]) : TSG_ONE;
+    fac[3] = ((kind & 0x08u) != 0u) ? TSG_SQRT(fac[2]) : TSG_ONE;
+    fac[4] = ((kind & 0x10u) != 0u) ? TSG_SQRT(fac[3]) : TSG_ONE;
 #ifdef TSG_FAST_POW
     /* exponents that are not products of roots: the fast float pair (one log2, two exp2,
      * max relative error 4e-7, csrc/README.md "Fast sig^alpha (float)"); in a double build
@@ -152,7 +160,7 @@ static tsg_real_t tsg_switching(tsg_real_t s, const tsg_params_t *p, const tsg_p
     pa = ((kind & 0x01u) != 0u) ? TSG_EXP2(p->alpha[j] * lg) : ((fac[ia[0]] * fac[ia[1]]) * fac[ia[2]]) * fac[ia[3]];
     pb = ((kind & 0x02u) != 0u) ? TSG_EXP2(p->beta[j] * lg) : ((fac[ib[0]] * fac[ib[1]]) * fac[ib[2]]) * fac[ib[3]];
 #endif
-    g = p->eta[j] * pa + p->chi[j] * pb;
+    g = (p->eta[j] * pa) + (p->chi[j] * pb);
     return (s > TSG_ZERO) ? g : -g;
 }
 
@@ -169,11 +177,12 @@ static void tsg_make_plan(tsg_plan_t *plan, const tsg_params_t *p)
             tsg_real_t cx = p->A[2][j][k] - p->A[3][j][k];
             tsg_real_t cy = p->A[1][j][k] - p->A[3][j][k];
             tsg_real_t cxy = (p->A[0][j][k] - p->A[1][j][k]) - cx;
-            if (cx != TSG_ZERO || cy != TSG_ZERO || cxy != TSG_ZERO) {
+            if ((cx != TSG_ZERO) || (cy != TSG_ZERO) || (cxy != TSG_ZERO)) {
                 plan->a_c[n][0] = cx;
                 plan->a_c[n][1] = cy;
                 plan->a_c[n][2] = cxy;
-                plan->a_idx[n] = (uint8_t)(j * TSG_NX + k);
+                int pos = (j * TSG_NX) + k;
+                plan->a_idx[n] = (uint8_t)pos;
                 ++n;
             }
         }
@@ -188,7 +197,9 @@ static void tsg_make_plan(tsg_plan_t *plan, const tsg_params_t *p)
         int ra = tsg_plan_power(p->alpha[j], plan->pw_idx[j][0]);
         int rb = tsg_plan_power(p->beta[j], plan->pw_idx[j][1]);
         int roots = (ra > rb) ? ra : rb;
-        unsigned kind = ((ra < 0) ? 0x01u : 0u) | ((rb < 0) ? 0x02u : 0u);
+        unsigned kind = 0u;
+        kind |= (ra < 0) ? 0x01u : 0u;
+        kind |= (rb < 0) ? 0x02u : 0u;
         kind |= (roots >= 1) ? 0x04u : 0u;
         kind |= (roots >= 2) ? 0x08u : 0u;
         kind |= (roots >= 3) ? 0x10u : 0u;
@@ -205,25 +216,29 @@ static void tsg_make_plan(tsg_plan_t *plan, const tsg_params_t *p)
 tsg_status_t tsg_init(tsg_instance_t *inst, const tsg_params_t *params)
 {
     int j;
-    int ok;
-    if (inst == NULL || params == NULL) {
+    tsg_real_t z;
+    if ((inst == NULL) || (params == NULL)) {
         return TSG_STATUS_ERR_ARG;
     }
     inst->params = NULL;
-    ok = tsg_all_finite(&params->A[0][0][0], TSG_NR * TSG_NX * TSG_NX) &&
-         tsg_all_finite(&params->L[0][0][0], TSG_NR * TSG_NX * TSG_NY) &&
-         tsg_all_finite(&params->inv_xmax2, 1) && tsg_all_finite(&params->inv_ymax2, 1) &&
-         tsg_all_finite(params->eta, TSG_NX) && tsg_all_finite(params->chi, TSG_NX) &&
-         tsg_all_finite(params->alpha, TSG_NX) && tsg_all_finite(params->beta, TSG_NX) &&
-         tsg_all_finite(&params->ad, 1) && tsg_all_finite(&params->bd, 1) &&
-         tsg_all_finite(&params->h, 1) && tsg_all_finite(params->u_max, TSG_NU);
-    if (!ok || !(params->h > TSG_ZERO) || !(params->ad >= TSG_ZERO) || !(params->ad <= TSG_ONE) ||
+    z = tsg_nan_probe(&params->A[0][0][0], TSG_NR * TSG_NX * TSG_NX);
+    z = z + tsg_nan_probe(&params->L[0][0][0], TSG_NR * TSG_NX * TSG_NY);
+    z = z + tsg_nan_probe(&params->inv_xmax2, 1);
+    z = z + tsg_nan_probe(&params->inv_ymax2, 1);
+    z = z + tsg_nan_probe(params->eta, TSG_NX);
+    z = z + tsg_nan_probe(params->chi, TSG_NX);
+    z = z + tsg_nan_probe(params->alpha, TSG_NX);
+    z = z + tsg_nan_probe(params->beta, TSG_NX);
+    z = z + tsg_nan_probe(&params->ad, 1);
+    z = z + tsg_nan_probe(&params->bd, 1);
+    z = z + tsg_nan_probe(&params->h, 1);
+    z = z + tsg_nan_probe(params->u_max, TSG_NU);
+    if (!(z == z) || !(params->h > TSG_ZERO) || !(params->ad >= TSG_ZERO) || !(params->ad <= TSG_ONE) ||
         !(params->inv_xmax2 > TSG_ZERO) || !(params->inv_ymax2 > TSG_ZERO)) {
         return TSG_STATUS_ERR_ARG;
     }
     for (j = 0; j < TSG_NX; ++j) {
-        if (!(params->alpha[j] > TSG_ZERO) || !(params->alpha[j] < TSG_ONE) ||
-            !(params->beta[j] > TSG_ONE)) {
+        if (!(params->alpha[j] > TSG_ZERO) || !(params->alpha[j] < TSG_ONE) || !(params->beta[j] > TSG_ONE)) {
             return TSG_STATUS_ERR_ARG;
         }
     }
@@ -240,11 +255,14 @@ tsg_status_t tsg_init(tsg_instance_t *inst, const tsg_params_t *params)
 tsg_status_t tsg_reset(tsg_instance_t *inst, const tsg_real_t xhat0[TSG_NX])
 {
     int j;
-    if (inst == NULL || inst->params == NULL) {
+    if ((inst == NULL) || (inst->params == NULL)) {
         return TSG_STATUS_ERR_ARG;
     }
-    if (xhat0 != NULL && !tsg_all_finite(xhat0, TSG_NX)) {
-        return TSG_STATUS_ERR_INPUT;
+    if (xhat0 != NULL) {
+        tsg_real_t z = tsg_nan_probe(xhat0, TSG_NX);
+        if (!(z == z)) {
+            return TSG_STATUS_ERR_INPUT;
+        }
     }
     for (j = 0; j < TSG_NX; ++j) {
         inst->xhat[j] = (xhat0 != NULL) ? xhat0[j] : TSG_ZERO;
@@ -276,7 +294,7 @@ tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[TSG_NY], const ts
     unsigned e;
     int j;
 
-    if (inst == NULL || inst->params == NULL || y == NULL || r == NULL || v == NULL || u == NULL) {
+    if ((inst == NULL) || (inst->params == NULL) || (y == NULL) || (r == NULL) || (v == NULL) || (u == NULL)) {
         return TSG_STATUS_ERR_ARG;
     }
     p = inst->params;
@@ -322,15 +340,18 @@ tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[TSG_NY], const ts
     for (e = 0; e < (unsigned)pl->a_n; ++e) {
         const tsg_real_t *c = pl->a_c[e];
         unsigned jk = pl->a_idx[e];
-        f[jk / TSG_NX] = f[jk / TSG_NX] + ((sx * c[0] + sy * c[1]) + sxy * c[2]) * inst->xhat[jk % TSG_NX];
+        unsigned row = jk / (unsigned)TSG_NX;
+        unsigned col = jk % (unsigned)TSG_NX;
+        f[row] = f[row] + ((((sx * c[0]) + (sy * c[1])) + (sxy * c[2])) * inst->xhat[col]);
     }
     for (j = 0; j < TSG_NX; ++j) {
         const tsg_real_t *a = p->A[TSG_NR - 1][j];
         const tsg_real_t *l = p->L[TSG_NR - 1][j];
         const tsg_real_t *xh = inst->xhat;
-        tsg_real_t l0 = ((l[0] + sx * pl->l_c[0][j][0]) + sy * pl->l_c[1][j][0]) + sxy * pl->l_c[2][j][0];
-        tsg_real_t l1 = ((l[1] + sx * pl->l_c[0][j][1]) + sy * pl->l_c[1][j][1]) + sxy * pl->l_c[2][j][1];
-        f[j] = ((((((f[j] + a[0] * xh[0]) + a[1] * xh[1]) + a[2] * xh[2]) + a[3] * xh[3]) + l0 * ey0) + l1 * ey1);
+        tsg_real_t l0 = ((l[0] + (sx * pl->l_c[0][j][0])) + (sy * pl->l_c[1][j][0])) + (sxy * pl->l_c[2][j][0]);
+        tsg_real_t l1 = ((l[1] + (sx * pl->l_c[0][j][1])) + (sy * pl->l_c[1][j][1])) + (sxy * pl->l_c[2][j][1]);
+        f[j] = (((((f[j] + (a[0] * xh[0])) + (a[1] * xh[1])) + (a[2] * xh[2])) + (a[3] * xh[3])) + (l0 * ey0)) +
+               (l1 * ey1);
     }
     f[2] = f[2] + inst->lhat[0];
     f[3] = f[3] + inst->lhat[1];
@@ -339,7 +360,7 @@ tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[TSG_NY], const ts
     for (j = 0; j < TSG_NU; ++j) {
         un[j] = (v[j] - f[j]) + g[j];
     }
-    if (pl->limited) {
+    if (pl->limited != 0u) {
         for (j = 0; j < TSG_NU; ++j) {
             if (p->u_max[j] > TSG_ZERO) {
                 if (un[j] > p->u_max[j]) {
@@ -355,11 +376,11 @@ tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[TSG_NY], const ts
         }
     }
     for (j = 0; j < TSG_NX; ++j) {
-        xn[j] = inst->xhat[j] + p->h * (f[j] + un[j]);
+        xn[j] = inst->xhat[j] + (p->h * (f[j] + un[j]));
     }
     /* DOB filter (exact ZOH) */
-    ln0 = p->ad * inst->lhat[0] + p->bd * ey0;
-    ln1 = p->ad * inst->lhat[1] + p->bd * ey1;
+    ln0 = (p->ad * inst->lhat[0]) + (p->bd * ey0);
+    ln1 = (p->ad * inst->lhat[1]) + (p->bd * ey1);
 
     /* finite results (a non-finite u makes xhat non-finite too, but u is checked as well) */
     z = (((((((((un[0] - un[0]) + (un[1] - un[1])) + (un[2] - un[2])) + (un[3] - un[3])) + (xn[0] - xn[0])) +

@@ -20,13 +20,13 @@
 
 /* log2(1 + t) ~ t P(t), t = m - 1, m in [sqrt(1/2), sqrt(2)); minimax absolute error 4.8e-8 */
 #define TSG_FM_L0 1.44269478f
-#define TSG_FM_L1 -0.721357167f
+#define TSG_FM_L1 (-0.721357167f)
 #define TSG_FM_L2 0.480939448f
-#define TSG_FM_L3 -0.360087216f
+#define TSG_FM_L3 (-0.360087216f)
 #define TSG_FM_L4 0.286707461f
-#define TSG_FM_L5 -0.250069022f
+#define TSG_FM_L5 (-0.250069022f)
 #define TSG_FM_L6 0.236890391f
-#define TSG_FM_L7 -0.145744503f
+#define TSG_FM_L7 (-0.145744503f)
 
 /* 2^f ~ 1 + f Q(f), f in [-1/2, 1/2]; minimax relative error 1.1e-7 */
 #define TSG_FM_E1 0.693147063f
@@ -48,7 +48,7 @@
 static uint32_t tsg_fm_bits(float x)
 {
     uint32_t u;
-    memcpy(&u, &x, sizeof u);
+    (void)memcpy(&u, &x, sizeof u);
     return u;
 }
 
@@ -58,7 +58,7 @@ static uint32_t tsg_fm_bits(float x)
 static float tsg_fm_float(uint32_t u)
 {
     float x;
-    memcpy(&x, &u, sizeof x);
+    (void)memcpy(&x, &u, sizeof x);
     return x;
 }
 
@@ -80,18 +80,19 @@ static float tsg_fm_exp2(float p, float kf, float l)
     float yh = ph * kf;
     float kh = yh + TSG_FM_MAGIC;
     float nh = kh - TSG_FM_MAGIC;
-    float r = (yh - nh) + (pl * kf + p * l);
+    float r = (yh - nh) + ((pl * kf) + (p * l));
     float kr = r + TSG_FM_MAGIC;
     float f = r - (kr - TSG_FM_MAGIC);
     /* kh and kr lie in [2^23, 2^24): their bits are below 2^31, the casts are exact */
     int32_t n = ((int32_t)tsg_fm_bits(kh) - TSG_FM_MAGIC_BITS) + ((int32_t)tsg_fm_bits(kr) - TSG_FM_MAGIC_BITS);
-    float q = TSG_FM_E4 + f * TSG_FM_E5;
-    q = TSG_FM_E3 + f * q;
-    q = TSG_FM_E2 + f * q;
-    q = TSG_FM_E1 + f * q;
-    q = 1.0f + f * q;
-    if (n > -127 && n < 128) {
-        return q * tsg_fm_float((uint32_t)(n + 127) << 23);
+    float q = TSG_FM_E4 + (f * TSG_FM_E5);
+    q = TSG_FM_E3 + (f * q);
+    q = TSG_FM_E2 + (f * q);
+    q = TSG_FM_E1 + (f * q);
+    q = 1.0f + (f * q);
+    if ((n > -127) && (n < 128)) {
+        int32_t e = n + 127;
+        return q * tsg_fm_float((uint32_t)e << 23);
     }
     if (n >= 128) {
         if (n > 254) {
@@ -102,10 +103,14 @@ static float tsg_fm_exp2(float p, float kf, float l)
     if (n < -252) {
         n = -252; /* q 2^-252 rounds to 0 all the same */
     }
-    return (q * tsg_fm_float((uint32_t)(n + 253) << 23)) * 0x1p-126f; /* q 2^(n+126) 2^-126, rounded once */
+    {
+        int32_t e = n + 253;
+        return (q * tsg_fm_float((uint32_t)e << 23)) * 0x1p-126f; /* q 2^(n+126) 2^-126, rounded once */
+    }
 }
 
-void tsg_fast_pow2f(float a, float alpha, float beta, float *pa, float *pb)
+/* alpha and beta are the two exponents of one state, documented in tsg_fastmath.h */
+void tsg_fast_pow2f(float a, float alpha, float beta, float *pa, float *pb) /* NOLINT(bugprone-easily-swappable-parameters) */
 {
     uint32_t ix = tsg_fm_bits(a) & 0x7FFFFFFFu;
     uint32_t w;
@@ -137,13 +142,13 @@ void tsg_fast_pow2f(float a, float alpha, float beta, float *pa, float *pb)
     w = ix + 0x00CAFB0Du;
     k = (int32_t)(w >> 23) - 128 - kadj;
     t = tsg_fm_float((w & 0x007FFFFFu) + 0x3F3504F3u) - 1.0f; /* exact */
-    q = TSG_FM_L6 + t * TSG_FM_L7;
-    q = TSG_FM_L5 + t * q;
-    q = TSG_FM_L4 + t * q;
-    q = TSG_FM_L3 + t * q;
-    q = TSG_FM_L2 + t * q;
-    q = TSG_FM_L1 + t * q;
-    q = TSG_FM_L0 + t * q;
+    q = TSG_FM_L6 + (t * TSG_FM_L7);
+    q = TSG_FM_L5 + (t * q);
+    q = TSG_FM_L4 + (t * q);
+    q = TSG_FM_L3 + (t * q);
+    q = TSG_FM_L2 + (t * q);
+    q = TSG_FM_L1 + (t * q);
+    q = TSG_FM_L0 + (t * q);
     l = t * q;
     kf = (float)k;
     *pa = tsg_fm_exp2(alpha, kf, l);

@@ -53,7 +53,10 @@ def _c_coefficients() -> tuple[list[str], list[str]]:
     ex = re.findall(r"^#define TSG_FM_E(\d) (\S+)$", text, re.MULTILINE)
     assert [int(i) for i, _ in lg] == list(range(len(lg)))
     assert [int(i) for i, _ in ex] == list(range(1, len(ex) + 1))
-    return [v for _, v in lg], [v for _, v in ex]
+    def bare(v: str) -> str:  # negative literals are parenthesized (MISRA / bugprone-macro-parentheses)
+        return v[1:-1] if v.startswith("(") and v.endswith(")") else v
+
+    return [bare(v) for _, v in lg], [bare(v) for _, v in ex]
 
 
 def test_committed_coefficients_are_the_derived_ones():

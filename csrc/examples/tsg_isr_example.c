@@ -37,9 +37,6 @@ void board_report_fault(tsg_status_t status);
 int controller_init(const tsg_real_t xhat0[TSG_NX]);
 void TIM2_IRQHandler(void);
 
-/** Parameters in flash. */
-static const tsg_params_t ctl_params = TSG_PAPER_CASE1_PARAMS_INIT;
-
 /** Application-owned controller RAM: instance, last valid command, sample counter. */
 static tsg_instance_t ctl;
 static tsg_real_t u_last[TSG_NU];
@@ -52,6 +49,7 @@ static uint32_t sample;
  */
 int controller_init(const tsg_real_t xhat0[TSG_NX])
 {
+    static const tsg_params_t ctl_params = TSG_PAPER_CASE1_PARAMS_INIT; /* parameters in flash */
     int j;
     if (tsg_init(&ctl, &ctl_params) != TSG_STATUS_OK) {
         return -1;
@@ -74,7 +72,6 @@ void TIM2_IRQHandler(void)
     tsg_real_t v[TSG_NX];
     tsg_real_t u[TSG_NU];
     tsg_status_t st;
-    int j;
 
     board_read_position(y);
     board_reference(sample, r, v);
@@ -84,6 +81,7 @@ void TIM2_IRQHandler(void)
         board_write_actuators(u_last);
         board_report_fault(st);
     } else {
+        int j;
         for (j = 0; j < TSG_NU; ++j) {
             u_last[j] = u[j];
         }

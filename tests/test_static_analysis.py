@@ -1,0 +1,49 @@
+"""Static analysis of the firmware sources: cppcheck (MISRA C:2012 addon) and clang-tidy."""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+
+import pytest
+
+from conftest import CSRC, GAINS
+
+FIRMWARE = [CSRC / "tsg_ctrl.c", CSRC / "tsg_fastmath.c", CSRC / "examples" / "tsg_isr_example.c"]
+
+
+def need(tool: str) -> None:
+    if shutil.which(tool) is None:
+        pytest.fail(f"{tool} is not installed; `make test` installs it with apt-get")
+
+
+def deviations() -> set[str]:
+    """Rule numbers of the deviations table of csrc/MISRA.md."""
+    text = (CSRC / "MISRA.md").read_text(encoding="utf-8")
+    table = text[text.index("## Deviations"):]
+    return set(re.findall(r"^\| (\d+\.\d+) \(", table, re.MULTILINE))
+
+
+def test_deviation_table_is_parsed():
+    assert deviations() == {"15.5", "2.5", "21.15"}
+
+
+def test_cppcheck_misra_only_documented_deviations():
+    need("cppcheck")
+    p = subprocess.run(["cppcheck", "--addon=misra", "--std=c99", "--enable=warning,style,performance,portability",
+                        "--inline-suppr", "-q", f"-I{CSRC}", f"-I{GAINS}", *map(str, FIRMWARE)],
+                       capture_output=True, text=True)
+    findings = re.findall(r"^(\S+:\d+:\d+): \w+: .*\[([\w.-]+)\]$", p.stderr, re.MULTILINE)
+    assert findings, "cppcheck reported nothing at all: is the MISRA addon running?\n" + p.stderr[-2000:]
+    allowed = {f"misra-c2012-{r}" for r in deviations()}
+    bad = [f"{where} {rule}" for where, rule in findings if rule not in allowed]
+    assert not bad, "findings outside csrc/MISRA.md's deviations:\n" + "\n".join(bad)
+
+
+def test_clang_tidy_analyzer_and_bugprone_clean():
+    need("clang-tidy")
+    p = subprocess.run(["clang-tidy", "--checks=-*,clang-analyzer-*,bugprone-*", "--quiet", *map(str, FIRMWARE),
+                        "--", "-std=c99", f"-I{CSRC}", f"-I{GAINS}"], capture_output=True, text=True)
+    warnings = [ln for ln in (p.stdout + p.stderr).splitlines() if ": warning:" in ln or ": error:" in ln]
+    assert not warnings, "\n".join(warnings)
