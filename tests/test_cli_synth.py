@@ -48,3 +48,25 @@ def test_bad_design_exits_2_with_one_line_and_writes_nothing(tmp_path, old, new,
 def test_help_explains_the_commands():
     p = subprocess.run([sys.executable, "-m", "tsgyro_rt.cli", "--help"], capture_output=True, text=True)
     assert p.returncode == 0 and "synth" in p.stdout and "data flow" in p.stdout
+
+
+@pytest.mark.parametrize("argv", [
+    ["synth", str(GAINS / "paper_case1.toml"), "--header", "{tmp}/new/ok.h", "--json", "{tmp}"],
+    ["replay", "--design", str(GAINS / "paper_case1.toml"), "--inputs", "{tmp}/in.csv", "--out", "{tmp}"],
+    ["sil", "paper_case1", "--duration", "0.01", "--out", "{tmp}/afile"],
+    ["vectors", "--design", str(GAINS / "paper_case1.toml"), "--out", "{tmp}/afile"],
+    ["bench", "--steps", "10", "--json", "{tmp}"],
+    ["compare", "--trace-steps", "0"],
+    ["compare", "--random-steps", "-2"],
+    ["sil", "paper_case1", "--duration", "inf"],
+])
+def test_unwritable_outputs_and_bad_numbers_are_one_line_errors(tmp_path, argv):
+    (tmp_path / "afile").write_text("x")
+    (tmp_path / "in.csv").write_text("1,2,3,4,5,6,7,8,9,10\n")
+    before = sorted(p.name for p in tmp_path.rglob("*"))
+    argv = [a.replace("{tmp}", str(tmp_path)) for a in argv]
+    p = subprocess.run([sys.executable, "-m", "tsgyro_rt.cli", *argv], capture_output=True, text=True)
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("tsgyro-rt: error: "), p.stderr
+    assert sorted(p.name for p in tmp_path.rglob("*")) == before  # nothing written, not even ok.h

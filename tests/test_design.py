@@ -34,7 +34,7 @@ BAD = [
     (edit("[dob]\nT = 1e-5", "[dob]\nT = -1e-5"), r"\[dob\]\.T: must be > 0"),
     (edit("[[10, 50], [10, 30]", "[[50, 10], [10, 30]"), r"\[observer\]\.regions\[0\]: a must be < b"),
     (edit("[[10, 50], [10, 30], [5, 20], [2, 30]]", "[[10, 50], [10, 30], [5, 20]]"),
-     r"\[observer\]\.regions: wrong shape: expected 4x2"),
+     r"\[observer\]\.regions: wrong shape: expected a 4x2 array"),
     (edit("[[10, 50], [10, 30]", "[[10, 50, 3], [10, 30]"), r"\[observer\]\.regions\[0\]: wrong shape"),
     (edit("eta = [10, 3, 20, 30]", 'eta = [10, "3", 20, 30]'), r"\[smc\]\.eta\[1\]: must be a number"),
     (edit("m = 0.57e-8", 'm = "heavy"'), r"\[plant\]\.m: must be a number"),

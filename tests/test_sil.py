@@ -228,3 +228,37 @@ def test_progress_line(case1_sc):
     sil.run(case1_sc, duration=0.5, progress=sil.progress_printer(buf, min_seconds=0.0))
     out = buf.getvalue()
     assert "50000/50000 steps (100.0 %)" in out and out.endswith("\n") and "steps/s" in out
+
+
+def test_saved_inputs_replay_the_sil_run_exactly(tmp_path):
+    """inputs.csv of `sil --save-inputs`, replayed through the C step, reproduces the SIL's estimates."""
+    from tsgyro_rt.controller import Controller
+    from tsgyro_rt.replay import read_inputs
+
+    out = tmp_path / "o"
+    assert main(["sil", "paper_case1", "--duration", "0.02", "--out", str(out), "--no-plots", "--save-inputs"]) == 0
+    tr = np.load(out / "traces.npz")
+    Y, R, V = read_inputs(out / "inputs.csv")
+    ctl = Controller.from_header(GAINS / "paper_case1.h")
+    ctl.reset(tr["Xhat"][0])
+    res = ctl.run(Y, R, V)
+    assert np.array_equal(res.xhat[:-1], tr["Xhat"][1:]) and np.array_equal(res.u, tr["u"])
+
+
+def test_show_template_runs_from_anywhere(tmp_path, capsys, monkeypatch):
+    assert main(["sil", "paper_case1", "--show"]) == 0
+    text = capsys.readouterr().out.replace("duration = 1.0", "duration = 0.01")
+    f = tmp_path / "elsewhere" / "mine.toml"
+    f.parent.mkdir()
+    f.write_text(text)
+    monkeypatch.chdir(tmp_path)
+    assert main(["sil", str(f), "--out", str(tmp_path / "o"), "--no-plots"]) == 0
+
+
+def test_header_of_another_design_and_late_faults_are_warned(tmp_path, capsys):
+    sc = tmp_path / "mix.toml"
+    sc.write_text(f'design = "{GAINS / "paper_case1.toml"}"\nheader = "{GAINS / "paper_case2.h"}"\nduration = 0.01\n'
+                  "[sensor]\nnan_steps = [99999]\n")
+    assert main(["sil", str(sc), "--out", str(tmp_path / "o"), "--no-plots"]) == 0
+    err = capsys.readouterr().err
+    assert "paper_case2.h was not generated from paper_case1.toml" in err and "past the end of the run" in err

@@ -14,6 +14,9 @@ from typing import Callable, Sequence
 from . import __version__
 from .errors import TsgError
 
+#: The committed designs of the source tree (defaults that work from any folder).
+_GAINS = Path(__file__).resolve().parents[2] / "gains"
+
 EPILOG = """\
 data flow: DESIGN.toml -> synth (LMI gains, verified) -> header .h -> C step
   -> replay / vectors (golden data) -> sil (closed loop) -> bench (timing)
@@ -74,6 +77,9 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     from .export import write_files
     from .replay import outputs_text, read_inputs, replay
 
+    from .export import check_output_path
+
+    check_output_path(Path(args.out))
     Y, R, V = read_inputs(args.inputs)
     x0 = _xhat0(args.xhat0)
     ctl = _controller(args)
@@ -93,8 +99,11 @@ def _cmd_vectors(args: argparse.Namespace) -> int:
     from .synth import synthesize
     from .vectors import build_command, golden_vectors, vectors_c_source
 
+    from .export import check_output_dir
+
     if args.steps < 10:
         raise TsgError(f"--steps: need at least 10 vectors, got {args.steps}")
+    check_output_dir(Path(args.out))
     design = load_design(args.design)
     result = synthesize(design)
     vecs = golden_vectors(from_synthesis(result), coefficients(design.plant), args.steps, seed=args.seed)
@@ -116,6 +125,10 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from .scenario import CASE1_X0, reference_closed_loop
     from .synth import synthesize
 
+    if args.random_steps < 2:
+        raise TsgError(f"--random-steps: need at least 2, got {args.random_steps}")
+    if args.trace_steps < 1:
+        raise TsgError(f"--trace-steps: need at least 1, got {args.trace_steps}")
     design = load_design(args.design)
     sp = from_synthesis(synthesize(design))
     coef = coefficients(design.plant)
@@ -137,6 +150,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 def _cmd_sil(args: argparse.Namespace) -> int:
     import json
+    import re
 
     from . import metrics, sil
     from .scenario import BUILTIN, load_scenario
@@ -144,15 +158,28 @@ def _cmd_sil(args: argparse.Namespace) -> int:
     if args.show:
         if args.scenario not in BUILTIN:
             raise TsgError(f"--show prints a built-in scenario ({', '.join(BUILTIN)}), not {args.scenario!r}")
-        print(BUILTIN[args.scenario], end="")
+        from .scenario import GAINS_DIR
+
+        text = BUILTIN[args.scenario]
+        for key in ("design", "header"):  # absolute paths: the template works wherever it is saved
+            text = re.sub(rf'^{key} = "([^"]+)"', lambda m: f'{key} = "{(GAINS_DIR / m.group(1)).as_posix()}"',
+                          text, flags=re.MULTILINE)
+        print(text, end="")
         return 0
+    import math
+
+    from .export import check_output_dir
+
     sc = load_scenario(args.scenario)
-    if args.duration is not None and not args.duration > 0:
-        raise TsgError(f"--duration must be > 0, got {args.duration}")
+    if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
+        raise TsgError(f"--duration must be a finite number > 0, got {args.duration}")
     out = Path(args.out) if args.out else Path("out") / "sil" / sc.name
+    check_output_dir(out)
     print(f"sil {sc.name}: design {sc.design.name}" + (f", header {sc.header.name}" if sc.header else "")
           + f", {sc.precision}, {args.duration or sc.duration:g} model time")
     run = sil.run(sc, duration=args.duration, progress=sil.progress_printer())
+    for note in run.notes:
+        print(f"tsgyro-rt: warning: {note}", file=sys.stderr)
     m = metrics.compute(run)
     out.mkdir(parents=True, exist_ok=True)
     run.save_npz(out / "traces.npz")
@@ -161,11 +188,38 @@ def _cmd_sil(args: argparse.Namespace) -> int:
     for line in metrics.summary_lines(m):
         print(line)
     written = ["traces.npz", "metrics.json"]
+    if args.save_inputs:
+        from .replay import write_inputs
+
+        write_inputs(out / "inputs.csv", run.y, run.Xr, run.v)
+        written.append("inputs.csv")
     if not args.no_plots:
         from .plots import write_figures
 
         written += [p.name for p in write_figures(run, out)]
     print(f"wrote {out}/: {', '.join(written)}")
+    return 0
+
+
+def _cmd_bench_target(args: argparse.Namespace) -> int:
+    """``bench --target cortex-m4f``: cross build, emulated step timing, budget check."""
+    import json
+
+    from . import target
+
+    steps = 1000 if args.steps is None else args.steps
+    if steps < 1000:
+        print(f"note: {steps} steps; >= 1000 give a representative figure", file=sys.stderr)
+    if not args.mhz > 0:
+        raise TsgError(f"--mhz must be > 0, got {args.mhz}")
+    header = Path(args.header) if args.header else target.DEFAULT_HEADER
+    rep = target.report(mhz=args.mhz, loop_hz=args.loop_hz, steps=steps, header=header,
+                        fast_pow=not args.libm_pow)
+    print(target.format_report(rep))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(rep, indent=2) + "\n", encoding="utf-8")
+        print(f"wrote {args.json}")
     return 0
 
 
@@ -184,8 +238,15 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from .sil import header_time_scale
     from .synth import synthesize
 
-    if args.steps < 1:
+    if args.steps is not None and args.steps < 1:
         raise TsgError(f"--steps: need at least 1 timed step, got {args.steps}")
+    if args.json:
+        from .export import check_output_path
+
+        check_output_path(Path(args.json))
+    if args.target is not None:
+        return _cmd_bench_target(args)
+    args.steps = 100_000 if args.steps is None else args.steps
     if args.trace_steps < 1:
         raise TsgError(f"--trace-steps: need at least 1 step, got {args.trace_steps}")
     if args.xhat0 is not None and not args.trace:
@@ -282,8 +343,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "long random walk and a case-1 closed loop, and print the largest relative "
                                    "difference; then the float build's error against the double reference. "
                                    "Exit code 1 if the double build is not bit-identical.")
-    p.add_argument("--design", default="gains/paper_case1.toml", metavar="D.toml",
-                   help="design file (default gains/paper_case1.toml)")
+    p.add_argument("--design", default=str(_GAINS / "paper_case1.toml"), metavar="D.toml",
+                   help="design file (default: the source tree's gains/paper_case1.toml)")
     p.add_argument("--random-steps", type=int, default=10000, metavar="N", help="random steps (default 10000)")
     p.add_argument("--trace-steps", type=int, default=1000, metavar="N", help="closed-loop steps (default 1000)")
     p.add_argument("--seed", type=int, default=0)
@@ -300,6 +361,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="output folder (default out/sil/NAME)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--show", action="store_true", help="print the built-in scenario file (a template) and exit")
+    p.add_argument("--save-inputs", action="store_true",
+                   help="also write the step inputs as a replay CSV (inputs.csv: y, r, v), e.g. for "
+                        "`tsgyro-rt replay` or `tsgyro-rt bench --trace`")
     p.set_defaults(func=_cmd_sil)
     p = sub.add_parser("bench", help="time one C step against the real-time budget (DESIGN.md section 8)",
                        description="Time the compiled C step over a recorded input trace (default: the case-1 "
@@ -311,24 +375,35 @@ def build_parser() -> argparse.ArgumentParser:
                                    "with its ratio to C. --instructions adds instructions per step from valgrind "
                                    "callgrind (a count that does not depend on the machine's noise).")
     src = p.add_mutually_exclusive_group()
-    src.add_argument("--design", metavar="D.toml", default="gains/paper_case1.toml",
-                     help="design file, synthesized now (default gains/paper_case1.toml)")
+    src.add_argument("--design", metavar="D.toml", default=str(_GAINS / "paper_case1.toml"),
+                     help="design file, synthesized now (default: the source tree's gains/paper_case1.toml)")
     src.add_argument("--header", metavar="H.h",
                      help="generated gains header, compiled with the core (cached); the trace and w0 then come "
                           "from gains/paper_case1.toml's plant")
     p.add_argument("--precision", choices=("double", "float"), default="double",
                    help="build of the core (default double)")
-    p.add_argument("--steps", type=int, default=100_000, metavar="N", help="timed steps (default 100000)")
+    p.add_argument("--steps", type=int, default=None, metavar="N",
+                   help="timed steps (default 100000; with --target emulated steps, default 1000)")
     p.add_argument("--trace-steps", type=int, default=10_000, metavar="N",
                    help="length of the default case-1 trace (default 10000; it repeats over --steps)")
     p.add_argument("--trace", metavar="IN.csv",
-                   help="use a recorded trace instead (replay input CSV: y1,y2,r1..r4,v1..v4, e.g. from a SIL run)")
+                   help="use a recorded trace instead (replay input CSV: y1,y2,r1..r4,v1..v4, e.g. the inputs.csv of "
+                        "`tsgyro-rt sil ... --save-inputs`)")
     p.add_argument("--xhat0", metavar="a,b,c,d", help="initial estimate for --trace (default 0,0,0,0)")
     p.add_argument("--time-scale", type=float, metavar="S",
                    help="seconds of wall time per model unit (default: the design's [timing].time_scale)")
     p.add_argument("--instructions", action="store_true",
                    help="also count instructions per step with valgrind --tool=callgrind (needs valgrind)")
     p.add_argument("--json", metavar="FILE", help="write the figures as JSON")
+    p.add_argument("--target", choices=("cortex-m4f",),
+                   help="instead of the host: cross-compile the float core (arm-none-eabi-gcc) and count "
+                        "instructions and cycles per step on an emulated Cortex-M4F (unicorn), 1000 steps "
+                        "by default")
+    p.add_argument("--mhz", type=float, default=168.0, help="--target: core clock in MHz (default 168)")
+    p.add_argument("--loop-hz", type=float, default=None,
+                   help="--target: loop rate (default 1/(h * time_scale) of the header: 100 kHz)")
+    p.add_argument("--libm-pow", action="store_true",
+                   help="--target: build without -DTSG_FAST_POW (libm exp2f/log2f instead of the fast powers)")
     p.set_defaults(func=_cmd_bench)
     return ap
 
@@ -356,11 +431,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("tsgyro-rt: interrupted", file=sys.stderr)
         return 130
-    except BrokenPipeError:  # e.g. `tsgyro-rt sil ... | head`
+    except BrokenPipeError:  # e.g. `tsgyro-rt sil ... | head`: exit as a shell reports SIGPIPE
         import os
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 0
+        return 141
+    except OSError as exc:  # a file or folder the command could not read or write
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"tsgyro-rt: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

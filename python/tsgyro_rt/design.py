@@ -158,7 +158,7 @@ class TableReader:
         where = f"[{sect}].{key}" if sect else key
         v = t.get(key, default)
         if isinstance(v, bool) or not isinstance(v, int):
-            raise self.fail(where, f"must be an integer, got {v!r}")
+            raise self.fail(where, f"must be an integer, got {_toml(v)}")
         if v < minimum:
             raise self.fail(where, f"must be >= {minimum}, got {v}")
         return v
@@ -167,7 +167,7 @@ class TableReader:
         where = f"[{sect}].{key}" if sect else key
         v = t.get(key, default)
         if not isinstance(v, bool):
-            raise self.fail(where, f"must be true or false, got {v!r}")
+            raise self.fail(where, f"must be true or false, got {_toml(v)}")
         return v
 
     def string(self, t: dict[str, Any], sect: str, key: str, default: str | None, choices: tuple[str, ...] = ()) -> str:
@@ -190,7 +190,7 @@ class TableReader:
             raise self.fail(where, "missing key")
         v = t[key]
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise self.fail(where, f"must be a number, got {v!r}")
+            raise self.fail(where, f"must be a number, got {_toml(v)}")
         v = float(v)
         if not math.isfinite(v):
             raise self.fail(where, f"must be finite, got {v!r}")
@@ -209,20 +209,29 @@ class TableReader:
         def walk(x: Any, depth: int, idx: str) -> None:
             if depth == len(shape):
                 if isinstance(x, bool) or not isinstance(x, (int, float)):
-                    raise self.fail(f"{where}{idx}", f"must be a number, got {x!r}")
+                    raise self.fail(f"{where}{idx}", f"must be a number, got {_toml(x)}")
                 if not math.isfinite(float(x)):
                     raise self.fail(f"{where}{idx}", f"must be finite, got {x!r}")
                 return
             if not isinstance(x, list) or len(x) != shape[depth]:
-                got = f"a list of {len(x)}" if isinstance(x, list) else repr(x)
+                got = f"a list of {len(x)}" if isinstance(x, list) else _toml(x)
+                want = f"a list of {shape[0]}" if len(shape) == 1 else f"a {'x'.join(map(str, shape))} array"
                 raise self.fail(f"{where}{idx}",
-                                f"wrong shape: expected {'x'.join(map(str, shape))} array "
-                                f"({shape[depth]} entries at this level), got {got}")
+                                f"wrong shape: expected {want} ({shape[depth]} entries at this level), got {got}")
             for i, xi in enumerate(x):
                 walk(xi, depth + 1, f"{idx}[{i}]")
 
         walk(v, 0, "")
         return np.array(v, dtype=float)
+
+
+def _toml(v: Any) -> str:
+    """A value as the TOML file spells it (true, not True), for messages."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v + '"'
+    return repr(v)
 
 
 def _sha256(data: bytes) -> str:

@@ -201,17 +201,60 @@ def report_text(result: SynthesisResult) -> str:
     return "\n".join(out)
 
 
+def check_output_path(path: Path, what: str = "output file") -> None:
+    """Raise InputError if ``path`` cannot be written as a file (a folder, or a parent that is a file).
+
+    Parameters
+    ----------
+    path : Path
+    what : str
+        Word for the message.
+    """
+    from .errors import InputError
+
+    if path.is_dir():
+        raise InputError(f"{path}: is a folder; give a file name for the {what}")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise InputError(f"{path}: {parent} is a file, not a folder")
+            if not os.access(parent, os.W_OK):
+                raise InputError(f"{path}: folder {parent} is not writable")
+            break
+
+
+def check_output_dir(path: Path) -> None:
+    """Raise InputError if ``path`` cannot be used as an output folder."""
+    from .errors import InputError
+
+    if path.exists() and not path.is_dir():
+        raise InputError(f"{path}: exists and is not a folder; give a folder for the outputs")
+    check_output_path(path / "x", "output folder")
+
+
 def write_files(files: dict[Path, str]) -> None:
     """Write several text files so that either all appear or none is touched.
 
-    Each file goes to a temporary file in its target folder first; only when all
-    are written are they renamed into place.
+    Every target is checked first (not a folder, parent creatable); each file then
+    goes to a temporary file in its target folder, and only when all are written are
+    they renamed into place. Files get the usual permissions (0666 less the umask).
 
     Parameters
     ----------
     files : dict
         Target path -> text.
+
+    Raises
+    ------
+    InputError
+        If a target cannot be written (nothing is written then).
     """
+    from .errors import InputError
+
+    for path in files:
+        check_output_path(path)
+    umask = os.umask(0)
+    os.umask(umask)
     tmps: list[tuple[str, Path]] = []
     try:
         for path, text in files.items():
@@ -220,9 +263,12 @@ def write_files(files: dict[Path, str]) -> None:
             tmps.append((tmp, path))
             with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
                 fh.write(text)
+            os.chmod(tmp, 0o666 & ~umask)
         for tmp, path in tmps:
             os.replace(tmp, path)
         tmps = []
+    except OSError as exc:
+        raise InputError(f"cannot write {exc.filename or 'output'}: {exc.strerror}") from None
     finally:
         for tmp, _ in tmps:
             try:

@@ -149,18 +149,20 @@ def comparison_table(m: dict[str, Any], paper: dict[str, Any] | None) -> str:
     pst = (paper or {}).get("settling_time")
     pband = (paper or {}).get("band")
     s, te = m["s"], m["true_error"]
+    names = ("x", "y", "xdot", "ydot")
     for j in range(4):
         p = "-" if not pst else (pst[j] if isinstance(pst[j], str) else f"{pst[j]:g}")
-        rows.append((f"T_e{j + 1} settling (|s| <= {s['band_used'][j]:g})", "s = X_r - Xhat",
+        rows.append((f"T_e{j + 1} ({names[j]}) settling (|s| <= {s['band_used'][j]:g})", "s = X_r - Xhat",
                      _fmt_t(s["settling_time"][j]), p))
     for j in range(4):
         p = _fmt_band(pband[j]) if pband else "-"
-        rows.append((f"e{j + 1} band, last 10 % of run", "s = X_r - Xhat", _fmt_band(s["final_band"][j]), p))
+        rows.append((f"e{j + 1} ({names[j]}) band, last 10 % of run", "s = X_r - Xhat",
+                     _fmt_band(s["final_band"][j]), p))
     for j in range(4):
-        rows.append((f"settling (|e| <= {te['band_used'][j]:.3g})", "true X_r - X",
+        rows.append((f"{names[j]} settling (|e| <= {te['band_used'][j]:.3g})", "true X_r - X",
                      _fmt_t(te["settling_time"][j]), "not reported"))
     for j in range(4):
-        rows.append((f"e{j + 1} band, last 10 % of run", "true X_r - X", _fmt_band(te["final_band"][j]),
+        rows.append((f"{names[j]} band, last 10 % of run", "true X_r - X", _fmt_band(te["final_band"][j]),
                      "not reported"))
     w = [max(len(r[i]) for r in rows) for i in range(4)]
     out = [" | ".join(c.ljust(w[i]) for i, c in enumerate(r)) for r in rows]

@@ -82,7 +82,7 @@ def write_figures(run: SilRun, out: Path) -> list[Path]:
 
     def errors(ax, j: int) -> None:  # type: ignore[no-untyped-def]
         ax.plot(t[::k], s[::k, j], "C3-", lw=1.2, label="s = $X_r - \\hat X$ (paper's metric)")
-        ax.plot(t[::k], te[::k, j], "C0-", lw=1.0, alpha=0.8, label="true error $X_r - X$")
+        ax.plot(t[::k], te[::k, j], "C0--", lw=1.0, label="true error $X_r - X$ (dashed; on top of s early on)")
 
     per_state(errors, "tracking errors (paper Figs. 6, 11)", "tracking error, ", "errors.png")
     sb = run.scenario.s_band
@@ -102,6 +102,7 @@ def write_figures(run: SilRun, out: Path) -> list[Path]:
         ax.plot(t[::k], run.d[::k, j], "k-", lw=2.0, label="disturbance d")
         ax.plot(t[::k], run.lhat[::k, j], "C2--", lw=1.4, label="DOB estimate $\\hat l$")
         ax.set_title(f"disturbance on the {'xy'[j]} axis")
+        ax.set_ylabel("force (model units)")
         ax.grid(alpha=0.3)
     axs[0].legend(fontsize=8)
     axs[1].set_xlabel("time (model units)")
@@ -109,12 +110,14 @@ def write_figures(run: SilRun, out: Path) -> list[Path]:
     save(fig, "disturbance.png")
 
     fig, axs = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-    axs[0].plot(t, run.u[:, 2], "C0-", lw=0.8, label="$u_1$ (x force)")
-    axs[0].plot(t, run.u[:, 3], "C1-", lw=0.8, label="$u_2$ (y force)")
-    axs[0].set_title("position controls (force rows)")
-    axs[1].plot(t, run.u[:, 0], "C0-", lw=0.8, label="$u_{\\dot x}$")
-    axs[1].plot(t, run.u[:, 1], "C1-", lw=0.8, label="$u_{\\dot y}$")
-    axs[1].set_title("velocity controls (position rows)")
+    axs[0].plot(t, run.u[:, 2], "C0-", lw=0.8, label="$u_3$ (x force; the paper's $u_1$)")
+    axs[0].plot(t, run.u[:, 3], "C1-", lw=0.8, label="$u_4$ (y force; the paper's $u_2$)")
+    axs[0].set_title("force inputs u3, u4 (on the velocity rows: the paper's position controls)")
+    axs[0].set_ylabel("force input (model units)")
+    axs[1].plot(t, run.u[:, 0], "C0-", lw=0.8, label="$u_1$ (the paper's $u_{\\dot x}$)")
+    axs[1].plot(t, run.u[:, 1], "C1-", lw=0.8, label="$u_2$ (the paper's $u_{\\dot y}$)")
+    axs[1].set_title("inputs u1, u2 on the position rows (the paper's velocity controls)")
+    axs[1].set_ylabel("rate input (model units)")
     for ax in axs:
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)

@@ -53,6 +53,9 @@ def read_inputs(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             cells = [c.strip() for c in row]
             if not rows and tuple(c.lower() for c in cells) == INPUT_COLUMNS:
                 continue
+            if not rows and all(c and not _is_number(c) for c in cells):
+                raise InputError(f"{p}: line {lineno}: a header row must read {','.join(INPUT_COLUMNS)}, "
+                                 f"got {','.join(cells)}")
             if len(cells) != len(INPUT_COLUMNS):
                 raise InputError(f"{p}: line {lineno}: expected {len(INPUT_COLUMNS)} columns "
                                  f"({','.join(INPUT_COLUMNS)}), got {len(cells)}")
@@ -68,6 +71,14 @@ def read_inputs(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         raise InputError(f"{p}: no data rows (expected columns {','.join(INPUT_COLUMNS)})")
     a = np.array(rows, dtype=float)
     return a[:, 0:2], a[:, 2:6], a[:, 6:10]
+
+
+def _is_number(c: str) -> bool:
+    try:
+        float(c)
+    except ValueError:
+        return False
+    return True
 
 
 def _fmt(x: float) -> str:

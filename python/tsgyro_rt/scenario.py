@@ -375,8 +375,15 @@ def parse_scenario(text: str, source: str = "<memory>", base: Path | None = None
     s_band = r.number(met, "metrics", "s_band", default=1e-6, positive=True)
     true_band = r.number(met, "metrics", "true_band", default=0.02, positive=True)
     paper = data.get("paper")
-    if paper is not None and not isinstance(paper, dict):
-        raise r.fail("[paper]", "must be a table")
+    if paper is not None:
+        if not isinstance(paper, dict):
+            raise r.fail("[paper]", "must be a table")
+        r.check_keys("[paper].", paper, ("settling_time", "band"))
+        if "settling_time" in paper and (not isinstance(paper["settling_time"], list)
+                                         or len(paper["settling_time"]) != 4):
+            raise r.fail("[paper].settling_time", "must be a list of 4 numbers or strings")
+        if "band" in paper:
+            r.array(paper, "paper", "band", (4, 2))
 
     return Scenario(name=name, design=design, header=header, precision=precision, fast_pow=fast_pow,
                     duration=duration,

@@ -45,6 +45,8 @@ class SilRun:
         Measurement fed to the step (with noise, faults and quantization).
     X, Xhat, Xr : ndarray, (n, 4)
         Plant state, estimate (before the step) and reference at t_k.
+    v : ndarray, (n, 4)
+        Reference rate passed to the step.
     u, u_applied : ndarray, (n, 4)
         Command u_k and the input the plant saw over [t_k, t_k + h).
     d : ndarray, (n, 2)
@@ -59,6 +61,8 @@ class SilRun:
     time_split : dict
         Seconds spent in the step, the plant, the C loop's bookkeeping, and in
         Python (signal preparation, calls), and the closed-loop throughput.
+    notes : list of str
+        Things a user should know (header of another design, faults past the end).
     """
 
     scenario: Scenario
@@ -67,6 +71,7 @@ class SilRun:
     X: np.ndarray
     Xhat: np.ndarray
     Xr: np.ndarray
+    v: np.ndarray
     u: np.ndarray
     u_applied: np.ndarray
     d: np.ndarray
@@ -77,6 +82,7 @@ class SilRun:
     time_scale: float
     precision: str
     time_split: dict[str, float] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
 
     @property
     def budget_ns(self) -> float:
@@ -84,8 +90,8 @@ class SilRun:
         return self.h * self.time_scale * 1e9
 
     def save_npz(self, path: Path) -> None:
-        """Write the traces (t, X, Xhat, X_r, u, d, lhat, status, step_ns, u_applied, y)."""
-        np.savez_compressed(path, t=self.t, y=self.y, X=self.X, Xhat=self.Xhat, X_r=self.Xr, u=self.u, d=self.d,
+        """Write the traces (t, X, Xhat, X_r, v, u, d, lhat, status, step_ns, u_applied, y)."""
+        np.savez_compressed(path, t=self.t, y=self.y, v=self.v, X=self.X, Xhat=self.Xhat, X_r=self.Xr, u=self.u, d=self.d,
                             lhat=self.lhat, status=self.status, step_ns=self.step_ns, u_applied=self.u_applied)
 
 
@@ -156,9 +162,20 @@ def run(sc: Scenario, duration: float | None = None, progress: ProgressFn | None
     dist = np.ascontiguousarray(sc.disturbance(grid))
     rng = np.random.default_rng(sc.sensor_seed)
     noise = rng.standard_normal((n, 2)) * sc.noise_rms if np.any(sc.noise_rms > 0) else np.zeros((n, 2))
+    notes: list[str] = []
     for k in sc.nan_steps:
         if k < n:
             noise[k, :] = np.nan
+        else:
+            notes.append(f"nan_steps: step {k} is past the end of the run ({n} steps); ignored")
+    if sc.header is not None:
+        import re
+
+        m = re.search(r"sha256 ([0-9a-f]{64})", sc.header.read_text(encoding="utf-8"))
+        dsha = load_design(sc.design).sha256
+        if m is None or m.group(1) != dsha:
+            notes.append(f"{sc.header.name} was not generated from {sc.design.name} (design sha256 {dsha[:12]}...): "
+                         "the controller is the header's, the plant the design's")
 
     ctl.reset(sc.xhat0)
     mod, ffi = ctl._mod, ctl._ffi  # the same compiled module as the controller
@@ -216,8 +233,9 @@ def run(sc: Scenario, duration: float | None = None, progress: ProgressFn | None
         "steps_per_s": n / wall_loop if wall_loop > 0 else math.inf,
     }
     d = dist[:: 2 * S][:n]
-    return SilRun(scenario=sc, t=t, y=Ym, X=X, Xhat=XH, Xr=Xr, u=U, u_applied=UA, d=d, lhat=LH, status=ST,
-                  step_ns=NS, h=h, time_scale=time_scale, precision=sc.precision, time_split=split)
+    return SilRun(scenario=sc, t=t, y=Ym, X=X, Xhat=XH, Xr=Xr, v=np.asarray(V, dtype=float), u=U, u_applied=UA, d=d, lhat=LH, status=ST,
+                  step_ns=NS, h=h, time_scale=time_scale, precision=sc.precision, time_split=split,
+                  notes=notes)
 
 
 def progress_printer(stream: Any = None, min_seconds: float = 2.0) -> ProgressFn:

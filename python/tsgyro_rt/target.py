@@ -774,6 +774,8 @@ def report(mhz: float = 168.0, loop_hz: float | None = None, steps: int = 1000,
     if mhz <= 0 or (loop_hz is not None and loop_hz <= 0) or steps < 1:
         raise TargetError(f"need mhz > 0, loop_hz > 0 and steps >= 1; got {mhz}, {loop_hz}, {steps}")
     header = Path(header)
+    if not header.is_file():
+        raise TargetError(f"{header}: header file not found")
     h, ts = header_timing(header)
     rate = loop_hz if loop_hz is not None else 1.0 / (h * ts)
     build = cross_build(header, out_dir, fast_pow=fast_pow)
@@ -829,7 +831,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=1000, help="steps of the case-1 trace (default 1000)")
     ap.add_argument("--header", default=str(DEFAULT_HEADER))
     ap.add_argument("--design", default=str(DEFAULT_DESIGN), help="design file of the trace's plant")
-    ap.add_argument("--refill", type=int, default=2, help="pipeline refill P of a taken branch (1..3)")
+    ap.add_argument("--refill", type=int, default=2, choices=(1, 2, 3),
+                    help="pipeline refill P of a taken branch (1..3, default 2)")
     ap.add_argument("--json", default=None, help="write the figures as JSON to this file")
     ap.add_argument("--libm-pow", action="store_true", help="build without -DTSG_FAST_POW (libm exp2f/log2f)")
     args = ap.parse_args(argv)
