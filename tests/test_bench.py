@@ -158,3 +158,16 @@ def test_bench_command_with_instructions(tmp_path, capsys):
     d = json.loads(out.read_text())
     assert m and d["instructions_per_step"] == pytest.approx(float(m.group(1)), abs=0.06)
     assert 100 < d["instructions_per_step"] <= 1000
+
+
+@needs_valgrind
+def test_fast_pow_build_is_counted_and_reported(tmp_path, case1_trace):
+    """bench --fast-pow times and counts the -DTSG_FAST_POW core (different code, so a different count)."""
+    Y, R, V = (a[:200] for a in case1_trace)
+    trace = bench.Trace(Y, R, V, X0.copy(), "case-1")
+    a = bench.instructions_per_step(GAINS / "paper_case1.h", trace, "float", fast_pow=True)
+    b = bench.instructions_per_step(GAINS / "paper_case1.h", trace, "float", fast_pow=False)
+    assert a != b and 100 < a < 2000
+    out = tmp_path / "b.json"
+    assert main(["bench", "--precision", "float", "--fast-pow", "--steps", "500", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["fast_pow"] is True

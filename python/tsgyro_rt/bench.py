@@ -216,7 +216,8 @@ def reference_step_ns(params: StepParams, trace: Trace, calls: int = 1000, batch
     return _median_call_ns(lambda a: ref.step(a[0], a[1], a[2]), rows, batches)
 
 
-def runner_command(header: Path, exe: Path, precision: str = "double", cc: str = "cc") -> list[str]:
+def runner_command(header: Path, exe: Path, precision: str = "double", cc: str = "cc",
+                   fast_pow: bool = False) -> list[str]:
     """Compiler command of the standalone runner ``csrc/host/tsg_bench_main.c`` with a gains header.
 
     Same flags as the cffi modules (:data:`tsgyro_rt._build.CFLAGS`), so the counted
@@ -228,16 +229,18 @@ def runner_command(header: Path, exe: Path, precision: str = "double", cc: str =
     if m is None:
         raise BuildError(f"{header}: no TSG_<NAME>_PARAMS_INIT macro; is it a tsgyro-rt gains header?")
     return [cc, *CFLAGS, *(["-DTSG_USE_FLOAT"] if precision == "float" else []),
+            *(["-DTSG_FAST_POW"] if fast_pow else []),
             f"-I{CSRC}", f"-I{header.resolve().parent}", f'-DTSG_BENCH_HEADER="{header.name}"',
             f"-DTSG_BENCH_PARAMS=TSG_{m.group(1)}_PARAMS_INIT",
-            str(CSRC / "tsg_ctrl.c"), str(CSRC / "host" / "tsg_bench_main.c"), "-lm", "-o", str(exe)]
+            str(CSRC / "tsg_ctrl.c"), str(CSRC / "tsg_fastmath.c"), str(CSRC / "host" / "tsg_bench_main.c"),
+            "-lm", "-o", str(exe)]
 
 
 _TOTALS_RE = re.compile(r"^(?:summary|totals):\s+(\d+)", re.MULTILINE)
 
 
 def instructions_per_step(header: Path, trace: Trace, precision: str = "double", steps: int | None = None,
-                          cc: str = "cc") -> float:
+                          cc: str = "cc", fast_pow: bool = False) -> float:
     """Instructions per ``tsg_step`` (libm calls included) from callgrind over the trace.
 
     Builds the standalone runner with the header, runs it under
@@ -255,6 +258,8 @@ def instructions_per_step(header: Path, trace: Trace, precision: str = "double",
         Steps to run (default: the trace length).
     cc : str
         C compiler.
+    fast_pow : bool
+        Count the ``-DTSG_FAST_POW`` build.
 
     Returns
     -------
@@ -278,7 +283,8 @@ def instructions_per_step(header: Path, trace: Trace, precision: str = "double",
     with tempfile.TemporaryDirectory(prefix="tsg-bench-") as tmp:
         d = Path(tmp)
         exe = d / "tsg_bench_main"
-        p = subprocess.run(runner_command(Path(header), exe, precision, cc), capture_output=True, text=True)
+        p = subprocess.run(runner_command(Path(header), exe, precision, cc, fast_pow), capture_output=True,
+                           text=True)
         if p.returncode != 0:
             raise BuildError(f"building the callgrind runner failed: {p.stderr.strip()[:500]}")
         write_inputs(d / "trace.csv", trace.Y, trace.R, trace.V)
@@ -329,6 +335,7 @@ class BenchResult:
     """All figures of one ``tsgyro-rt bench`` run (ns unless named otherwise)."""
 
     precision: str
+    fast_pow: bool
     design: str
     trace: str
     steps: int
@@ -381,7 +388,7 @@ class BenchResult:
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of ``tsgyro-rt bench --json``."""
         d: dict[str, Any] = {
-            "precision": self.precision, "design": self.design, "trace": self.trace, "steps": self.steps,
+            "precision": self.precision, "fast_pow": self.fast_pow, "design": self.design, "trace": self.trace, "steps": self.steps,
             "median_ns": self.median_ns, "p99_ns": self.p99_ns, "p999_ns": self.p999_ns, "max_ns": self.max_ns,
             "raw": {"median_ns": self.raw_median_ns, "p99_ns": self.raw_p99_ns, "p999_ns": self.raw_p999_ns,
                     "max_ns": self.raw_max_ns},
@@ -413,7 +420,8 @@ def report_text(res: BenchResult) -> str:
     b = res.budget
     u, up = res.utilization, res.utilization_physical
     lines = [
-        f"tsgyro-rt bench: {res.design}, {res.precision} build, {res.steps} timed steps",
+        f"tsgyro-rt bench: {res.design}, {res.precision} build"
+        + (" with -DTSG_FAST_POW" if res.fast_pow else "") + f", {res.steps} timed steps",
         f"trace: {res.trace}",
         "",
         "C step, per-step times (ns)   median      p99    p99.9      max",
@@ -487,11 +495,11 @@ def run_bench(ctl: Controller, trace: Trace, budget: Budget, *, design: str, ste
         if header is None:
             raise TsgError("instruction counts need the gains header of the design")
         try:
-            n_ins = instructions_per_step(header, trace, ctl.precision)
+            n_ins = instructions_per_step(header, trace, ctl.precision, fast_pow=ctl.fast_pow)
         except ToolMissingError as exc:
             note = str(exc)
     return BenchResult(
-        precision=ctl.precision, design=design, trace=trace.source, steps=steps,
+        precision=ctl.precision, fast_pow=ctl.fast_pow, design=design, trace=trace.source, steps=steps,
         median_ns=raw[50] - c_med, p99_ns=raw[99] - c_med, p999_ns=raw[99.9] - c_med, max_ns=raw_max - c_med,
         raw_median_ns=raw[50], raw_p99_ns=raw[99], raw_p999_ns=raw[99.9], raw_max_ns=raw_max,
         clock_overhead_ns=c_med, loop_ns=loop, budget=budget, cffi_call_ns=raw_call,

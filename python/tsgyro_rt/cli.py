@@ -258,14 +258,14 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             header = Path(args.header)
             if not header.is_file():
                 raise TsgError(f"{header}: header file not found")
-            ctl = Controller.from_header(header, precision=args.precision)
+            ctl = Controller.from_header(header, precision=args.precision, fast_pow=args.fast_pow)
             plant_design = load_design(CSRC.parent / "gains" / "paper_case1.toml")
             time_scale = header_time_scale(header)
             name = header.name
         else:
             design = load_design(args.design)
             result = synthesize(design)
-            ctl = Controller(from_synthesis(result), precision=args.precision)
+            ctl = Controller(from_synthesis(result), precision=args.precision, fast_pow=args.fast_pow)
             plant_design = design
             time_scale = design.time_scale
             name = Path(args.design).name
@@ -404,6 +404,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="--target: loop rate (default 1/(h * time_scale) of the header: 100 kHz)")
     p.add_argument("--libm-pow", action="store_true",
                    help="--target: build without -DTSG_FAST_POW (libm exp2f/log2f instead of the fast powers)")
+    p.add_argument("--fast-pow", action="store_true",
+                   help="host: time the core built with -DTSG_FAST_POW (the fast float powers; what the "
+                        "Cortex-M4F build uses)")
     p.set_defaults(func=_cmd_bench)
     return ap
 
