@@ -124,7 +124,7 @@ class Controller:
             for name in FIELDS:
                 v = getattr(params, name)
                 if isinstance(v, np.ndarray):
-                    buf = np.ascontiguousarray(v, dtype=self._dtype)
+                    buf: np.ndarray = np.ascontiguousarray(v, dtype=self._dtype)
                     ffi.memmove(getattr(_struct, name), buf.tobytes(), buf.nbytes)
                 else:
                     setattr(_struct, name, float(v))
@@ -243,15 +243,15 @@ class Controller:
             On inconsistent shapes; :class:`StepError` (first failing step) with
             ``raise_on_error``.
         """
-        Yc = np.ascontiguousarray(Y, dtype=self._dtype)
-        Rc = np.ascontiguousarray(R, dtype=self._dtype)
-        Vc = np.ascontiguousarray(V, dtype=self._dtype)
+        Yc: np.ndarray = np.ascontiguousarray(Y, dtype=self._dtype)
+        Rc: np.ndarray = np.ascontiguousarray(R, dtype=self._dtype)
+        Vc: np.ndarray = np.ascontiguousarray(V, dtype=self._dtype)
         n = Yc.shape[0] if Yc.ndim == 2 else -1
         if Yc.shape != (n, 2) or Rc.shape != (n, 4) or Vc.shape != (n, 4):
             raise TsgError(f"run() wants Y (n, 2), R (n, 4), V (n, 4); got {Yc.shape}, {Rc.shape}, {Vc.shape}")
-        U = np.empty((n, 4), dtype=self._dtype)
-        XH = np.empty((n, 4), dtype=self._dtype)
-        LH = np.empty((n, 2), dtype=self._dtype)
+        U: np.ndarray = np.empty((n, 4), dtype=self._dtype)
+        XH: np.ndarray = np.empty((n, 4), dtype=self._dtype)
+        LH: np.ndarray = np.empty((n, 2), dtype=self._dtype)
         ST = np.empty(n, dtype=np.uint32)
         ffi = self._ffi
         cast = ffi.cast

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -175,7 +176,7 @@ class ReferenceController:
         self.xhat = np.zeros(4) if xhat0 is None else np.array(xhat0, dtype=float)
         self.lhat = np.zeros(2)
 
-    def step(self, y: np.ndarray, r: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, int]:
+    def step(self, y: Any, r: Any, v: Any) -> tuple[np.ndarray, int]:
         """One control period.
 
         Parameters
@@ -252,8 +253,8 @@ class ReferenceController:
     def run(self, Y: np.ndarray, R: np.ndarray, V: np.ndarray) -> dict[str, np.ndarray]:
         """Run many steps; same outputs as :meth:`tsgyro_rt.controller.Controller.run`."""
         n = len(Y)
-        out = {"u": np.zeros((n, 4)), "xhat": np.zeros((n, 4)), "lhat": np.zeros((n, 2)),
-               "status": np.zeros(n, dtype=np.uint32)}
+        out: dict[str, np.ndarray] = {"u": np.zeros((n, 4)), "xhat": np.zeros((n, 4)), "lhat": np.zeros((n, 2)),
+                                      "status": np.zeros(n, dtype=np.uint32)}
         for k in range(n):
             u, st = self.step(Y[k], R[k], V[k])
             out["u"][k] = u

@@ -171,9 +171,9 @@ def run(sc: Scenario, duration: float | None = None, progress: ProgressFn | None
     if sc.header is not None:
         import re
 
-        m = re.search(r"sha256 ([0-9a-f]{64})", sc.header.read_text(encoding="utf-8"))
+        banner = re.search(r"sha256 ([0-9a-f]{64})", sc.header.read_text(encoding="utf-8"))
         dsha = load_design(sc.design).sha256
-        if m is None or m.group(1) != dsha:
+        if banner is None or banner.group(1) != dsha:
             notes.append(f"{sc.header.name} was not generated from {sc.design.name} (design sha256 {dsha[:12]}...): "
                          "the controller is the header's, the plant the design's")
 
@@ -194,8 +194,8 @@ def run(sc: Scenario, duration: float | None = None, progress: ProgressFn | None
         st.X[j] = float(sc.x0[j])
 
     dt = ctl._dtype
-    Rc = np.ascontiguousarray(Xr, dtype=dt)
-    Vc = np.ascontiguousarray(V, dtype=dt)
+    Rc: np.ndarray = np.ascontiguousarray(Xr, dtype=dt)
+    Vc: np.ndarray = np.ascontiguousarray(V, dtype=dt)
     Ym = np.empty((n, 2))
     X = np.empty((n, 4))
     XH = np.empty((n, 4))

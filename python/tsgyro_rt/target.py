@@ -431,8 +431,8 @@ def emulate(elf: str | Path, Y: np.ndarray, R: np.ndarray, V: np.ndarray, xhat0:
             c.funcs[f] = c.funcs.get(f, 0) + k
         for mn in info[5]:
             c.unknown[mn] = c.unknown.get(mn, 0) + 1
-        for k, m in info[6]:
-            c.classes[k] = c.classes.get(k, 0) + m
+        for cls, cnt in info[6]:
+            c.classes[cls] = c.classes.get(cls, 0) + cnt
 
     def on_block(uc_: Any, start: int, size: int, _: Any) -> None:
         if c.in_step:
