@@ -8,7 +8,7 @@ import re
 import numpy as np
 import pytest
 
-from conftest import CSRC, GAINS
+from conftest import CSRC
 from tsgyro_rt import fastmath as fm
 
 F32 = np.finfo(np.float32)

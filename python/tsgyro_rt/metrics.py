@@ -174,15 +174,15 @@ def summary_lines(m: dict[str, Any]) -> list[str]:
     """Short readable summary: estimation, DOB, control, timing, status."""
     ts = m["time_split"]
     lines = [
-        f"estimation error X - Xhat rms: " + ", ".join(f"{v:.3g}" for v in m["estimation_error"]["rms"]),
-        f"DOB error d - lhat rms: " + ", ".join(f"{v:.3g}" for v in m["dob_error_rms"])
+        "estimation error X - Xhat rms: " + ", ".join(f"{v:.3g}" for v in m["estimation_error"]["rms"]),
+        "DOB error d - lhat rms: " + ", ".join(f"{v:.3g}" for v in m["dob_error_rms"])
         + "; max: " + ", ".join(f"{v:.3g}" for v in m["dob_error_max"]),
-        f"control rms: " + ", ".join(f"{v:.4g}" for v in m["control"]["rms"])
+        "control rms: " + ", ".join(f"{v:.4g}" for v in m["control"]["rms"])
         + "; total variation: " + ", ".join(f"{v:.4g}" for v in m["control"]["total_variation"]),
         f"step time (C, monotonic clock): median {m['step_ns']['median']:.0f} ns, p99 {m['step_ns']['p99']:.0f} ns, "
         f"max {m['step_ns']['max']:.0f} ns; budget {m['budget_ns']:.0f} ns (h * time_scale); "
         f"deadline misses {m['deadline_misses']}",
-        f"status: " + (", ".join(f"{k} x{v}" for k, v in m["status_counts"].items()) or "all steps clean"),
+        "status: " + (", ".join(f"{k} x{v}" for k, v in m["status_counts"].items()) or "all steps clean"),
         f"time: {m['steps']} steps in {ts['loop_wall_s']:.3f} s of loop = {ts['steps_per_s']:,.0f} steps/s "
         f"(step {ts['step_s']:.3f} s, plant {ts['plant_s']:.3f} s, C bookkeeping + clock "
         f"{ts['c_bookkeeping_s']:.3f} s, binding {ts['binding_s']:.4f} s; setup {ts['python_setup_s']:.2f} s)",

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from ._build import CSRC, cache_dir
-from .cm4 import (APT_HINT, CycleModel, Disassembly, Insn, StackReport, TargetError, disassemble, find_tool,
+from .cm4 import (CycleModel, Disassembly, Insn, StackReport, TargetError, disassemble, find_tool,
                   read_su, reachable, stack_usage)
 from .errors import TsgError
 
