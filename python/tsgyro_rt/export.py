@@ -201,6 +201,32 @@ def report_text(result: SynthesisResult) -> str:
     return "\n".join(out)
 
 
+_MACRO_RE = r"^#define\s+TSG_\w+_{}\s+TSG_R\(([^)]+)\)"
+
+
+def header_timing(header: str | Path) -> tuple[float | None, float | None]:
+    """Sample period and time scale written in a gains header (the reverse of :func:`header_text`).
+
+    Parameters
+    ----------
+    header : str or Path
+        A header written by ``tsgyro-rt synth --header``.
+
+    Returns
+    -------
+    h, time_scale : float or None
+        From ``TSG_<NAME>_SAMPLE_PERIOD`` and ``TSG_<NAME>_TIME_SCALE``; None where a macro is missing.
+    """
+    import re
+
+    text = Path(header).read_text(encoding="utf-8")
+    out = []
+    for macro in ("SAMPLE_PERIOD", "TIME_SCALE"):
+        m = re.search(_MACRO_RE.format(macro), text, re.MULTILINE)
+        out.append(float(m.group(1)) if m else None)
+    return out[0], out[1]
+
+
 def check_output_path(path: Path, what: str = "output file") -> None:
     """Raise InputError if ``path`` cannot be written as a file (a folder, or a parent that is a file).
 

@@ -97,11 +97,9 @@ class SilRun:
 
 def header_time_scale(header: Path) -> float | None:
     """time_scale of a generated header (its ``TSG_<NAME>_TIME_SCALE`` macro), or None."""
-    import re
+    from .export import header_timing
 
-    m = re.search(r"^#define\s+TSG_\w+_TIME_SCALE\s+TSG_R\(([^)]+)\)", header.read_text(encoding="utf-8"),
-                  re.MULTILINE)
-    return float(m.group(1)) if m else None
+    return header_timing(header)[1]
 
 
 def build_controller(sc: Scenario) -> tuple[Controller, Coefficients, float]:

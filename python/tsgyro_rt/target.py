@@ -26,7 +26,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import re
 import struct
 import subprocess
 import sys
@@ -658,12 +657,12 @@ def compare_host(emu: EmulationResult, header: str | Path, Y: np.ndarray, R: np.
 
 def header_timing(header: str | Path) -> tuple[float, float]:
     """Sample period h and time_scale written in a gains header (``TSG_<NAME>_SAMPLE_PERIOD`` ...)."""
-    text = Path(header).read_text(encoding="utf-8")
-    h = re.search(r"_SAMPLE_PERIOD\s+TSG_R\(([^)]+)\)", text)
-    ts = re.search(r"_TIME_SCALE\s+TSG_R\(([^)]+)\)", text)
+    from .export import header_timing as read_timing
+
+    h, ts = read_timing(header)
     if h is None or ts is None:
         raise TargetError(f"{header}: no SAMPLE_PERIOD/TIME_SCALE macros; is it a tsgyro-rt gains header?")
-    return float(h.group(1)), float(ts.group(1))
+    return h, ts
 
 
 def case1_trace(steps: int, header: str | Path = DEFAULT_HEADER, design: str | Path = DEFAULT_DESIGN
