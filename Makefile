@@ -55,9 +55,10 @@ bench: $(STAMP)
 	$(PY) -m pytest bench/ -q -p no:cacheprovider --benchmark-json=$(OUT)/bench.json
 	@echo "wrote $(OUT)/bench.json"
 
-## gains: regenerate the committed headers in gains/ from their TOML files
+## gains: regenerate the committed headers, reports and specialized steps in gains/ from their TOML files
 gains: $(STAMP)
-	for f in gains/*.toml; do $(VENV)/bin/tsgyro-rt synth $$f --header $${f%.toml}.h --json $${f%.toml}.json > /dev/null || exit 1; done
+	for f in gains/*.toml; do $(VENV)/bin/tsgyro-rt synth $$f --header $${f%.toml}.h --json $${f%.toml}.json \
+	  --step $${f%.toml}_step.c > /dev/null || exit 1; done
 
 ## coverage: line and branch coverage of csrc/tsg_ctrl.c under the C tests (goal 100 % / >= 95 %)
 coverage: $(STAMP) sysdeps

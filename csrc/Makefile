@@ -11,7 +11,10 @@
 # Variables: BUILD (output folder, default build/$(PLATFORM)), HEADER (gains header of the
 # benchmark image, default ../gains/paper_case1.h), CROSS (toolchain prefix), PYTHON (for the
 # stack report), OPT (default -O2), FAST_POW (1: -DTSG_FAST_POW, the fast float powers of
-# tsg_fastmath.c instead of libm's exp2f/log2f; default 1 for cortex-m4f, 0 for the host).
+# tsg_fastmath.c instead of libm's exp2f/log2f; default 1 for cortex-m4f, 0 for the host),
+# STEP (a design-specialized step file written by `tsgyro-rt synth --step`, e.g.
+# ../gains/paper_case1_step.c: compiled into the library with -DTSG_SPECIALIZED_STEP in place
+# of the generic tsg_step; for cortex-m4f give the HEADER of the same design).
 # Every object is compiled with the project's strict warning set and without FMA contraction.
 
 PLATFORM  ?= host
@@ -26,14 +29,22 @@ else
   FAST_POW ?= 0
 endif
 FAST_FLAGS := $(if $(filter 1,$(FAST_POW)),-DTSG_FAST_POW,)
+STEP      ?=
 
 STRICT := -std=c99 -pedantic -Wall -Wextra -Wconversion -Wdouble-promotion -Wshadow \
           -Wstrict-prototypes -Werror
+comma  := ,
 SRCDIR := $(patsubst %/,%,$(dir $(abspath $(lastword $(MAKEFILE_LIST)))))
 # The firmware core: every .c at the top of csrc/ (host/ holds host and test code only).
 CORE_SRCS := $(sort $(wildcard $(SRCDIR)/*.c))
 CORE_HDRS := $(sort $(wildcard $(SRCDIR)/*.h))
 CORE_OBJS  = $(patsubst $(SRCDIR)/%.c,$(BUILD)/%.o,$(CORE_SRCS))
+ifneq ($(STEP),)
+  STEP_SRC  := $(abspath $(STEP))
+  STEP_OBJ  := $(BUILD)/$(notdir $(STEP_SRC:.c=.o))
+  FAST_FLAGS += -DTSG_SPECIALIZED_STEP
+endif
+LIB_OBJS   = $(CORE_OBJS) $(STEP_OBJ)
 
 ifeq ($(PLATFORM),host)
   PREC_FLAGS := $(if $(filter float,$(PRECISION)),-DTSG_USE_FLOAT,)
@@ -68,12 +79,17 @@ $(BUILD):
 
 # Rebuild everything when the flags or the header change.
 $(BUILD)/flags.txt: FORCE | $(BUILD)
-	@echo '$(CC) $(ALL_CFLAGS) $(HEADER)' | cmp -s - $@ || echo '$(CC) $(ALL_CFLAGS) $(HEADER)' > $@
+	@echo '$(CC) $(ALL_CFLAGS) $(HEADER) $(STEP)' | cmp -s - $@ || echo '$(CC) $(ALL_CFLAGS) $(HEADER) $(STEP)' > $@
 
 $(CORE_OBJS): $(BUILD)/%.o: $(SRCDIR)/%.c $(CORE_HDRS) $(BUILD)/flags.txt
 	$(CC) $(ALL_CFLAGS) -c $< -o $@
 
-$(BUILD)/libtsg.a: $(CORE_OBJS)
+ifneq ($(STEP),)
+$(STEP_OBJ): $(STEP_SRC) $(CORE_HDRS) $(BUILD)/flags.txt
+	$(CC) $(ALL_CFLAGS) -I$(SRCDIR) -c $< -o $@
+endif
+
+$(BUILD)/libtsg.a: $(LIB_OBJS)
 	rm -f $@
 	$(AR_TOOL) rcs $@ $^
 
@@ -89,8 +105,8 @@ $(BUILD)/tsg_target_bench.o: $(SRCDIR)/host/tsg_target_bench.c $(SRCDIR)/host/ts
                              $(SRCDIR)/tsg_ctrl.h $(HEADER) $(BUILD)/flags.txt
 	$(CC) $(ALL_CFLAGS) $(BENCH_DEFS) -c $< -o $@
 
-$(BUILD)/tsg_bench.elf: $(CORE_OBJS) $(BUILD)/tsg_host.o $(BUILD)/tsg_target_bench.o $(SRCDIR)/host/tsg_target.ld
-	$(CC) $(LDFLAGS_M4) $(CORE_OBJS) $(BUILD)/tsg_host.o $(BUILD)/tsg_target_bench.o -lm -o $@
+$(BUILD)/tsg_bench.elf: $(LIB_OBJS) $(BUILD)/tsg_host.o $(BUILD)/tsg_target_bench.o $(SRCDIR)/host/tsg_target.ld
+	$(CC) $(LDFLAGS_M4) $(LIB_OBJS) $(BUILD)/tsg_host.o $(BUILD)/tsg_target_bench.o -lm -o $@
 
 $(BUILD)/tsg_bench.lst: $(BUILD)/tsg_bench.elf
 	$(OBJDUMP) -d $< > $@
@@ -98,10 +114,10 @@ $(BUILD)/tsg_bench.lst: $(BUILD)/tsg_bench.elf
 # text/data/bss of the core objects, the step's own frame (.su) and the worst-case stack of
 # tsg_step over its call graph (our frames from .su, libm frames from the disassembly).
 report: $(BUILD)/tsg_bench.elf $(BUILD)/tsg_bench.lst
-	@echo "== Cortex-M4F float core ($(OPT), $(notdir $(HEADER))) =="
-	@$(SIZE) -t $(CORE_OBJS)
-	@sz=$$($(NM) -S $(CORE_OBJS) | awk '$$4 == "tsg_step" {print $$2}'); echo "tsg_step code: $$((0x$$sz)) bytes"
-	@grep -h ':tsg_step\b' $(BUILD)/tsg_ctrl.su | sed 's/^.*:tsg_step/tsg_step frame (gcc -fstack-usage):/'
+	@echo "== Cortex-M4F float core ($(OPT), $(notdir $(HEADER))$(if $(STEP),$(comma) step $(notdir $(STEP)),)) =="
+	@$(SIZE) -t $(LIB_OBJS)
+	@sz=$$($(NM) -S $(LIB_OBJS) | awk '$$4 == "tsg_step" {print $$2}'); echo "tsg_step code: $$((0x$$sz)) bytes"
+	@grep -h ':tsg_step\b' $(BUILD)/*.su | sed 's/^.*:tsg_step/tsg_step frame (gcc -fstack-usage):/'
 	@if command -v $(PYTHON) >/dev/null 2>&1; then \
 	  PYTHONPATH=$(abspath $(SRCDIR)/../python) $(PYTHON) -m tsgyro_rt.cm4 stack $(BUILD)/tsg_bench.elf \
 	    --root tsg_step --su-dir $(BUILD) --objdump $(OBJDUMP); \

@@ -10,27 +10,13 @@
  */
 #include "tsg_ctrl.h"
 
-#include <math.h>
 #include <stddef.h>
 
-#ifdef TSG_FAST_POW
+#include "tsg_math.h"
+
+#if defined(TSG_FAST_POW) && !defined(TSG_SPECIALIZED_STEP)
 #include "tsg_fastmath.h"
 #endif
-
-#ifdef TSG_USE_FLOAT
-#define TSG_EXP2(a) exp2f(a)
-#define TSG_LOG2(a) log2f(a)
-#define TSG_SQRT(a) sqrtf(a)
-#define TSG_FABS(a) fabsf(a)
-#else
-#define TSG_EXP2(a) exp2(a)
-#define TSG_LOG2(a) log2(a)
-#define TSG_SQRT(a) sqrt(a)
-#define TSG_FABS(a) fabs(a)
-#endif
-
-#define TSG_ZERO TSG_R(0)
-#define TSG_ONE TSG_R(1)
 
 /** @brief Finiteness probe of n values (branch-free: x - x is 0 for finite x, NaN otherwise).
  *  @param[in] x values
@@ -109,6 +95,7 @@ static int tsg_plan_power(tsg_real_t e, uint8_t idx[4])
     return roots;
 }
 
+#ifndef TSG_SPECIALIZED_STEP
 /** @brief Switching term eta*sig^alpha(s) + chi*sig^beta(s) of state j, with sig(0) = 0.
  *
  *  Exponents planned as products (tsg_plan_power) multiply |s| and its square roots,
@@ -164,6 +151,8 @@ static tsg_real_t tsg_switching(tsg_real_t s, const tsg_params_t *p, const tsg_p
     return (s > TSG_ZERO) ? g : -g;
 }
 
+#endif /* !TSG_SPECIALIZED_STEP */
+
 /** @brief Derives the blend plan of the rule matrices (see tsg_plan_t).
  *  @param[out] plan the plan
  *  @param[in]  p    parameters */
@@ -213,6 +202,46 @@ static void tsg_make_plan(tsg_plan_t *plan, const tsg_params_t *p)
     }
 }
 
+#ifdef TSG_SPECIALIZED_STEP
+/** @brief Equality of n values (a specialized step runs only with the constants it was generated for).
+ *  @param[in] x values
+ *  @param[in] y values
+ *  @param[in] n count
+ *  @return 1 if x[i] == y[i] for every i, else 0 */
+static int tsg_same(const tsg_real_t *x, const tsg_real_t *y, int n)
+{
+    int i;
+    int same = 1;
+    for (i = 0; i < n; ++i) {
+        if (x[i] != y[i]) {
+            same = 0;
+        }
+    }
+    return same;
+}
+
+/** @brief Whether two parameter sets hold the same constants.
+ *  @param[in] a parameters
+ *  @param[in] b parameters
+ *  @return 1 if every field is equal, else 0 */
+static int tsg_params_equal(const tsg_params_t *a, const tsg_params_t *b)
+{
+    int same = tsg_same(&a->A[0][0][0], &b->A[0][0][0], TSG_NR * TSG_NX * TSG_NX);
+    same &= tsg_same(&a->L[0][0][0], &b->L[0][0][0], TSG_NR * TSG_NX * TSG_NY);
+    same &= tsg_same(&a->inv_xmax2, &b->inv_xmax2, 1);
+    same &= tsg_same(&a->inv_ymax2, &b->inv_ymax2, 1);
+    same &= tsg_same(a->eta, b->eta, TSG_NX);
+    same &= tsg_same(a->chi, b->chi, TSG_NX);
+    same &= tsg_same(a->alpha, b->alpha, TSG_NX);
+    same &= tsg_same(a->beta, b->beta, TSG_NX);
+    same &= tsg_same(&a->ad, &b->ad, 1);
+    same &= tsg_same(&a->bd, &b->bd, 1);
+    same &= tsg_same(&a->h, &b->h, 1);
+    same &= tsg_same(a->u_max, b->u_max, TSG_NU);
+    return same;
+}
+#endif /* TSG_SPECIALIZED_STEP */
+
 tsg_status_t tsg_init(tsg_instance_t *inst, const tsg_params_t *params)
 {
     int j;
@@ -247,6 +276,11 @@ tsg_status_t tsg_init(tsg_instance_t *inst, const tsg_params_t *params)
             return TSG_STATUS_ERR_ARG;
         }
     }
+#ifdef TSG_SPECIALIZED_STEP
+    if (tsg_params_equal(params, tsg_specialized_params()) == 0) {
+        return TSG_STATUS_ERR_ARG;
+    }
+#endif
     tsg_make_plan(&inst->plan, params);
     inst->params = params;
     return tsg_reset(inst, NULL);
@@ -273,6 +307,7 @@ tsg_status_t tsg_reset(tsg_instance_t *inst, const tsg_real_t xhat0[TSG_NX])
     return TSG_STATUS_OK;
 }
 
+#ifndef TSG_SPECIALIZED_STEP
 tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[TSG_NY], const tsg_real_t r[TSG_NX],
                       const tsg_real_t v[TSG_NX], tsg_real_t u[TSG_NU])
 {
@@ -400,3 +435,4 @@ tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[TSG_NY], const ts
     inst->lhat[1] = ln1;
     return st;
 }
+#endif /* !TSG_SPECIALIZED_STEP */

@@ -147,6 +147,18 @@ tsg_status_t tsg_reset(tsg_instance_t *inst, const tsg_real_t xhat0[TSG_NX]);
 tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[TSG_NY], const tsg_real_t r[TSG_NX],
                       const tsg_real_t v[TSG_NX], tsg_real_t u[TSG_NU]);
 
+#ifdef TSG_SPECIALIZED_STEP
+/**
+ * @brief The constants a design-specialized step was generated for.
+ *
+ * Defined by the step file that `tsgyro-rt synth --step` writes (which also defines
+ * tsg_step()); with TSG_SPECIALIZED_STEP defined, tsg_ctrl.c leaves out its generic
+ * tsg_step() and tsg_init() accepts only parameters equal to these.
+ * @return the design's parameters
+ */
+const tsg_params_t *tsg_specialized_params(void);
+#endif
+
 #ifdef __cplusplus
 }
 #endif

@@ -149,6 +149,18 @@ def test_step_instruction_budget_on_the_case1_trace(case1_trace, precision, limi
 
 
 @needs_valgrind
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_specialized_step_instruction_budget(case1_trace, precision):
+    """The design-specialized step (gains/paper_case1_step.c) does the same work in <= 600 instructions
+    (~540 measured; generic ~775 double / ~655 float), and fewer than the generic step in the same run."""
+    Y, R, V = case1_trace
+    t = bench.Trace(Y, R, V, X0.copy(), "case-1")
+    spec = bench.instructions_per_step(GAINS / "paper_case1.h", t, precision, step=GAINS / "paper_case1_step.c")
+    gen = bench.instructions_per_step(GAINS / "paper_case1.h", t, precision)
+    assert spec <= 600 and spec < 0.9 * gen, f"{precision}: specialized {spec:.0f}, generic {gen:.0f}"
+
+
+@needs_valgrind
 def test_bench_command_with_instructions(tmp_path, capsys):
     out = tmp_path / "b.json"
     assert main(["bench", "--header", str(GAINS / "paper_case1.h"), "--steps", "500", "--trace-steps", "100",

@@ -47,3 +47,31 @@ def test_clang_tidy_analyzer_and_bugprone_clean():
                         "--", "-std=c99", f"-I{CSRC}", f"-I{GAINS}"], capture_output=True, text=True)
     warnings = [ln for ln in (p.stdout + p.stderr).splitlines() if ": warning:" in ln or ": error:" in ln]
     assert not warnings, "\n".join(warnings)
+
+
+STEPS = sorted(GAINS.glob("*_step.c"))
+
+
+def test_cppcheck_misra_on_the_generated_steps():
+    """The specialized steps (with the core, the fast powers and the example, as firmware builds them)."""
+    need("cppcheck")
+    assert len(STEPS) >= 3
+    allowed = {f"misra-c2012-{r}" for r in deviations()}
+    for step in STEPS:
+        p = subprocess.run(["cppcheck", "--addon=misra", "--std=c99",
+                            "--enable=warning,style,performance,portability", "--inline-suppr", "-q",
+                            "-DTSG_SPECIALIZED_STEP", "-DTSG_FAST_POW", f"-I{CSRC}", f"-I{GAINS}", str(step),
+                            *map(str, FIRMWARE)], capture_output=True, text=True)
+        findings = re.findall(r"^(\S+:\d+:\d+): \w+: .*\[([\w.-]+)\]$", p.stderr, re.MULTILINE)
+        assert any(w.startswith(str(step)) for w, _ in findings), "no finding in the step: is cppcheck reading it?"
+        bad = [f"{where} {rule}" for where, rule in findings if rule not in allowed]
+        assert not bad, f"{step.name}: findings outside csrc/MISRA.md's deviations:\n" + "\n".join(bad)
+
+
+def test_clang_tidy_on_the_generated_steps():
+    need("clang-tidy")
+    p = subprocess.run(["clang-tidy", "--checks=-*,clang-analyzer-*,bugprone-*", "--quiet", *map(str, STEPS),
+                        "--", "-std=c99", "-DTSG_SPECIALIZED_STEP", f"-I{CSRC}", f"-I{GAINS}"],
+                       capture_output=True, text=True)
+    warnings = [ln for ln in (p.stdout + p.stderr).splitlines() if ": warning:" in ln or ": error:" in ln]
+    assert not warnings, "\n".join(warnings)

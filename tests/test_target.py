@@ -251,6 +251,58 @@ def test_emulation_rejects_bad_shapes(build):
 
 
 # --------------------------------------------------------------------------------------
+# the design-specialized step (tsgyro-rt synth --step) on the target
+# --------------------------------------------------------------------------------------
+
+STEP = GAINS / "paper_case1_step.c"
+
+
+@pytest.fixture(scope="module")
+def spec_build(tmp_path_factory):
+    from tsgyro_rt.target import cross_build
+
+    _need_cross()
+    return cross_build(HEADER, tmp_path_factory.mktemp("m4f-step"), step=STEP)
+
+
+@pytest.fixture(scope="module")
+def spec_emu(spec_build, trace):
+    from tsgyro_rt.target import emulate
+
+    Y, R, V, x0 = trace
+    return emulate(spec_build.elf, Y, R, V, x0)
+
+
+def test_specialized_step_on_the_target_equals_the_generic_host_step(spec_emu, trace):
+    """Cross-compiled specialized step vs the host's generic float step: the same bits on every step."""
+    from tsgyro_rt.target import compare_host
+
+    Y, R, V, x0 = trace
+    cmp = compare_host(spec_emu, HEADER, Y, R, V, x0, tolerance_ulp=0)
+    assert cmp.identical_steps == STEPS and cmp.ok(), cmp.text()
+
+
+def test_specialized_step_fits_the_budget_with_2x_headroom(spec_build, spec_emu, emu):
+    """Issue 6 goal: worst case <= 840 of 1680 cycles (168 MHz, 100 kHz) for any refill P = 1..3."""
+    from tsgyro_rt.target import summarize
+
+    rep = summarize(spec_build, spec_emu, None, 168.0, 1e5, 1e-5, 1.0)
+    assert rep["fits_2x_headroom"] and rep["cycles_max_p3"] <= 840, rep["cycles_max_p3"]
+    assert rep["instructions_max"] < 0.7 * emu.instructions.min()  # generic: ~920, specialized: ~520
+    assert spec_build.data_bytes == 0 and spec_build.bss_bytes == 0
+    assert spec_build.stack_bytes <= 256 and spec_build.stack.path[0][0] == "tsg_step"
+
+
+def test_make_builds_the_specialized_library(tmp_path):
+    p = subprocess.run(["make", "-C", str(CSRC), f"BUILD={tmp_path}", f"STEP={STEP}"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stdout + p.stderr
+    assert "-DTSG_SPECIALIZED_STEP" in p.stdout and "paper_case1_step.c" in p.stdout
+    assert "warning" not in (p.stdout + p.stderr).lower()
+    nm = subprocess.run(["nm", str(tmp_path / "libtsg.a")], capture_output=True, text=True).stdout
+    assert nm.count(" T tsg_step") == 1 and " T tsg_specialized_params" in nm
+
+
+# --------------------------------------------------------------------------------------
 # report and command line
 # --------------------------------------------------------------------------------------
 

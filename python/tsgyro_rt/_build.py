@@ -23,7 +23,7 @@ from cffi import FFI
 CSRC = Path(__file__).resolve().parents[2] / "csrc"
 CORE_SOURCES = ("tsg_ctrl.c", "tsg_fastmath.c", "host/tsg_host.c", "host/tsg_sil.c", "host/tsg_bench.c",
                 "host/tsg_fastmath_host.c")
-CORE_HEADERS = ("tsg_ctrl.h", "tsg_fastmath.h", "host/tsg_host.h", "host/tsg_sil.h", "host/tsg_bench.h",
+CORE_HEADERS = ("tsg_ctrl.h", "tsg_math.h", "tsg_fastmath.h", "host/tsg_host.h", "host/tsg_sil.h", "host/tsg_bench.h",
                 "host/tsg_clock.h", "host/tsg_fastmath_host.h")
 #: Compile flags: ISO C99 and no FMA contraction (bit-exact against the reference).
 CFLAGS = ["-std=c99", "-O2", "-ffp-contract=off"]
@@ -113,7 +113,7 @@ _GUARD_RE = re.compile(r"^#define\s+TSG_([A-Z0-9_]+)_PARAMS_INIT\b", re.MULTILIN
 
 
 def make_ffi(precision: str, module_name: str, header: Path | None = None,
-             relative_to: Path | None = None, fast_pow: bool = False) -> FFI:
+             relative_to: Path | None = None, fast_pow: bool = False, step: Path | None = None) -> FFI:
     """An FFI builder for the core in one precision, optionally with a gains header.
 
     Parameters
@@ -127,11 +127,16 @@ def make_ffi(precision: str, module_name: str, header: Path | None = None,
         Write source paths relative to this folder (setuptools wants relative paths).
     fast_pow : bool
         Build with ``-DTSG_FAST_POW`` (the fast float powers of csrc/tsg_fastmath.c).
+    step : Path, optional
+        Design-specialized step file (``tsgyro-rt synth --step``; needs ``header``):
+        compiled in with ``-DTSG_SPECIALIZED_STEP`` in place of the generic ``tsg_step``.
 
     Returns
     -------
     cffi.FFI
     """
+    if step is not None and header is None:
+        raise ValueError(f"{step}: a specialized step needs the gains header of its design")
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
     ffi = FFI()
@@ -150,10 +155,11 @@ def make_ffi(precision: str, module_name: str, header: Path | None = None,
     include_dirs = [str(base)] + ([str(header.resolve().parent)] if header is not None else [])
     ffi.set_source(
         module_name, src,
-        sources=[str(base / s) for s in CORE_SOURCES],
+        sources=[str(base / s) for s in CORE_SOURCES] + ([str(step.resolve())] if step is not None else []),
         include_dirs=include_dirs,
         define_macros=([("TSG_USE_FLOAT", "1")] if precision == "float" else [])
-        + ([("TSG_FAST_POW", "1")] if fast_pow else []),
+        + ([("TSG_FAST_POW", "1")] if fast_pow else [])
+        + ([("TSG_SPECIALIZED_STEP", "1")] if step is not None else []),
         extra_compile_args=CFLAGS,
         libraries=["m"],
     )
@@ -194,17 +200,21 @@ def cache_dir() -> Path:
     return Path(base) / "tsgyro-rt"
 
 
-def _build_key(precision: str, header: Path, fast_pow: bool = False) -> str:
+def _build_key(precision: str, header: Path, fast_pow: bool = False, step: Path | None = None) -> str:
     h = hashlib.sha256()
     for part in (precision, "fast_pow" if fast_pow else "libm", " ".join(CFLAGS), sys.version, sys.platform):
         h.update(part.encode())
     for name in CORE_SOURCES + CORE_HEADERS:
         h.update((CSRC / name).read_bytes())
     h.update(header.read_bytes())
+    if step is not None:
+        h.update(b"step")
+        h.update(step.read_bytes())
     return h.hexdigest()[:20]
 
 
-def compile_with_header(header: str | Path, precision: str = "double", fast_pow: bool = False) -> ModuleType:
+def compile_with_header(header: str | Path, precision: str = "double", fast_pow: bool = False,
+                        step: str | Path | None = None) -> ModuleType:
     """Compile the core with a gains header (cached by content hash) and import it.
 
     Parameters
@@ -214,6 +224,9 @@ def compile_with_header(header: str | Path, precision: str = "double", fast_pow:
     precision : {"double", "float"}
     fast_pow : bool
         Build with ``-DTSG_FAST_POW``.
+    step : str or Path, optional
+        Design-specialized step file of the same design (``tsgyro-rt synth --step``),
+        compiled in place of the generic ``tsg_step``.
 
     Returns
     -------
@@ -226,10 +239,13 @@ def compile_with_header(header: str | Path, precision: str = "double", fast_pow:
     header = Path(header).resolve()
     if not header.is_file():
         raise BuildError(f"{header}: header file not found")
+    step = Path(step).resolve() if step is not None else None
+    if step is not None and not step.is_file():
+        raise BuildError(f"{step}: step file not found")
     if not (CSRC / "tsg_ctrl.c").is_file():
         raise BuildError(f"C sources not found in {CSRC}; install tsgyro-rt from its source tree (pip install -e .)")
-    key = _build_key(precision, header, fast_pow)
-    name = f"_tsg_hdr_{precision}{'_fastpow' if fast_pow else ''}_{key}"
+    key = _build_key(precision, header, fast_pow, step)
+    name = f"_tsg_hdr_{precision}{'_fastpow' if fast_pow else ''}{'_step' if step else ''}_{key}"
     if name in sys.modules:
         return sys.modules[name]
     out = cache_dir() / name
@@ -237,13 +253,14 @@ def compile_with_header(header: str | Path, precision: str = "double", fast_pow:
     found = [p for p in out.glob(f"{name}*.so")] + [p for p in out.glob(f"{name}*.pyd")]
     if not found:
         try:
-            ffi = make_ffi(precision, name, header=header, fast_pow=fast_pow)
+            ffi = make_ffi(precision, name, header=header, fast_pow=fast_pow, step=step)
         except ValueError as exc:
             raise BuildError(str(exc)) from None
         try:
             path = ffi.compile(tmpdir=str(out), verbose=False)
         except Exception as exc:  # cffi raises distutils/setuptools errors of several kinds
-            raise BuildError(f"{header}: compiling the core with this header failed: {exc}") from None
+            what = f"{header}" + (f" and {step}" if step is not None else "")
+            raise BuildError(f"{what}: compiling the core with this header failed: {exc}") from None
         found = [Path(path)]
     spec = importlib.util.spec_from_file_location(name, found[0])
     if spec is None or spec.loader is None:  # pragma: no cover

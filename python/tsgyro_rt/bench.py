@@ -217,11 +217,12 @@ def reference_step_ns(params: StepParams, trace: Trace, calls: int = 1000, batch
 
 
 def runner_command(header: Path, exe: Path, precision: str = "double", cc: str = "cc",
-                   fast_pow: bool = False) -> list[str]:
+                   fast_pow: bool = False, step: Path | None = None) -> list[str]:
     """Compiler command of the standalone runner ``csrc/host/tsg_bench_main.c`` with a gains header.
 
     Same flags as the cffi modules (:data:`tsgyro_rt._build.CFLAGS`), so the counted
-    code is the code that the other figures time.
+    code is the code that the other figures time; with ``step``, the design-specialized
+    step file is compiled in (``-DTSG_SPECIALIZED_STEP``).
     """
     from ._build import _GUARD_RE
 
@@ -229,18 +230,18 @@ def runner_command(header: Path, exe: Path, precision: str = "double", cc: str =
     if m is None:
         raise BuildError(f"{header}: no TSG_<NAME>_PARAMS_INIT macro; is it a tsgyro-rt gains header?")
     return [cc, *CFLAGS, *(["-DTSG_USE_FLOAT"] if precision == "float" else []),
-            *(["-DTSG_FAST_POW"] if fast_pow else []),
+            *(["-DTSG_FAST_POW"] if fast_pow else []), *(["-DTSG_SPECIALIZED_STEP"] if step else []),
             f"-I{CSRC}", f"-I{header.resolve().parent}", f'-DTSG_BENCH_HEADER="{header.name}"',
             f"-DTSG_BENCH_PARAMS=TSG_{m.group(1)}_PARAMS_INIT",
-            str(CSRC / "tsg_ctrl.c"), str(CSRC / "tsg_fastmath.c"), str(CSRC / "host" / "tsg_bench_main.c"),
-            "-lm", "-o", str(exe)]
+            str(CSRC / "tsg_ctrl.c"), str(CSRC / "tsg_fastmath.c"), *([str(Path(step).resolve())] if step else []),
+            str(CSRC / "host" / "tsg_bench_main.c"), "-lm", "-o", str(exe)]
 
 
 _TOTALS_RE = re.compile(r"^(?:summary|totals):\s+(\d+)", re.MULTILINE)
 
 
 def instructions_per_step(header: Path, trace: Trace, precision: str = "double", steps: int | None = None,
-                          cc: str = "cc", fast_pow: bool = False) -> float:
+                          cc: str = "cc", fast_pow: bool = False, step: Path | None = None) -> float:
     """Instructions per ``tsg_step`` (libm calls included) from callgrind over the trace.
 
     Builds the standalone runner with the header, runs it under
@@ -260,6 +261,8 @@ def instructions_per_step(header: Path, trace: Trace, precision: str = "double",
         C compiler.
     fast_pow : bool
         Count the ``-DTSG_FAST_POW`` build.
+    step : Path, optional
+        Count the design-specialized step of this file instead of the generic one.
 
     Returns
     -------
@@ -283,7 +286,7 @@ def instructions_per_step(header: Path, trace: Trace, precision: str = "double",
     with tempfile.TemporaryDirectory(prefix="tsg-bench-") as tmp:
         d = Path(tmp)
         exe = d / "tsg_bench_main"
-        p = subprocess.run(runner_command(Path(header), exe, precision, cc, fast_pow), capture_output=True,
+        p = subprocess.run(runner_command(Path(header), exe, precision, cc, fast_pow, step), capture_output=True,
                            text=True)
         if p.returncode != 0:
             raise BuildError(f"building the callgrind runner failed: {p.stderr.strip()[:500]}")
@@ -356,6 +359,7 @@ class BenchResult:
     status: int
     instructions_per_step: float | None = None
     instructions_note: str | None = None
+    step: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -388,7 +392,8 @@ class BenchResult:
     def to_dict(self) -> dict[str, Any]:
         """The JSON object of ``tsgyro-rt bench --json``."""
         d: dict[str, Any] = {
-            "precision": self.precision, "fast_pow": self.fast_pow, "design": self.design, "trace": self.trace, "steps": self.steps,
+            "precision": self.precision, "fast_pow": self.fast_pow, "step": self.step, "design": self.design,
+            "trace": self.trace, "steps": self.steps,
             "median_ns": self.median_ns, "p99_ns": self.p99_ns, "p999_ns": self.p999_ns, "max_ns": self.max_ns,
             "raw": {"median_ns": self.raw_median_ns, "p99_ns": self.raw_p99_ns, "p999_ns": self.raw_p999_ns,
                     "max_ns": self.raw_max_ns},
@@ -421,7 +426,8 @@ def report_text(res: BenchResult) -> str:
     u, up = res.utilization, res.utilization_physical
     lines = [
         f"tsgyro-rt bench: {res.design}, {res.precision} build"
-        + (" with -DTSG_FAST_POW" if res.fast_pow else "") + f", {res.steps} timed steps",
+        + (" with -DTSG_FAST_POW" if res.fast_pow else "")
+        + (f", specialized step {res.step}" if res.step else ", generic step") + f", {res.steps} timed steps",
         f"trace: {res.trace}",
         "",
         "C step, per-step times (ns)   median      p99    p99.9      max",
@@ -495,7 +501,7 @@ def run_bench(ctl: Controller, trace: Trace, budget: Budget, *, design: str, ste
         if header is None:
             raise TsgError("instruction counts need the gains header of the design")
         try:
-            n_ins = instructions_per_step(header, trace, ctl.precision, fast_pow=ctl.fast_pow)
+            n_ins = instructions_per_step(header, trace, ctl.precision, fast_pow=ctl.fast_pow, step=ctl.step_file)
         except ToolMissingError as exc:
             note = str(exc)
     return BenchResult(
@@ -504,7 +510,8 @@ def run_bench(ctl: Controller, trace: Trace, budget: Budget, *, design: str, ste
         raw_median_ns=raw[50], raw_p99_ns=raw[99], raw_p999_ns=raw[99.9], raw_max_ns=raw_max,
         clock_overhead_ns=c_med, loop_ns=loop, budget=budget, cffi_call_ns=raw_call,
         controller_step_ns=wrapped, reference_ns=ref, status=status,
-        instructions_per_step=n_ins, instructions_note=note)
+        instructions_per_step=n_ins, instructions_note=note,
+        step=ctl.step_file.name if ctl.step_file is not None else None)
 
 
 def write_json(res: BenchResult, path: Path) -> None:

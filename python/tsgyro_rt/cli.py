@@ -36,6 +36,8 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     from .export import header_text, report_json, report_text, write_files
     from .synth import synthesize
 
+    if args.step and not args.header:
+        raise TsgError("--step: give --header too (the step file includes the design's header)")
     design = load_design(args.design)
     result = synthesize(design)
     print(report_text(result))
@@ -44,6 +46,10 @@ def _cmd_synth(args: argparse.Namespace) -> int:
         files[Path(args.header)] = header_text(result)
     if args.json:
         files[Path(args.json)] = report_json(result)
+    if args.step:
+        from .codegen import step_text
+
+        files[Path(args.step)] = step_text(result, Path(args.header).name, Path(args.step).name)
     write_files(files)
     for p in files:
         print(f"wrote {p}")
@@ -201,6 +207,17 @@ def _cmd_sil(args: argparse.Namespace) -> int:
     return 0
 
 
+def _step_beside(header: Path) -> Path:
+    """The specialized step file that belongs to a header (``<stem>_step.c`` in its folder)."""
+    from .codegen import step_file_name
+
+    step = header.parent / step_file_name(header)
+    if not step.is_file():
+        raise TsgError(f"{step}: no specialized step beside {header.name}; write it with "
+                       f"`tsgyro-rt synth DESIGN.toml --header {header} --step {step}`")
+    return step
+
+
 def _cmd_bench_target(args: argparse.Namespace) -> int:
     """``bench --target cortex-m4f``: cross build, emulated step timing, budget check."""
     import json
@@ -214,7 +231,7 @@ def _cmd_bench_target(args: argparse.Namespace) -> int:
         raise TsgError(f"--mhz must be > 0, got {args.mhz}")
     header = Path(args.header) if args.header else target.DEFAULT_HEADER
     rep = target.report(mhz=args.mhz, loop_hz=args.loop_hz, steps=steps, header=header,
-                        fast_pow=not args.libm_pow)
+                        fast_pow=not args.libm_pow, step=_step_beside(header) if args.specialized else None)
     print(target.format_report(rep))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
@@ -258,19 +275,27 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             header = Path(args.header)
             if not header.is_file():
                 raise TsgError(f"{header}: header file not found")
-            ctl = Controller.from_header(header, precision=args.precision, fast_pow=args.fast_pow)
+            ctl = Controller.from_header(header, precision=args.precision, fast_pow=args.fast_pow,
+                                         step=_step_beside(header) if args.specialized else None)
             plant_design = load_design(CSRC.parent / "gains" / "paper_case1.toml")
             time_scale = header_time_scale(header)
             name = header.name
         else:
             design = load_design(args.design)
             result = synthesize(design)
-            ctl = Controller(from_synthesis(result), precision=args.precision, fast_pow=args.fast_pow)
             plant_design = design
             time_scale = design.time_scale
             name = Path(args.design).name
             header = Path(tmp) / f"{design.name}.h"
             header.write_text(header_text(result), encoding="utf-8")
+            if args.specialized:
+                from .codegen import step_file_name, step_text
+
+                step = header.parent / step_file_name(header)
+                step.write_text(step_text(result, header.name, step.name), encoding="utf-8")
+                ctl = Controller.from_header(header, precision=args.precision, fast_pow=args.fast_pow, step=step)
+            else:
+                ctl = Controller(from_synthesis(result), precision=args.precision, fast_pow=args.fast_pow)
         if args.time_scale is not None:
             time_scale = args.time_scale
         if time_scale is None:
@@ -310,6 +335,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("design", help="design file (TOML, DESIGN.md section 10), e.g. gains/paper_case1.toml")
     p.add_argument("--header", metavar="OUT.h", help="write the C gains header here")
     p.add_argument("--json", metavar="OUT.json", help="write the JSON synthesis report here")
+    p.add_argument("--step", metavar="OUT_step.c",
+                   help="also write a design-specialized tsg_step() (constants folded in, bit-identical to "
+                        "the generic step; build it with csrc/ and -DTSG_SPECIALIZED_STEP); needs --header, "
+                        "and the header should sit beside it")
     p.set_defaults(func=_cmd_synth)
 
     p = sub.add_parser("replay", help="run the compiled C step over a CSV of step inputs",
@@ -407,6 +436,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fast-pow", action="store_true",
                    help="host: time the core built with -DTSG_FAST_POW (the fast float powers; what the "
                         "Cortex-M4F build uses)")
+    p.add_argument("--specialized", action="store_true",
+                   help="time the design-specialized step (tsgyro-rt synth --step) instead of the generic "
+                        "tsg_step: with --header H.h the file H_step.c beside it (with --target too; default "
+                        "gains/paper_case1_step.c), with --design one generated now")
     p.set_defaults(func=_cmd_bench)
     return ap
 

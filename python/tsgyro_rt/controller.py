@@ -129,6 +129,7 @@ class Controller:
                 else:
                     setattr(_struct, name, float(v))
         self._params_struct = _struct  # keeps the C parameters alive
+        self.step_file: Path | None = None  #: the specialized step compiled in (from_header), or None
         self.params = params
         self._inst = ffi.new("tsg_instance_t *")
         st = self._mod.lib.tsg_init(self._inst, _struct)
@@ -150,19 +151,33 @@ class Controller:
         return cls(from_synthesis(synthesize(load_design(path))), precision=precision, **kw)
 
     @classmethod
-    def from_header(cls, header: str | Path, precision: str = "double", **kw: Any) -> "Controller":
+    def from_header(cls, header: str | Path, precision: str = "double", step: str | Path | None = None,
+                    **kw: Any) -> "Controller":
         """Compile the core with a generated gains header (cached) and build a controller of it.
 
         The parameters are the header's own ``const`` initializer, compiled by the C
         compiler, so the controller runs exactly what firmware would.
+
+        Parameters
+        ----------
+        header : str or Path
+            Gains header (``tsgyro-rt synth --header``).
+        precision : {"double", "float"}
+        step : str or Path, optional
+            The design-specialized step of the same design (``tsgyro-rt synth --step``),
+            compiled in place of the generic ``tsg_step``.
+        **kw
+            ``fast_pow``, ``raise_on_error`` as for :class:`Controller`.
         """
         from ._build import compile_with_header
 
         fast_pow = bool(kw.pop("fast_pow", False))
-        mod = compile_with_header(header, precision, fast_pow)
+        mod = compile_with_header(header, precision, fast_pow, step=step)
         struct = mod.lib.tsg_header_params()
-        return cls(params_from_struct(mod.ffi, struct), precision=precision, fast_pow=fast_pow, _module=mod,
-                   _struct=struct, **kw)
+        ctl = cls(params_from_struct(mod.ffi, struct), precision=precision, fast_pow=fast_pow, _module=mod,
+                  _struct=struct, **kw)
+        ctl.step_file = Path(step) if step is not None else None
+        return ctl
 
     def reset(self, xhat0: np.ndarray | None = None) -> None:
         """Set the state estimate (default zero) and clear the disturbance estimate.

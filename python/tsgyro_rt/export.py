@@ -63,7 +63,6 @@ def header_text(result: SynthesisResult) -> str:
     d = result.design
     sp = from_synthesis(result)
     up = d.name.upper()
-    guard = f"TSG_{up}_H"
     src = Path(d.source).name
     margins = " ".join(f"{m:.6g}" for m in result.margins)
     lines = [
@@ -81,6 +80,37 @@ def header_text(result: SynthesisResult) -> str:
         " * Use: static const tsg_params_t params = " + f"TSG_{up}_PARAMS_INIT;",
         " *      tsg_init(&inst, &params);",
         " */",
+    ]
+    return "\n".join(lines) + "\n" + _header_body(sp, d.name, d.time_scale)
+
+
+def header_for_params(params: StepParams, name: str, time_scale: float = 1.0, comment: str = "") -> str:
+    """A gains header for step constants that did not come from a synthesis (tests, hand-made designs).
+
+    Parameters
+    ----------
+    params : StepParams
+    name : str
+        Design name (C identifier): the header defines ``TSG_<NAME>_PARAMS_INIT``.
+    time_scale : float
+        Seconds of wall time per model unit.
+    comment : str
+        One line for the banner.
+
+    Returns
+    -------
+    str
+    """
+    banner = ["/*", f" * Written by tsgyro-rt {__version__} (header format {HEADER_FORMAT}) from step constants"
+              + (f": {comment}" if comment else "") + ".", " */"]
+    return "\n".join(banner) + "\n" + _header_body(params, name, time_scale)
+
+
+def _header_body(sp: StepParams, name: str, time_scale: float) -> str:
+    """Guard, macros and the ``TSG_<NAME>_PARAMS_INIT`` initializer of a header."""
+    up = name.upper()
+    guard = f"TSG_{up}_H"
+    lines = [
         f"#ifndef {guard}",
         f"#define {guard}",
         "",
@@ -91,19 +121,19 @@ def header_text(result: SynthesisResult) -> str:
         f"#define TSG_{up}_NY 2 /* measured outputs */",
         f"#define TSG_{up}_NU 4 /* inputs */",
         f"#define TSG_{up}_NR 4 /* T-S rules */",
-        f"#define TSG_{up}_SAMPLE_PERIOD {c_number(d.h)} /* h, model time */",
-        f"#define TSG_{up}_TIME_SCALE {c_number(d.time_scale)} /* s of wall time per model unit */",
+        f"#define TSG_{up}_SAMPLE_PERIOD {c_number(sp.h)} /* h, model time */",
+        f"#define TSG_{up}_TIME_SCALE {c_number(time_scale)} /* s of wall time per model unit */",
         "",
-        f"/* Initializer of tsg_params_t for design {d.name}. */",
+        f"/* Initializer of tsg_params_t for design {name}. */",
     ]
     body = [f"#define TSG_{up}_PARAMS_INIT {{"]
-    for name in FIELDS:
-        v = getattr(sp, name)
+    for fname in FIELDS:
+        v = getattr(sp, fname)
         if isinstance(v, np.ndarray):
             txt = _c_array(v, "  ")
         else:
             txt = c_number(v)
-        body.append(f"  .{name} = {txt},")
+        body.append(f"  .{fname} = {txt},")
     body.append("}")
     # multi-line macro: continuation on every line but the last
     width = max(len(x) for b in body for x in b.split("\n"))

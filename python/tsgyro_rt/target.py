@@ -107,9 +107,10 @@ class BuildInfo:
         return self.stack.total
 
 
-def core_objects(build: Path) -> list[Path]:
-    """Objects of the firmware core in a build folder: one per ``csrc/*.c``."""
-    return [build / (src.stem + ".o") for src in sorted(CSRC.glob("*.c"))]
+def core_objects(build: Path, step: Path | None = None) -> list[Path]:
+    """Objects of the firmware core in a build folder: one per ``csrc/*.c``, and the specialized step's."""
+    objs = [build / (src.stem + ".o") for src in sorted(CSRC.glob("*.c"))]
+    return objs + ([build / (step.stem + ".o")] if step is not None else [])
 
 
 def _size_berkeley(size_exe: str, objs: list[Path]) -> tuple[int, int, int]:
@@ -143,7 +144,7 @@ def _symbol_sizes(elf: Path) -> dict[str, tuple[int, int]]:
     return out
 
 
-def default_build_dir(header: Path, opt: str, fast_pow: bool = True) -> Path:
+def default_build_dir(header: Path, opt: str, fast_pow: bool = True, step: Path | None = None) -> Path:
     """Cache folder of a cross build, keyed by the sources, the header and the options."""
     h = hashlib.sha256()
     files = sorted(CSRC.glob("*.[ch]")) + [CSRC / n for n in (
@@ -155,11 +156,14 @@ def default_build_dir(header: Path, opt: str, fast_pow: bool = True) -> Path:
     h.update(header.read_bytes())
     h.update(opt.encode())
     h.update(b"fast_pow" if fast_pow else b"libm")
+    if step is not None:
+        h.update(b"step")
+        h.update(step.read_bytes())
     return cache_dir() / f"target-cortex-m4f-{h.hexdigest()[:16]}"
 
 
 def cross_build(header: str | Path = DEFAULT_HEADER, out_dir: str | Path | None = None,
-                opt: str = "-O2", fast_pow: bool = True) -> BuildInfo:
+                opt: str = "-O2", fast_pow: bool = True, step: str | Path | None = None) -> BuildInfo:
     """Cross-compile the float core and the benchmark image for the Cortex-M4F.
 
     Runs ``make -C csrc PLATFORM=cortex-m4f BUILD=out_dir HEADER=header``: every object
@@ -175,6 +179,9 @@ def cross_build(header: str | Path = DEFAULT_HEADER, out_dir: str | Path | None 
         Optimization flag.
     fast_pow : bool
         Build with ``-DTSG_FAST_POW`` (default: the float firmware configuration).
+    step : str or Path, optional
+        Design-specialized step file of the header's design (``tsgyro-rt synth --step``),
+        built in place of the generic ``tsg_step`` (``make ... STEP=``).
 
     Returns
     -------
@@ -188,19 +195,22 @@ def cross_build(header: str | Path = DEFAULT_HEADER, out_dir: str | Path | None 
     header = Path(header).resolve()
     if not header.is_file():
         raise TargetError(f"{header}: header file not found")
+    step = Path(step).resolve() if step is not None else None
+    if step is not None and not step.is_file():
+        raise TargetError(f"{step}: step file not found")
     find_tool(CROSS + "gcc")
     size_exe = find_tool(CROSS + "size")
     make = find_tool("make")
-    build = Path(out_dir).resolve() if out_dir is not None else default_build_dir(header, opt, fast_pow)
+    build = Path(out_dir).resolve() if out_dir is not None else default_build_dir(header, opt, fast_pow, step)
     cmd = [make, "-C", str(CSRC), "PLATFORM=cortex-m4f", f"BUILD={build}", f"HEADER={header}", f"OPT={opt}",
-           f"FAST_POW={1 if fast_pow else 0}",
+           f"FAST_POW={1 if fast_pow else 0}", f"STEP={step if step is not None else ''}",
            f"PYTHON={sys.executable}"]
     p = subprocess.run(cmd, capture_output=True, text=True)
     output = p.stdout + p.stderr
     if p.returncode != 0:
         raise TargetError(f"cross build failed ({' '.join(cmd)}):\n{output.strip()}")
     elf = build / "tsg_bench.elf"
-    objs = core_objects(build)
+    objs = core_objects(build, step)
     text, data, bss = _size_berkeley(size_exe, objs)
     dis = disassemble(elf, CROSS + "objdump")
     su = read_su(build)
@@ -733,7 +743,8 @@ def summarize(build: BuildInfo, emu: EmulationResult, cmp: HostComparison | None
 def report(mhz: float = 168.0, loop_hz: float | None = None, steps: int = 1000,
            header: str | Path = DEFAULT_HEADER, design: str | Path = DEFAULT_DESIGN,
            model: CycleModel | None = None, out_dir: str | Path | None = None,
-           tolerance_ulp: int | None = None, fast_pow: bool = True) -> dict[str, Any]:
+           tolerance_ulp: int | None = None, fast_pow: bool = True,
+           step: str | Path | None = None) -> dict[str, Any]:
     """Cross build, emulate ``steps`` steps of the case-1 closed loop and compare with the host.
 
     Parameters
@@ -756,6 +767,9 @@ def report(mhz: float = 168.0, loop_hz: float | None = None, steps: int = 1000,
     fast_pow : bool
         Build the target image with ``-DTSG_FAST_POW`` (default, the float firmware
         configuration), or with libm's exp2f/log2f.
+    step : str or Path, optional
+        Run the design-specialized step of this file (of the header's design) on the
+        target; the host side of the comparison stays the generic step.
 
     Returns
     -------
@@ -777,13 +791,14 @@ def report(mhz: float = 168.0, loop_hz: float | None = None, steps: int = 1000,
         raise TargetError(f"{header}: header file not found")
     h, ts = header_timing(header)
     rate = loop_hz if loop_hz is not None else 1.0 / (h * ts)
-    build = cross_build(header, out_dir, fast_pow=fast_pow)
+    build = cross_build(header, out_dir, fast_pow=fast_pow, step=step)
     Y, R, V, x0 = case1_trace(steps, header, design)
     emu = emulate(build.elf, Y, R, V, x0, model=model)
     tol = tolerance_ulp if tolerance_ulp is not None else (0 if fast_pow else DEFAULT_TOLERANCE_ULP)
     cmp = compare_host(emu, header, Y, R, V, x0, tolerance_ulp=tol, fast_pow=fast_pow)
     out = summarize(build, emu, cmp, mhz, rate, h, ts)
     out["fast_pow"] = fast_pow
+    out["step"] = Path(step).name if step is not None else None
     return out
 
 
@@ -792,8 +807,9 @@ def format_report(rep: dict[str, Any]) -> str:
     c = rep["host_comparison"] if "host_comparison" in rep else None
     lines = [
         f"Cortex-M4F (emulated, unicorn), float core "
-        f"({'-DTSG_FAST_POW' if rep.get('fast_pow') else 'libm exp2f/log2f'}), {rep['steps']} steps of the "
-        "case-1 closed loop",
+        f"({'-DTSG_FAST_POW' if rep.get('fast_pow') else 'libm exp2f/log2f'}, "
+        f"{'specialized step ' + rep['step'] if rep.get('step') else 'generic step'}), {rep['steps']} steps of "
+        "the case-1 closed loop",
         f"  code:   core text {rep['text_bytes']} data {rep['data_bytes']} bss {rep['bss_bytes']} bytes; "
         f"tsg_step {rep['step_text_bytes']} bytes; libm callees {rep['libm_text_bytes']} bytes",
         f"  stack:  worst case {rep['stack_bytes']} bytes (" +
@@ -815,7 +831,7 @@ def format_report(rep: dict[str, Any]) -> str:
     if rep["unknown_mnemonics"]:
         lines.append(f"  mnemonics unknown to the cycle model (charged 1): {rep['unknown_mnemonics']}")
     if c is not None:
-        lines.append(f"  vs host float build: {c['identical_steps']}/{c['steps']} steps bit-identical, max ulp "
+        lines.append(f"  vs host float build (generic step): {c['identical_steps']}/{c['steps']} steps bit-identical, max ulp "
                      + ", ".join(f"{k} {v}" for k, v in c["max_ulp"].items())
                      + f" (tolerance {c['tolerance_ulp']}): " + ("ok" if c["ok"] else "MISMATCH"))
     return "\n".join(lines)
@@ -834,10 +850,12 @@ def main(argv: list[str] | None = None) -> int:
                     help="pipeline refill P of a taken branch (1..3, default 2)")
     ap.add_argument("--json", default=None, help="write the figures as JSON to this file")
     ap.add_argument("--libm-pow", action="store_true", help="build without -DTSG_FAST_POW (libm exp2f/log2f)")
+    ap.add_argument("--step", default=None, metavar="STEP.c",
+                    help="design-specialized step of the header's design (tsgyro-rt synth --step)")
     args = ap.parse_args(argv)
     try:
         rep = report(args.mhz, args.loop_hz, args.steps, args.header, args.design, CycleModel(refill=args.refill),
-                     fast_pow=not args.libm_pow)
+                     fast_pow=not args.libm_pow, step=args.step)
     except TsgError as exc:
         print(f"tsgyro_rt.target: error: {exc}", file=sys.stderr)
         return 2

@@ -1,0 +1,245 @@
+"""Design-specialized step (tsgyro-rt synth --step): bit identity with the generic step, guard, builds."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+
+from conftest import CSRC, GAINS
+
+from tsgyro_rt.cli import main
+from tsgyro_rt.codegen import step_source
+from tsgyro_rt.controller import Controller
+from tsgyro_rt.equivalence import random_cases, random_walk
+from tsgyro_rt.export import header_for_params
+from tsgyro_rt.reference import ReferenceController
+
+STRICT = ["-std=c99", "-pedantic", "-Wall", "-Wextra", "-Wconversion", "-Wdouble-promotion", "-Wshadow",
+          "-Wstrict-prototypes", "-Wmissing-prototypes", "-Werror"]
+DESIGNS = ("paper_case1", "paper_case2", "paper_printed")
+
+
+def _outputs(ctl, cases, walk, trace=None) -> np.ndarray:
+    """u, xhat, lhat, status of every step of the random cases, a random walk and a trace, as one array."""
+    rows = []
+    for x0, steps in cases:
+        ctl.reset(x0)
+        for y, r, v in steps:
+            u, st = ctl.step(y, r, v)
+            rows.append(np.r_[u, ctl.xhat, ctl.lhat, float(st)])
+    for Y, R, V in [walk] + ([trace] if trace is not None else []):
+        ctl.reset(None)
+        res = ctl.run(Y, R, V)
+        rows.append(np.c_[res.u, res.xhat, res.lhat, res.status.astype(float)].ravel())
+    return np.concatenate([np.ravel(r) for r in rows])
+
+
+def _same_bits(a: np.ndarray, b: np.ndarray) -> bool:
+    """Equal to the bit, signs of zero included."""
+    return a.shape == b.shape and np.array_equal(a.view(np.int64), b.view(np.int64))
+
+
+def _signed_zero_cases(n: int = 256, seed: int = 5):
+    """States and inputs made of +0 and -0 in random patterns: a folded sum must not turn +0 into -0."""
+    rng = np.random.default_rng(seed)
+
+    def zeros(k: int) -> np.ndarray:
+        return np.where(rng.random(k) < 0.5, 0.0, -0.0)
+
+    return [(zeros(4), [(zeros(2), zeros(4), zeros(4)) for _ in range(2)]) for _ in range(n)]
+
+
+@pytest.fixture(scope="module")
+def inputs():
+    return random_cases(2000, seed=11) + _signed_zero_cases(), random_walk(5000, seed=12)
+
+
+@pytest.mark.parametrize("stem", DESIGNS)
+def test_committed_steps_are_current(stem):
+    """gains/*_step.c is what the generator writes for the constants of the committed header."""
+    params = Controller.from_header(GAINS / f"{stem}.h").params
+    fresh = step_source(params, stem, f"{stem}.h", f"{stem}.toml", f"{stem}_step.c")
+    assert (GAINS / f"{stem}_step.c").read_text() == fresh, "run `make gains`"
+
+
+@pytest.mark.parametrize("stem,variants", [
+    ("paper_case1", [("double", False), ("double", True), ("float", False), ("float", True)]),
+    ("paper_case2", [("double", False), ("float", True)]),
+    ("paper_printed", [("double", False), ("float", True)]),
+])
+def test_specialized_step_is_bit_identical_to_the_generic_step(stem, variants, inputs, case1_trace):
+    header, step = GAINS / f"{stem}.h", GAINS / f"{stem}_step.c"
+    cases, walk = inputs
+    for precision, fast_pow in variants:
+        gen = Controller.from_header(header, precision=precision, fast_pow=fast_pow)
+        spec = Controller.from_header(header, precision=precision, fast_pow=fast_pow, step=step)
+        a = _outputs(gen, cases, walk, case1_trace)
+        b = _outputs(spec, cases, walk, case1_trace)
+        assert _same_bits(a, b), f"{stem} {precision} fast_pow={fast_pow}: {np.sum(a != b)} of {a.size} differ"
+
+
+def _unusual_params(case1_params):
+    """Constants that reach every folding rule: +-1 and 0 entries of A, rule-independent and zero entries
+    of L, a limited input, exponents with 1..4 root factors and exponents by exp2/log2 on one side only."""
+    A = case1_params.A.copy()
+    A[:, 2, 3] = -1.0             # -1: a subtraction
+    A[:, 3, 2] = 0.0              # 0 in every rule: left out
+    A[3, 2, 1] = 0.0              # rule 4 zero, others not: the blend stays
+    L = case1_params.L.copy()
+    L[:, 0, 1] = 0.0              # zero in every rule: no term
+    L[:, 1, 0] = 0.5              # same in every rule: no blend
+    L[3, 2, 0] = 0.0              # rule 4 zero only
+    L[:, 3, 1] = 1.0              # exactly 1 in every rule
+    return case1_params.with_(
+        A=A, L=L,
+        alpha=np.array([0.5, 0.3, 0.625, 0.75]), beta=np.array([1.875, 2.0, 1.3, 3.875]),
+        u_max=np.array([0.0, 40.0, 5e3, 0.0]))
+
+
+@pytest.mark.parametrize("precision,fast_pow", [("double", False), ("float", True), ("float", False)])
+def test_every_folding_rule_keeps_bit_identity(tmp_path, case1_params, inputs, precision, fast_pow):
+    p = _unusual_params(case1_params)
+    (tmp_path / "odd.h").write_text(header_for_params(p, "odd", comment="test constants"))
+    (tmp_path / "odd_step.c").write_text(step_source(p, "odd", "odd.h"))
+    text = (tmp_path / "odd_step.c").read_text()
+    assert "- xh3)" in text and "(l31 * ey1)" in text and "l01" not in text and "a32" not in text
+    assert "(((a * q2) * q4) * q8)" in text and "pb = (a * a);" in text
+    cases, walk = inputs
+    gen = Controller.from_header(tmp_path / "odd.h", precision=precision, fast_pow=fast_pow)
+    spec = Controller.from_header(tmp_path / "odd.h", precision=precision, fast_pow=fast_pow,
+                                  step=tmp_path / "odd_step.c")
+    a, b = _outputs(gen, cases, walk), _outputs(spec, cases, walk)
+    assert _same_bits(a, b), f"{np.sum(a != b)} of {a.size} differ"
+    sat = [spec.step(y, r, v)[1] for _, steps in cases[:200] for y, r, v in steps]
+    assert any(s & 0x4 for s in sat), "the limited inputs never saturated: the test misses the clamp code"
+    if precision == "double" and not fast_pow:
+        ref = ReferenceController(p)
+        for x0, steps in cases[:300]:
+            ref.reset(x0)
+            spec.reset(x0)
+            for y, r, v in steps:
+                ur, sr = ref.step(y, r, v)
+                uc, sc = spec.step(y, r, v)
+                assert sr == sc and _same_bits(ur, uc) and _same_bits(ref.xhat, spec.xhat)
+
+
+def test_tsg_init_rejects_other_parameters():
+    """A specialized build runs only the constants it was generated for."""
+    spec = Controller.from_header(GAINS / "paper_case1.h", step=GAINS / "paper_case1_step.c")
+    ffi, lib = spec._ffi, spec._mod.lib
+    same = ffi.new("tsg_params_t *", spec._params_struct[0])
+    inst = ffi.new("tsg_instance_t *")
+    assert lib.tsg_init(inst, same) == 0
+    for field, index in (("L", (2, 3, 1)), ("alpha", (1,)), ("h", None), ("u_max", (0,))):
+        other = ffi.new("tsg_params_t *", spec._params_struct[0])
+        if index is None:
+            setattr(other, field, getattr(other, field) * 2.0)
+        else:
+            arr = getattr(other, field)
+            for i in index[:-1]:
+                arr = arr[i]
+            arr[index[-1]] = arr[index[-1]] + 0.25
+        assert lib.tsg_init(inst, other) == 0x0400, field
+
+
+def test_specialized_step_argument_and_fault_paths():
+    spec = Controller.from_header(GAINS / "paper_case1.h", step=GAINS / "paper_case1_step.c")
+    ffi, lib = spec._ffi, spec._mod.lib
+    y, r, v, u = (ffi.new(f"tsg_real_t[{n}]") for n in (2, 4, 4, 4))
+    assert lib.tsg_step(ffi.NULL, y, r, v, u) == 0x0400
+    assert lib.tsg_step(spec._inst, y, ffi.NULL, v, u) == 0x0400
+    assert lib.tsg_step(ffi.new("tsg_instance_t *"), y, r, v, u) == 0x0400  # not initialized
+    spec.reset([0.1, -0.2, 0.3, 0.4])
+    u_, st = spec.step([np.nan, 0.0], [0.0] * 4, [0.0] * 4)
+    assert st == 0x0100 and not u_.any() and np.array_equal(spec.xhat, [0.1, -0.2, 0.3, 0.4])
+    u_, st = spec.step([0.0, 0.0], [1e300, 0.0, 0.0, 0.0], [0.0] * 4)  # |s|^1.75 overflows
+    assert st == 0x0200 and not u_.any() and np.array_equal(spec.xhat, [0.1, -0.2, 0.3, 0.4])
+    _, st = spec.step([20.0, -30.0], [0.0] * 4, [0.0] * 4)
+    assert st == 0x0003
+
+
+@pytest.mark.parametrize("cc", ["gcc", "clang"])
+@pytest.mark.parametrize("precision", ["double", "float"])
+@pytest.mark.parametrize("fast_pow", [False, True])
+def test_generated_steps_compile_warning_free(tmp_path, cc, precision, fast_pow):
+    if shutil.which(cc) is None:
+        pytest.fail(f"{cc} is not installed; `make test` installs it")
+    flags = STRICT + ["-O2", "-DTSG_SPECIALIZED_STEP", f"-I{CSRC}"]
+    flags += (["-DTSG_USE_FLOAT"] if precision == "float" else []) + (["-DTSG_FAST_POW"] if fast_pow else [])
+    for src in [CSRC / "tsg_ctrl.c"] + [GAINS / f"{s}_step.c" for s in DESIGNS]:
+        p = subprocess.run([cc, *flags, "-c", str(src), "-o", str(tmp_path / "o.o")], capture_output=True, text=True)
+        assert p.returncode == 0 and p.stderr == "", f"{src.name}: {p.stderr}"
+
+
+def test_generated_step_refuses_a_build_without_the_macro(tmp_path):
+    p = subprocess.run(["cc", "-std=c99", f"-I{CSRC}", "-c", str(GAINS / "paper_case1_step.c"), "-o",
+                        str(tmp_path / "o.o")], capture_output=True, text=True)
+    assert p.returncode != 0 and "TSG_SPECIALIZED_STEP" in p.stderr
+
+
+def test_synth_writes_the_step_with_the_header(tmp_path, capsys):
+    h, s = tmp_path / "paper_case1.h", tmp_path / "paper_case1_step.c"
+    assert main(["synth", str(GAINS / "paper_case1.toml"), "--header", str(h), "--step", str(s)]) == 0
+    assert s.read_text() == (GAINS / "paper_case1_step.c").read_text().replace(
+        "--step paper_case1_step.c", f"--step {s.name}")
+    capsys.readouterr()
+    lone = tmp_path / "lone_step.c"
+    assert main(["synth", str(GAINS / "paper_case1.toml"), "--step", str(lone)]) == 2
+    assert "--header" in capsys.readouterr().err and not lone.exists()
+
+
+def test_bench_specialized_needs_the_step_file(tmp_path, capsys):
+    shutil.copy(GAINS / "paper_case1.h", tmp_path / "x.h")
+    assert main(["bench", "--header", str(tmp_path / "x.h"), "--specialized", "--steps", "100"]) == 2
+    err = capsys.readouterr().err
+    assert "x_step.c" in err and "--step" in err
+
+
+@pytest.mark.parametrize("precision", ["double", "float"])
+def test_signs_of_zero_survive_the_folding(tmp_path, case1_params, precision):
+    """Tiny gains and a subnormal negative s make g = -0; with +-0 states and inputs, u then shows
+    whether a row sum is +0 or -0. Each row sum of the generated step starts at +0, as the generic
+    one does (without that start the float build differs in about 2 % of these steps)."""
+    p = case1_params.with_(eta=np.full(4, 1e-6), chi=np.full(4, 1e-6), alpha=np.full(4, 0.875))
+    (tmp_path / "tiny.h").write_text(header_for_params(p, "tiny"))
+    (tmp_path / "tiny_step.c").write_text(step_source(p, "tiny", "tiny.h"))
+    gen = Controller.from_header(tmp_path / "tiny.h", precision=precision)
+    spec = Controller.from_header(tmp_path / "tiny.h", precision=precision, step=tmp_path / "tiny_step.c")
+    tiny = 5e-324 if precision == "double" else 1.4e-45
+    rng = np.random.default_rng(0)
+    for _ in range(2000):
+        x0, y, r, v = (np.where(rng.random(n) < 0.5, 0.0, -0.0) for n in (4, 2, 4, 4))
+        r[rng.integers(4)] = -tiny
+        gen.reset(x0)
+        spec.reset(x0)
+        a, sa = gen.step(y, r, v)
+        b, sb = spec.step(y, r, v)
+        assert sa == sb and _same_bits(np.r_[a, gen.xhat, gen.lhat], np.r_[b, spec.xhat, spec.lhat])
+
+
+def test_bench_times_the_specialized_step(tmp_path, capsys):
+    import json
+
+    out = tmp_path / "b.json"
+    assert main(["bench", "--header", str(GAINS / "paper_case1.h"), "--specialized", "--precision", "float",
+                 "--steps", "500", "--trace-steps", "200", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["step"] == "paper_case1_step.c"
+    assert "specialized step paper_case1_step.c" in capsys.readouterr().out
+    assert main(["bench", "--design", str(GAINS / "paper_case2.toml"), "--specialized", "--steps", "500",
+                 "--trace-steps", "200", "--json", str(out)]) == 0
+    assert json.loads(out.read_text())["step"] == "paper_case2_step.c"
+
+
+def test_bench_target_specialized(tmp_path, capsys):
+    import json
+
+    if shutil.which("arm-none-eabi-gcc") is None:
+        pytest.fail("arm-none-eabi-gcc is not installed; `make test` installs it")
+    out = tmp_path / "m4.json"
+    assert main(["bench", "--target", "cortex-m4f", "--specialized", "--json", str(out)]) == 0
+    rep = json.loads(out.read_text())
+    assert rep["step"] == "paper_case1_step.c" and rep["fits_2x_headroom"] and rep["host_comparison"]["ok"]
+    assert "fits with 2x headroom" in capsys.readouterr().out
