@@ -12,11 +12,21 @@ from tsgyro_rt import bench
 from tsgyro_rt.controller import Controller
 from tsgyro_rt.reference import ReferenceController
 
+from conftest import GAINS
 
+
+def _controller(params, precision: str, kind: str) -> Controller:
+    """The generic step (install-time module) or the specialized gains/paper_case1_step.c."""
+    if kind == "specialized":
+        return Controller.from_header(GAINS / "paper_case1.h", precision=precision, step=GAINS / "paper_case1_step.c")
+    return Controller(params, precision=precision)
+
+
+@pytest.mark.parametrize("kind", ["generic", "specialized"])
 @pytest.mark.parametrize("precision", ["double", "float"])
-def test_one_step_via_cffi(benchmark, params, trace, precision):
+def test_one_step_via_cffi(benchmark, params, trace, precision, kind):
     """One lib.tsg_step call from Python on preallocated cffi arrays (the cffi call cost included)."""
-    ctl = Controller(params, precision=precision)
+    ctl = _controller(params, precision, kind)
     ctl.reset(trace.xhat0)
     ffi, lib = ctl._ffi, ctl._mod.lib
     y = ffi.new("tsg_real_t[2]", list(trace.Y[100]))
@@ -35,10 +45,11 @@ def test_controller_step(benchmark, params, trace, precision):
     benchmark(ctl.step, trace.Y[100], trace.R[100], trace.V[100])
 
 
+@pytest.mark.parametrize("kind", ["generic", "specialized"])
 @pytest.mark.parametrize("precision", ["double", "float"])
-def test_steps_in_the_c_loop(benchmark, params, trace, precision):
+def test_steps_in_the_c_loop(benchmark, params, trace, precision, kind):
     """N steps over the trace in one C loop (tsg_bench_loop); ns/step in extra_info."""
-    ctl = Controller(params, precision=precision)
+    ctl = _controller(params, precision, kind)
     n = trace.steps
     y, r, v, x0, keep = bench._c_arrays(ctl, trace)
     lib = ctl._mod.lib
