@@ -117,11 +117,10 @@ def _switching(j: int, p: StepParams) -> list[str]:
            "    if (s != TSG_ZERO) {",
            "        tsg_real_t a = TSG_FABS(s);"]
     prev = "a"
-    for k, name in enumerate(("q2", "q4", "q8")[:roots]):
+    for name in ("q2", "q4", "q8")[:roots]:
         out.append(f"        tsg_real_t {name} = TSG_SQRT({prev});")
         prev = name
-    decl = ["pa", "pb", "t"]
-    out.append("        tsg_real_t " + ";\n        tsg_real_t ".join(decl) + ";")
+    out += ["        tsg_real_t pa;", "        tsg_real_t pb;", "        tsg_real_t t;"]
     if pa is None or pb is None:
         out += ["#ifdef TSG_FAST_POW",
                 "        float fa;",
