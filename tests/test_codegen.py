@@ -183,12 +183,25 @@ def test_generated_step_refuses_a_build_without_the_macro(tmp_path):
 def test_synth_writes_the_step_with_the_header(tmp_path, capsys):
     h, s = tmp_path / "paper_case1.h", tmp_path / "paper_case1_step.c"
     assert main(["synth", str(GAINS / "paper_case1.toml"), "--header", str(h), "--step", str(s)]) == 0
-    assert s.read_text() == (GAINS / "paper_case1_step.c").read_text().replace(
-        "--step paper_case1_step.c", f"--step {s.name}")
-    capsys.readouterr()
-    lone = tmp_path / "lone_step.c"
-    assert main(["synth", str(GAINS / "paper_case1.toml"), "--step", str(lone)]) == 2
-    assert "--header" in capsys.readouterr().err and not lone.exists()
+    assert s.read_text() == (GAINS / "paper_case1_step.c").read_text()
+    lone = tmp_path / "elsewhere" / "lone_step.c"  # the step holds its own constants: no header needed
+    assert main(["synth", str(GAINS / "paper_case1.toml"), "--step", str(lone)]) == 0
+    assert "--step lone_step.c" in lone.read_text() and "#include \"paper_case1.h\"" not in lone.read_text()
+    bad = tmp_path / "afile"
+    bad.write_text("x")
+    assert main(["synth", str(GAINS / "paper_case1.toml"), "--header", str(tmp_path / "n.h"),
+                 "--step", str(bad / "s.c")]) == 2
+    assert not (tmp_path / "n.h").exists()  # all files or none
+
+
+def test_a_step_of_other_constants_is_refused(tmp_path):
+    """A header regenerated with other gains next to an old step: tsg_init refuses, the error says why."""
+    from tsgyro_rt.errors import TsgError
+
+    p = Controller.from_header(GAINS / "paper_case1.h").params
+    (tmp_path / "paper_case1.h").write_text(header_for_params(p.with_(L=p.L * 1.01), "paper_case1"))
+    with pytest.raises(TsgError, match="generated for other constants; regenerate"):
+        Controller.from_header(tmp_path / "paper_case1.h", step=GAINS / "paper_case1_step.c")
 
 
 def test_bench_specialized_needs_the_step_file(tmp_path, capsys):
@@ -243,3 +256,47 @@ def test_bench_target_specialized(tmp_path, capsys):
     rep = json.loads(out.read_text())
     assert rep["step"] == "paper_case1_step.c" and rep["fits_2x_headroom"] and rep["host_comparison"]["ok"]
     assert "fits with 2x headroom" in capsys.readouterr().out
+
+
+def _precision_sensitive(case1_params):
+    """Constants whose folding decisions differ between the double and the float build (found in review):
+    a cross coefficient (M1 - M2) - (M3 - M4) that is 0 in double and -2^-23 in float, exponents that are
+    multiples of 1/8 only once rounded to float, a limit that rounds to 0 in float."""
+    cross = [0.7352293924812199, 1.487903584439278, 1.0419235965909173, 1.7945977885489754]
+    A = case1_params.A.copy()
+    A[:, 0, 1] = cross
+    A[:, 2, 2] = [2.0 ** 24 + 1, 2.0 ** 24, 1.0, 0.0]
+    L = case1_params.L.copy()
+    L[:, 1, 1] = cross
+    return case1_params.with_(A=A, L=L, alpha=np.array([0.5 + 2.0 ** -40, 0.8, 0.75, 0.875]),
+                              beta=np.array([1.75, 2.0 + 2.0 ** -35, 1.25, 1.5]),
+                              u_max=np.array([1e-50, 40.0, 0.0, 0.0]))
+
+
+def _uniform(case1_params):
+    """All rules equal: nothing to blend, so no sx*sy term (and no unused variable)."""
+    return case1_params.with_(A=np.repeat(case1_params.A[3:4], 4, 0), L=np.repeat(case1_params.L[3:4], 4, 0))
+
+
+@pytest.mark.parametrize("make", [_precision_sensitive, _uniform])
+def test_folding_decisions_hold_in_both_precisions(tmp_path, case1_params, make):
+    p = make(case1_params)
+    (tmp_path / "d.h").write_text(header_for_params(p, "d"))
+    (tmp_path / "d_step.c").write_text(step_source(p, "d", "d.h"))
+    text = (tmp_path / "d_step.c").read_text()
+    if make is _precision_sensitive:
+        assert text.count("#ifdef TSG_USE_FLOAT") == 2 and "#ifndef TSG_USE_FLOAT" in text
+    else:
+        assert "sxy" not in text.split("tsg_step(")[1]
+    for cc in ("gcc", "clang"):
+        for extra in ([], ["-DTSG_USE_FLOAT"], ["-DTSG_USE_FLOAT", "-DTSG_FAST_POW"]):
+            r = subprocess.run([cc, *STRICT, "-O2", "-DTSG_SPECIALIZED_STEP", *extra, f"-I{CSRC}", "-c",
+                                str(tmp_path / "d_step.c"), "-o", str(tmp_path / "o.o")], capture_output=True, text=True)
+            assert r.returncode == 0 and r.stderr == "", f"{cc} {extra}: {r.stderr}"
+    cases, walk = random_cases(600, seed=21), random_walk(2000, seed=22)
+    for precision, fast_pow in (("double", False), ("float", False), ("float", True)):
+        gen = Controller.from_header(tmp_path / "d.h", precision=precision, fast_pow=fast_pow)
+        spec = Controller.from_header(tmp_path / "d.h", precision=precision, fast_pow=fast_pow,
+                                      step=tmp_path / "d_step.c")
+        a, b = _outputs(gen, cases, walk), _outputs(spec, cases, walk)
+        assert _same_bits(a, b), f"{precision} fast_pow={fast_pow}: {np.sum(a != b)} of {a.size} differ"

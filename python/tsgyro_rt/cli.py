@@ -36,8 +36,6 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     from .export import header_text, report_json, report_text, write_files
     from .synth import synthesize
 
-    if args.step and not args.header:
-        raise TsgError("--step: give --header too (the step file includes the design's header)")
     design = load_design(args.design)
     result = synthesize(design)
     print(report_text(result))
@@ -49,7 +47,8 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     if args.step:
         from .codegen import step_text
 
-        files[Path(args.step)] = step_text(result, Path(args.header).name, Path(args.step).name)
+        files[Path(args.step)] = step_text(result, Path(args.header).name if args.header else "",
+                                           Path(args.step).name)
     write_files(files)
     for p in files:
         print(f"wrote {p}")
@@ -337,8 +336,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="OUT.json", help="write the JSON synthesis report here")
     p.add_argument("--step", metavar="OUT_step.c",
                    help="also write a design-specialized tsg_step() (constants folded in, bit-identical to "
-                        "the generic step; build it with csrc/ and -DTSG_SPECIALIZED_STEP); needs --header, "
-                        "and the header should sit beside it")
+                        "the generic step; build it with csrc/ and -DTSG_SPECIALIZED_STEP; tsg_init then "
+                        "accepts only this design's constants)")
     p.set_defaults(func=_cmd_synth)
 
     p = sub.add_parser("replay", help="run the compiled C step over a CSV of step inputs",

@@ -16,23 +16,38 @@ for one design, the way a code generator of a modelling tool would:
   same ``exp2``/``log2`` (or ``tsg_fast_pow2f`` under ``TSG_FAST_POW``).
 
 The arithmetic order is that of the generic step (see :mod:`tsgyro_rt.reference`),
-so the two are bit-identical: a left-out term is +-0, and each row sum starts at
-+0, so it is never -0 and adding +-0 leaves it unchanged; a product by 1 is exact.
-The tests check this on the equivalence sets in double and float, with and
+so the two are bit-identical. Why leaving terms out is exact: sx, sy, sxy are finite
+and >= +0 and xhat is finite (a step that would make it non-finite is not taken), so
+a term with a zero coefficient is +-0. Each row sum f_j starts at +0 as in the generic
+step, so it is never -0 (in round-to-nearest x + y is -0 only if both are -0), and
+adding +-0 to it leaves it unchanged; a blend ``a<j><k>``/``l<j><m>`` that starts at
+its first non-zero term may differ from the generic one only in the sign of a zero,
+which the product with a finite xhat or ey and the addition into f_j remove; a
+product by 1 is exact. Every folding decision (a coefficient is 0 or +-1, an exponent
+is a product of roots, an input is limited) is taken on the double value *and* on the
+value a float build computes (float32-rounded constants, blend differences in float32
+arithmetic): a term is left out only if it is 0 in both, and where the two precisions
+plan an exponent or a limit differently the file has ``#ifdef TSG_USE_FLOAT`` branches.
+The tests check bit identity on the equivalence sets in double and float, with and
 without ``TSG_FAST_POW``, and on the emulated Cortex-M4F.
 
-The generated file defines ``tsg_step()`` and ``tsg_specialized_params()``;
-compiled with ``-DTSG_SPECIALIZED_STEP``, ``csrc/tsg_ctrl.c`` leaves out its
-generic ``tsg_step`` and its ``tsg_init`` accepts only parameters equal to the
-design's (anything else is ``TSG_STATUS_ERR_ARG``).
+The generated file defines ``tsg_step()`` and ``tsg_specialized_params()``, which
+returns the constants folded into the step (written out in the file, not taken from
+the header, so that a header regenerated with other gains does not pass for them);
+compiled with ``-DTSG_SPECIALIZED_STEP``, ``csrc/tsg_ctrl.c`` leaves out its generic
+``tsg_step`` and its ``tsg_init`` accepts only parameters equal to these (anything
+else is ``TSG_STATUS_ERR_ARG``). The file needs ``tsg_ctrl.h`` and ``tsg_math.h``
+(and ``tsg_fastmath.h`` with ``TSG_FAST_POW``), not the design's header.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from . import __version__
-from .export import c_number
+from .export import c_number, params_initializer
 from .params import StepParams, from_synthesis
 from .reference import power_plan
 from .synth import SynthesisResult
@@ -41,6 +56,8 @@ from .synth import SynthesisResult
 STEP_FORMAT = 1
 
 _XH = ("xh0", "xh1", "xh2", "xh3")
+#: A coefficient: its double value, its value in a float build, its C expression.
+Coef = tuple[float, float, str]
 _FACTOR = {1: "a", 2: "q2", 3: "q4", 4: "q8"}
 
 
@@ -65,30 +82,54 @@ def _assign(lhs: str, terms: list[str], indent: str = "    ") -> list[str]:
     return lines
 
 
-def _mul_term(coef: float, coef_expr: str, var: str) -> str | None:
-    """Signed term ``coef * var``: None for 0, ``+var``/``-var`` for +-1, else ``+(coef * var)``."""
-    if coef == 0.0:
+def _mul_term(coef: Coef, var: str) -> str | None:
+    """Signed term ``coef * var``: None for 0, ``+var``/``-var`` for +-1 (in both precisions), else
+    ``+(coef * var)``."""
+    d, f, expr = coef
+    if d == 0.0 and f == 0.0:
         return None
-    if coef == 1.0:
+    if d == f == 1.0:
         return f"+{var}"
-    if coef == -1.0:
+    if d == f == -1.0:
         return f"-{var}"
-    return f"+({coef_expr} * {var})"
+    return f"+({expr} * {var})"
 
 
-def _diff(a: float, b: float) -> tuple[float, str]:
-    return a - b, f"({c_number(a)} - {c_number(b)})"
+def _f32(x: float) -> np.float32:
+    """A constant as a float build holds it: ``TSG_R(x)`` rounds the double once."""
+    return np.float32(x)
 
 
-def _bilinear(m4: tuple[float, str] | None, mx: tuple[float, str], my: tuple[float, str],
-              mxy: tuple[float, str]) -> list[str]:
-    """Terms of ``((m4 + sx mx) + sy my) + sxy mxy`` without the zero ones (empty if all are zero)."""
+def _nonzero(v: Coef) -> bool:
+    """Whether a coefficient is non-zero in the double or in the float build."""
+    return v[0] != 0.0 or v[1] != 0.0
+
+
+def _const(a: float) -> Coef:
+    """A constant: (double value, float value, C expression)."""
+    return a, float(_f32(a)), c_number(a)
+
+
+def _diff(a: float, b: float) -> Coef:
+    """``TSG_R(a) - TSG_R(b)`` in both precisions (float: float32 arithmetic, as the compiler folds it)."""
+    return a - b, float(_f32(a) - _f32(b)), f"({c_number(a)} - {c_number(b)})"
+
+
+def _cross(a0: float, a1: float, a2: float, a3: float) -> Coef:
+    """``(M_1 - M_2) - (M_3 - M_4)`` in both precisions."""
+    d = (a0 - a1) - (a2 - a3)
+    f = (_f32(a0) - _f32(a1)) - (_f32(a2) - _f32(a3))
+    return d, float(f), f"(({c_number(a0)} - {c_number(a1)}) - ({c_number(a2)} - {c_number(a3)}))"
+
+
+def _bilinear(m4: Coef | None, mx: Coef, my: Coef, mxy: Coef) -> list[str]:
+    """Terms of ``((m4 + sx mx) + sy my) + sxy mxy`` without those that are 0 in both precisions."""
     terms = []
-    if m4 is not None and m4[0] != 0.0:
-        terms.append(f"+{m4[1]}")
-    for (val, expr), var in ((mx, "sx"), (my, "sy"), (mxy, "sxy")):
-        if val != 0.0:
-            terms.append(f"+({var} * {expr})")
+    if m4 is not None and _nonzero(m4):
+        terms.append(f"+{m4[2]}")
+    for c, var in ((mx, "sx"), (my, "sy"), (mxy, "sxy")):
+        if _nonzero(c):
+            terms.append(f"+({var} * {c[2]})")
     return terms
 
 
@@ -103,10 +144,10 @@ def _power(plan: tuple[int, int, int, int] | None) -> str | None:
     return acc
 
 
-def _switching(j: int, p: StepParams) -> list[str]:
-    """C statements of state j's switching term g{j} (as tsg_switching in csrc/tsg_ctrl.c)."""
+def _switching_block(j: int, p: StepParams, alpha_plan: float, beta_plan: float) -> list[str]:
+    """Statements of g{j} with |s|^alpha, |s|^beta planned for the exponents as a build holds them."""
     alpha, beta = float(p.alpha[j]), float(p.beta[j])
-    ia, ib = power_plan(alpha), power_plan(beta)
+    ia, ib = power_plan(alpha_plan), power_plan(beta_plan)
     pa, pb = _power(ia), _power(ib)
     used = {i for plan in (ia, ib) if plan is not None for i in plan}
     roots = max(used) - 1 if used and max(used) >= 2 else 0
@@ -141,11 +182,26 @@ def _switching(j: int, p: StepParams) -> list[str]:
     return out
 
 
+def _switching(j: int, p: StepParams) -> list[str]:
+    """C statements of state j's switching term g{j} (as tsg_switching in csrc/tsg_ctrl.c).
+
+    The generic step plans each exponent as its build holds it; where the float-rounded
+    exponents plan differently from the doubles (e.g. 0.5 + 2^-40 is 0.5 in float), the
+    two plans go into ``#ifdef TSG_USE_FLOAT`` branches.
+    """
+    alpha, beta = float(p.alpha[j]), float(p.beta[j])
+    af, bf = float(_f32(alpha)), float(_f32(beta))
+    double = _switching_block(j, p, alpha, beta)
+    if (power_plan(alpha), power_plan(beta)) == (power_plan(af), power_plan(bf)):
+        return double
+    return ["#ifdef TSG_USE_FLOAT"] + _switching_block(j, p, af, bf) + ["#else"] + double + ["#endif"]
+
+
 def _rows(p: StepParams) -> tuple[list[str], list[str]]:
     """Declarations and statements of f0..f3 = sum_i w_i (A_i xhat + L_i ey) + E lhat, reference order.
 
-    The blended entries (those of A that differ between rules, all of L) are computed
-    first as ``a<j><k>`` and ``l<j><m>``, then each row is summed.
+    The blended entries (those of A that differ between rules in either precision, all
+    of L) are computed first as ``a<j><k>`` and ``l<j><m>``, then each row is summed.
     """
     A = p.A.tolist()
     L = p.L.tolist()
@@ -155,30 +211,23 @@ def _rows(p: StepParams) -> tuple[list[str], list[str]]:
     for j in range(4):
         terms = ["+TSG_ZERO"]
         for k in range(4):  # the entries of A that differ between rules
-            cx = _diff(A[2][j][k], A[3][j][k])
-            cy = _diff(A[1][j][k], A[3][j][k])
-            cxy = ((A[0][j][k] - A[1][j][k]) - cx[0],
-                   f"(({c_number(A[0][j][k])} - {c_number(A[1][j][k])}) - {cx[1]})")
-            parts = _bilinear(None, cx, cy, cxy)
+            m = [A[i][j][k] for i in range(4)]
+            parts = _bilinear(None, _diff(m[2], m[3]), _diff(m[1], m[3]), _cross(*m))
             if parts:
                 decls.append(f"a{j}{k}")
                 blends += _assign(f"a{j}{k}", parts)
                 terms.append(f"+(a{j}{k} * {_XH[k]})")
         for k in range(4):  # rule 4's row
-            t = _mul_term(A[3][j][k], c_number(A[3][j][k]), _XH[k])
+            t = _mul_term(_const(A[3][j][k]), _XH[k])
             if t is not None:
                 terms.append(t)
-        for m, ey in enumerate(("ey0", "ey1")):  # blended L
-            l4 = L[3][j][m]
-            lx = _diff(L[2][j][m], L[3][j][m])
-            ly = _diff(L[1][j][m], L[3][j][m])
-            lxy = ((L[0][j][m] - L[1][j][m]) - lx[0],
-                   f"(({c_number(L[0][j][m])} - {c_number(L[1][j][m])}) - {lx[1]})")
-            parts = _bilinear((l4, c_number(l4)), lx, ly, lxy)
+        for c, ey in enumerate(("ey0", "ey1")):  # blended L
+            m = [L[i][j][c] for i in range(4)]
+            parts = _bilinear(_const(m[3]), _diff(m[2], m[3]), _diff(m[1], m[3]), _cross(*m))
             if parts:
-                decls.append(f"l{j}{m}")
-                blends += _assign(f"l{j}{m}", parts)
-                terms.append(f"+(l{j}{m} * {ey})")
+                decls.append(f"l{j}{c}")
+                blends += _assign(f"l{j}{c}", parts)
+                terms.append(f"+(l{j}{c} * {ey})")
         if j >= 2:
             terms.append(f"+lh{j - 2}")
         rows += _assign(f"f{j}", terms)
@@ -186,10 +235,13 @@ def _rows(p: StepParams) -> tuple[list[str], list[str]]:
 
 
 def _limits(p: StepParams) -> list[str]:
+    """The clamps of the limited inputs (a limit that is 0 in float only clamps the double build)."""
     out = []
     for j in range(4):
         um = float(p.u_max[j])
         if um > 0.0:
+            only_double = not _f32(um) > 0.0
+            out += ["#ifndef TSG_USE_FLOAT"] if only_double else []
             out += [f"    if (u{j} > {c_number(um)}) {{",
                     f"        u{j} = {c_number(um)};",
                     "        st |= TSG_STATUS_SATURATED;",
@@ -199,17 +251,18 @@ def _limits(p: StepParams) -> list[str]:
                     "    } else {",
                     "        /* inside the limits */",
                     "    }"]
+            out += ["#endif"] if only_double else []
     return out
 
 
-def step_text(result: SynthesisResult, header: str, step: str | None = None) -> str:
+def step_text(result: SynthesisResult, header: str = "", step: str | None = None) -> str:
     """The specialized step of a verified design (what ``tsgyro-rt synth --step`` writes).
 
     Parameters
     ----------
     result : SynthesisResult
     header : str
-        File name of the design's gains header (included by the step file).
+        File name of the gains header written with it, for the banner (optional).
     step : str, optional
         File name of the step file, for the banner (default ``<name>_step.c``).
 
@@ -221,17 +274,18 @@ def step_text(result: SynthesisResult, header: str, step: str | None = None) -> 
     return step_source(from_synthesis(result), d.name, header, Path(d.source).name, step)
 
 
-def step_source(params: StepParams, name: str, header: str, source: str = "", step: str | None = None) -> str:
+def step_source(params: StepParams, name: str, header: str = "", source: str = "", step: str | None = None) -> str:
     """The C source of a design-specialized ``tsg_step()``.
 
     Parameters
     ----------
     params : StepParams
-        The design's step constants (those the header of ``header`` holds).
+        The design's step constants (those its gains header holds).
     name : str
         Design name (the header's ``TSG_<NAME>_PARAMS_INIT``).
     header : str
-        File name of the design's gains header, as the generated file includes it.
+        File name of the design's gains header, for the banner (the step file does not
+        include it: it holds its own copy of the constants).
     source : str
         Design file name for the banner.
     step : str, optional
@@ -243,19 +297,24 @@ def step_source(params: StepParams, name: str, header: str, source: str = "", st
         The file's text (deterministic: same parameters, same bytes).
     """
     up = name.upper()
+    init_lines = params_initializer(params)
+    decls, rows = _rows(params)
+    use_sxy = any("sxy" in line for line in rows)
+    regen = f"tsgyro-rt synth {source or name + '.toml'}" + (f" --header {header}" if header else "")
     out = [
         "/*",
         f" * Autogenerated by tsgyro-rt {__version__} (step format {STEP_FORMAT}) -- do not modify.",
-        f" * design:      {name}" + (f" ({source})" if source else "") + f", constants from {header}",
-        f" * regenerate:  tsgyro-rt synth {source or name + '.toml'} --header {header} --step {step or name + '_step.c'}",
+        f" * design:      {name}" + (f" ({source})" if source else "")
+        + (f"; the constants of {header} (TSG_{up}_PARAMS_INIT)" if header else ""),
+        f" * regenerate:  {regen} --step {step or name + '_step.c'}",
         " *",
         " * tsg_step() of csrc/tsg_ctrl.c specialized for this design: constants folded in, zero",
         " * terms left out, root products written out, in the same arithmetic order (bit-identical",
         " * to the generic step). Build it with the core sources of csrc/ and -DTSG_SPECIALIZED_STEP;",
-        " * tsg_init() then accepts only this design's parameters (TSG_STATUS_ERR_ARG otherwise), e.g.",
+        " * tsg_init() then accepts only the constants below (TSG_STATUS_ERR_ARG otherwise), e.g.",
         f" *     static const tsg_params_t params = TSG_{up}_PARAMS_INIT;",
         " */",
-        f'#include "{header}"',
+        '#include "tsg_ctrl.h"',
         '#include "tsg_math.h"',
         "",
         "#ifdef TSG_FAST_POW",
@@ -270,8 +329,10 @@ def step_source(params: StepParams, name: str, header: str, source: str = "", st
         "",
         "const tsg_params_t *tsg_specialized_params(void)",
         "{",
-        "    /* the constants this step was generated for (tsg_init compares the bound parameters with them) */",
-        f"    static const tsg_params_t design = TSG_{up}_PARAMS_INIT;",
+        "    /* the constants folded into this step (tsg_init compares the bound parameters with them) */",
+        "    static const tsg_params_t design = " + init_lines[0],
+        *["    " + x for x in init_lines[1:-1]],
+        "    " + init_lines[-1] + ";",
         "    return &design;",
         "}",
         "",
@@ -283,11 +344,10 @@ def step_source(params: StepParams, name: str, header: str, source: str = "", st
         "    tsg_real_t s;",
         "    tsg_real_t sx;",
         "    tsg_real_t sy;",
-        "    tsg_real_t sxy;",
+        *(["    tsg_real_t sxy;"] if use_sxy else []),
         "    tsg_real_t ey0;",
         "    tsg_real_t ey1;",
     ]
-    decls, rows = _rows(params)
     for group in (("xh", 4), ("lh", 2), ("g", 4), ("f", 4), ("u", 4), ("xn", 4), ("ln", 2)):
         for i in range(group[1]):
             out.append(f"    tsg_real_t {group[0]}{i};")
@@ -331,7 +391,7 @@ def step_source(params: StepParams, name: str, header: str, source: str = "", st
         "        sy = TSG_ONE;",
         "        st |= TSG_STATUS_CLAMP_Y;",
         "    }",
-        "    sxy = sx * sy;",
+        *(["    sxy = sx * sy;"] if use_sxy else []),
         "    ey0 = y[0] - xh0;",
         "    ey1 = y[1] - xh1;",
         "",

@@ -174,8 +174,15 @@ class Controller:
         fast_pow = bool(kw.pop("fast_pow", False))
         mod = compile_with_header(header, precision, fast_pow, step=step)
         struct = mod.lib.tsg_header_params()
-        ctl = cls(params_from_struct(mod.ffi, struct), precision=precision, fast_pow=fast_pow, _module=mod,
-                  _struct=struct, **kw)
+        try:
+            ctl = cls(params_from_struct(mod.ffi, struct), precision=precision, fast_pow=fast_pow, _module=mod,
+                      _struct=struct, **kw)
+        except TsgError:
+            if step is None:
+                raise
+            raise TsgError(f"{step}: tsg_init refuses the constants of {header}: the step was generated for "
+                           "other constants; regenerate it with `tsgyro-rt synth DESIGN.toml --header "
+                           f"{Path(header).name} --step {Path(step).name}`") from None
         ctl.step_file = Path(step) if step is not None else None
         return ctl
 

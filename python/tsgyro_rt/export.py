@@ -106,6 +106,27 @@ def header_for_params(params: StepParams, name: str, time_scale: float = 1.0, co
     return "\n".join(banner) + "\n" + _header_body(params, name, time_scale)
 
 
+def params_initializer(sp: StepParams) -> list[str]:
+    """The designated initializer of ``tsg_params_t`` for step constants, one line per list item.
+
+    Parameters
+    ----------
+    sp : StepParams
+
+    Returns
+    -------
+    list of str
+        ``{``, one ``.field = ...,`` per field (arrays over several lines), ``}``.
+    """
+    body = ["{"]
+    for fname in FIELDS:
+        v = getattr(sp, fname)
+        txt = _c_array(v, "  ") if isinstance(v, np.ndarray) else c_number(v)
+        body.append(f"  .{fname} = {txt},")
+    body.append("}")
+    return [x for b in body for x in b.split("\n")]
+
+
 def _header_body(sp: StepParams, name: str, time_scale: float) -> str:
     """Guard, macros and the ``TSG_<NAME>_PARAMS_INIT`` initializer of a header."""
     up = name.upper()
@@ -126,18 +147,10 @@ def _header_body(sp: StepParams, name: str, time_scale: float) -> str:
         "",
         f"/* Initializer of tsg_params_t for design {name}. */",
     ]
-    body = [f"#define TSG_{up}_PARAMS_INIT {{"]
-    for fname in FIELDS:
-        v = getattr(sp, fname)
-        if isinstance(v, np.ndarray):
-            txt = _c_array(v, "  ")
-        else:
-            txt = c_number(v)
-        body.append(f"  .{fname} = {txt},")
-    body.append("}")
+    flat = params_initializer(sp)
+    flat[0] = f"#define TSG_{up}_PARAMS_INIT " + flat[0]
     # multi-line macro: continuation on every line but the last
-    width = max(len(x) for b in body for x in b.split("\n"))
-    flat = [x for b in body for x in b.split("\n")]
+    width = max(len(x) for x in flat)
     macro = [x.ljust(width) + " \\" for x in flat[:-1]] + [flat[-1]]
     tail = ["", f"#endif /* {guard} */", ""]
     return "\n".join(lines + macro + tail)
