@@ -209,6 +209,8 @@ def test_bench_specialized_needs_the_step_file(tmp_path, capsys):
     assert main(["bench", "--header", str(tmp_path / "x.h"), "--specialized", "--steps", "100"]) == 2
     err = capsys.readouterr().err
     assert "x_step.c" in err and "--step" in err
+    assert main(["bench", "--target", "cortex-m4f", "--specialized", "--header", str(tmp_path / "nope.h")]) == 2
+    assert "nope.h: header file not found" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("precision", ["double", "float"])

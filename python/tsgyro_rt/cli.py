@@ -210,6 +210,8 @@ def _step_beside(header: Path) -> Path:
     """The specialized step file that belongs to a header (``<stem>_step.c`` in its folder)."""
     from .codegen import step_file_name
 
+    if not header.is_file():
+        raise TsgError(f"{header}: header file not found")
     step = header.parent / step_file_name(header)
     if not step.is_file():
         raise TsgError(f"{step}: no specialized step beside {header.name}; write it with "
