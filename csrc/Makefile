@@ -42,13 +42,13 @@ CORE_OBJS  = $(patsubst $(SRCDIR)/%.c,$(BUILD)/%.o,$(CORE_SRCS))
 ifneq ($(STEP),)
   STEP_SRC  := $(abspath $(STEP))
   STEP_OBJ  := $(BUILD)/$(notdir $(STEP_SRC:.c=.o))
-  FAST_FLAGS += -DTSG_SPECIALIZED_STEP
+  STEP_FLAGS := -DTSG_SPECIALIZED_STEP
 endif
 LIB_OBJS   = $(CORE_OBJS) $(STEP_OBJ)
 
 ifeq ($(PLATFORM),host)
   PREC_FLAGS := $(if $(filter float,$(PRECISION)),-DTSG_USE_FLOAT,)
-  ALL_CFLAGS := $(STRICT) $(OPT) -ffp-contract=off $(PREC_FLAGS) $(FAST_FLAGS) $(CFLAGS)
+  ALL_CFLAGS := $(STRICT) $(OPT) -ffp-contract=off $(PREC_FLAGS) $(FAST_FLAGS) $(STEP_FLAGS) $(CFLAGS)
   AR_TOOL    := $(AR)
   GOALS      := $(BUILD)/libtsg.a
 else ifeq ($(PLATFORM),cortex-m4f)
@@ -60,7 +60,7 @@ else ifeq ($(PLATFORM),cortex-m4f)
   NM         := $(CROSS)nm
   ARCH       := -mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard
   ALL_CFLAGS := $(STRICT) $(ARCH) $(OPT) -ffunction-sections -fdata-sections -ffp-contract=off \
-                -DTSG_USE_FLOAT $(FAST_FLAGS) -fstack-usage -fcallgraph-info=su $(CFLAGS)
+                -DTSG_USE_FLOAT $(FAST_FLAGS) $(STEP_FLAGS) -fstack-usage -fcallgraph-info=su $(CFLAGS)
   LDFLAGS_M4 := $(ARCH) -nostartfiles --specs=nosys.specs -Wl,--gc-sections \
                 -T $(SRCDIR)/host/tsg_target.ld -Wl,-Map=$(BUILD)/tsg_bench.map
   PARAMS_INIT := $(shell sed -n 's/^\#define[ \t]*\(TSG_[A-Z0-9_]*_PARAMS_INIT\).*/\1/p' $(HEADER) 2>/dev/null)

@@ -61,10 +61,14 @@ Coef = tuple[float, float, str]
 _FACTOR = {1: "a", 2: "q2", 3: "q4", 4: "q8"}
 
 
+def _first(term: str) -> str:
+    """A signed term ("+x"/"-x") as the first operand of a sum: ``x`` or ``-x``."""
+    return term[1:] if term[0] == "+" else term
+
+
 def _sum(terms: list[str]) -> str:
     """Left-associated sum ``((t0 + t1) + t2) ..`` of terms, each given with its sign ("+x"/"-x")."""
-    first = terms[0]
-    acc = first[1:] if first[0] == "+" else f"-{first[1:]}"
+    acc = _first(terms[0])
     for t in terms[1:]:
         acc = f"({acc} {t[0]} {t[1:]})"
     return acc
@@ -74,9 +78,8 @@ def _assign(lhs: str, terms: list[str], indent: str = "    ") -> list[str]:
     """``lhs = ((t0 + t1) + t2) ..;`` with one term per line (see :func:`_sum`)."""
     if len(terms) <= 2:
         return [f"{indent}{lhs} = {_sum(terms)};"]
-    first = terms[0][1:] if terms[0][0] == "+" else f"-{terms[0][1:]}"
     pad = " " * (len(indent) + len(lhs) + 3)
-    lines = [f"{indent}{lhs} = {'(' * (len(terms) - 1)}{first}"]
+    lines = [f"{indent}{lhs} = {'(' * (len(terms) - 1)}{_first(terms[0])}"]
     lines += [f"{pad} {t[0]} {t[1:]})" for t in terms[1:]]
     lines[-1] += ";"
     return lines
