@@ -329,7 +329,16 @@ tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[TSG_NY], const ts
     unsigned e;
     int j;
 
-    if ((inst == NULL) || (inst->params == NULL) || (y == NULL) || (r == NULL) || (v == NULL) || (u == NULL)) {
+    if ((inst == NULL) || (inst->params == NULL)) {
+        return TSG_STATUS_ERR_ARG; /* no parameters bound: u is not written */
+    }
+    if ((y == NULL) || (r == NULL) || (v == NULL) || (u == NULL)) {
+        if (u != NULL) {
+            u[0] = TSG_ZERO;
+            u[1] = TSG_ZERO;
+            u[2] = TSG_ZERO;
+            u[3] = TSG_ZERO;
+        }
         return TSG_STATUS_ERR_ARG;
     }
     p = inst->params;

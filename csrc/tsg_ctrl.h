@@ -52,7 +52,7 @@ typedef uint32_t tsg_status_t;
 #define TSG_STATUS_SATURATED 0x0004u   /**< at least one input limited to +-u_max */
 #define TSG_STATUS_ERR_INPUT 0x0100u   /**< y, r or v not finite: u = 0, state unchanged */
 #define TSG_STATUS_ERR_NUMERIC 0x0200u /**< non-finite result: u = 0, state unchanged */
-#define TSG_STATUS_ERR_ARG 0x0400u     /**< NULL pointer or invalid parameters: nothing done */
+#define TSG_STATUS_ERR_ARG 0x0400u     /**< NULL pointer or unbound instance: u = 0 if bound, state unchanged */
 #define TSG_STATUS_ERR_MASK 0xFF00u    /**< any bit in here: the step was not taken */
 
 /**
@@ -133,8 +133,11 @@ tsg_status_t tsg_reset(tsg_instance_t *inst, const tsg_real_t xhat0[TSG_NX]);
  * @brief Runs one control period.
  *
  * Computes u_k from y_k, r_k, v_k and the state, then advances xhat and lhat.
- * On an error status, u is set to 0 and the state is left untouched; the next
- * valid step proceeds normally.
+ * On an error status, u is set to 0 (when u is not NULL) and the state is left
+ * untouched; the next valid step proceeds normally. The one exception is an
+ * instance with no parameters bound (inst NULL, zero-initialized, or after a
+ * failed tsg_init()): the step returns TSG_STATUS_ERR_ARG and writes nothing,
+ * not even u, because the number of inputs belongs to the parameters.
  *
  * @param[in,out] inst initialized instance
  * @param[in]     y    measured positions y_k (TSG_NY values)

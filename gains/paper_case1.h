@@ -5,13 +5,13 @@
  * regions:     rule 1: -50 < Re < -10; rule 2: -30 < Re < -10; rule 3: -20 < Re < -5; rule 4: -30 < Re < -2
  * margins:     0.0100003 0.0100003 0.0100004 0.0100004 (1/time, per rule, guaranteed distance inside the region)
  * sample:      h = 1e-05 model time, time_scale = 1.0 s per model unit
- * regenerate:  tsgyro-rt synth paper_case1.toml --header paper_case1.h
+ * regenerate:  tsgyro-rt synth gains/paper_case1.toml --header gains/paper_case1.h --json gains/paper_case1.json --step gains/paper_case1_step.c
  *
  * Use: static const tsg_params_t params = TSG_PAPER_CASE1_PARAMS_INIT;
  *      tsg_init(&inst, &params);
  */
-#ifndef TSG_PAPER_CASE1_H
-#define TSG_PAPER_CASE1_H
+#ifndef TSG_GAINS_PAPER_CASE1_H
+#define TSG_GAINS_PAPER_CASE1_H
 
 #include "tsg_ctrl.h"
 
@@ -89,4 +89,4 @@
   .u_max = {TSG_R(0.0), TSG_R(0.0), TSG_R(0.0), TSG_R(0.0)},                                                             \
 }
 
-#endif /* TSG_PAPER_CASE1_H */
+#endif /* TSG_GAINS_PAPER_CASE1_H */

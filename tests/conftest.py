@@ -12,6 +12,14 @@ GAINS = ROOT / "gains"
 CSRC = ROOT / "csrc"
 
 
+def make_gains_command(stem: str) -> str:
+    """The regenerate line `make gains` writes into the banners of gains/<stem>.*."""
+    from tsgyro_rt.export import synth_command
+
+    return synth_command(f"gains/{stem}.toml", header=f"gains/{stem}.h", json=f"gains/{stem}.json",
+                         step=f"gains/{stem}_step.c")
+
+
 @pytest.fixture(scope="session", autouse=True)
 def _build_cache(tmp_path_factory: pytest.TempPathFactory) -> None:
     """Run-time C builds go to a fresh cache for the session (hermetic tests)."""

@@ -8,7 +8,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from conftest import CSRC, GAINS
+from conftest import CSRC, GAINS, make_gains_command
 
 from tsgyro_rt.cli import main
 from tsgyro_rt.codegen import step_source
@@ -61,7 +61,7 @@ def inputs():
 def test_committed_steps_are_current(stem):
     """gains/*_step.c is what the generator writes for the constants of the committed header."""
     params = Controller.from_header(GAINS / f"{stem}.h").params
-    fresh = step_source(params, stem, f"{stem}.h", f"{stem}.toml", f"{stem}_step.c")
+    fresh = step_source(params, stem, f"{stem}.h", f"{stem}.toml", f"{stem}_step.c", make_gains_command(stem))
     assert (GAINS / f"{stem}_step.c").read_text() == fresh, "run `make gains`"
 
 
@@ -183,7 +183,13 @@ def test_generated_step_refuses_a_build_without_the_macro(tmp_path):
 def test_synth_writes_the_step_with_the_header(tmp_path, capsys):
     h, s = tmp_path / "paper_case1.h", tmp_path / "paper_case1_step.c"
     assert main(["synth", str(GAINS / "paper_case1.toml"), "--header", str(h), "--step", str(s)]) == 0
-    assert s.read_text() == (GAINS / "paper_case1_step.c").read_text()
+    def code(text: str) -> list[str]:  # all but the banner's regenerate line, which quotes the command line
+        return [line for line in text.splitlines() if " * regenerate:" not in line]
+
+    assert code(s.read_text()) == code((GAINS / "paper_case1_step.c").read_text())
+    # absolute paths on the command line: the banner names the files only (same bytes in any folder)
+    assert " * regenerate:  tsgyro-rt synth paper_case1.toml --header paper_case1.h --step paper_case1_step.c\n" \
+        in s.read_text()
     lone = tmp_path / "elsewhere" / "lone_step.c"  # the step holds its own constants: no header needed
     assert main(["synth", str(GAINS / "paper_case1.toml"), "--step", str(lone)]) == 0
     assert "--step lone_step.c" in lone.read_text() and "#include \"paper_case1.h\"" not in lone.read_text()

@@ -86,7 +86,7 @@ def test_raise_on_error(case1_params):
                                          ("bd", math.nan)])
 def test_invalid_parameters_are_rejected_by_init(case1_params, field, value):
     p = case1_params.with_(**{field: np.array(value, dtype=float) if isinstance(value, list) else value})
-    with pytest.raises(TsgError, match="invalid controller parameters"):
+    with pytest.raises(TsgError, match="invalid controller parameters|StepParams.bd: must be finite"):
         Controller(p)
 
 

@@ -15,7 +15,7 @@ from tsgyro_rt.export import header_text, report_dict, report_json
 from tsgyro_rt.params import FIELDS, from_synthesis
 from tsgyro_rt.synth import synthesize
 
-from conftest import CSRC, GAINS
+from conftest import CSRC, GAINS, make_gains_command
 
 STRICT = ["-std=c99", "-pedantic", "-Wall", "-Wextra", "-Wconversion", "-Wdouble-promotion", "-Wshadow",
           "-Wstrict-prototypes", "-Werror"]
@@ -61,7 +61,7 @@ def test_header_numbers_round_trip_exactly(case1):
 
 def test_header_has_guard_dimension_macros_and_a_deterministic_banner(case1):
     text = header_text(case1)
-    assert "#ifndef TSG_PAPER_CASE1_H\n#define TSG_PAPER_CASE1_H" in text
+    assert "#ifndef TSG_GAINS_PAPER_CASE1_H\n#define TSG_GAINS_PAPER_CASE1_H" in text
     for m in ("NX 4", "NY 2", "NU 4", "NR 4"):
         assert f"#define TSG_PAPER_CASE1_{m}" in text
     assert case1.design.sha256 in text
@@ -98,7 +98,7 @@ def test_committed_gains_are_current(stem):
     design = load_design(GAINS / f"{stem}.toml")
     result = synthesize(design)
     committed = (GAINS / f"{stem}.h").read_text()
-    fresh = header_text(result)
+    fresh = header_text(result, make_gains_command(stem))
     assert f"sha256 {design.sha256}" in committed, "header was generated from another version of the TOML: make gains"
     if committed != fresh:
         n1, s1 = _numbers_and_skeleton(committed)

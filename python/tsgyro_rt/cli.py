@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, NoReturn, Sequence
 
 from . import __version__
 from .errors import TsgError
@@ -31,24 +31,57 @@ examples:
 """
 
 
+def _real(text: str) -> float:
+    """argparse type of a real option: a decimal number (no digit separators, ASCII digits only)."""
+    from .replay import parse_real
+
+    x = parse_real(text)
+    if x is None:
+        raise argparse.ArgumentTypeError(f"not a decimal number: {text[:40]!r}")
+    return x
+
+
+def _count(text: str) -> int:
+    """argparse type of a count or seed option: a decimal integer (ASCII digits, optional sign).
+
+    The commands check the range, with a message that says it.
+    """
+    t = text.strip()
+    digits = t[1:] if t[:1] in "+-" else t
+    if not (digits.isascii() and digits.isdigit()) or len(t) > 30:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text[:40]!r}")
+    return int(t)
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose usage errors are one line on stderr and exit 2, like every other error."""
+
+    def error(self, message: str) -> NoReturn:
+        """Print ``tsgyro-rt: error: ...`` with a pointer to ``--help`` and exit 2."""
+        sys.stderr.write(f"tsgyro-rt: error: {message} (see `{self.prog} --help`)\n")
+        sys.exit(2)
+
+
 def _cmd_synth(args: argparse.Namespace) -> int:
     from .design import load_design
-    from .export import header_text, report_json, report_text, write_files
+    from .export import check_outputs, header_text, report_json, report_text, synth_command, write_files
     from .synth import synthesize
 
+    check_outputs({"--header": args.header, "--json": args.json, "--step": args.step}, {"design": args.design})
     design = load_design(args.design)
     result = synthesize(design)
     print(report_text(result))
+    command = synth_command(args.design, header=args.header, json=args.json, step=args.step)
     files: dict[Path, str] = {}
     if args.header:
-        files[Path(args.header)] = header_text(result)
+        files[Path(args.header)] = header_text(result, command)
     if args.json:
         files[Path(args.json)] = report_json(result)
     if args.step:
         from .codegen import step_text
 
         files[Path(args.step)] = step_text(result, Path(args.header).name if args.header else "",
-                                           Path(args.step).name)
+                                           Path(args.step).name, command)
     write_files(files)
     for p in files:
         print(f"wrote {p}")
@@ -69,10 +102,12 @@ def _xhat0(text: str | None):  # type: ignore[no-untyped-def]
 
     if text is None:
         return None
-    try:
-        vals = [float(t) for t in text.split(",")]
-    except ValueError:
-        raise TsgError(f"--xhat0: expected 4 comma-separated numbers, got {text!r}") from None
+    from .replay import parse_real
+
+    parsed = [parse_real(t) for t in text.split(",")]
+    vals = [v for v in parsed if v is not None]
+    if len(vals) != len(parsed):
+        raise TsgError(f"--xhat0: expected 4 comma-separated numbers, got {text[:80]!r}")
     if len(vals) != 4 or not all(np.isfinite(vals)):
         raise TsgError(f"--xhat0: expected 4 finite comma-separated numbers, got {text!r}")
     return np.array(vals)
@@ -82,9 +117,9 @@ def _cmd_replay(args: argparse.Namespace) -> int:
     from .export import write_files
     from .replay import outputs_text, read_inputs, replay
 
-    from .export import check_output_path
+    from .export import check_outputs
 
-    check_output_path(Path(args.out))
+    check_outputs({"--out": args.out}, {"--inputs": args.inputs, "--header": args.header, "--design": args.design})
     Y, R, V = read_inputs(args.inputs)
     x0 = _xhat0(args.xhat0)
     ctl = _controller(args)
@@ -104,17 +139,19 @@ def _cmd_vectors(args: argparse.Namespace) -> int:
     from .synth import synthesize
     from .vectors import build_command, golden_vectors, vectors_c_source
 
-    from .export import check_output_dir
+    from .export import check_output_dir, child_path
 
-    if args.steps < 10:
-        raise TsgError(f"--steps: need at least 10 vectors, got {args.steps}")
+    if not 10 <= args.steps <= 1_000_000:
+        raise TsgError(f"--steps: need at least 10 vectors (and at most 1,000,000), got {args.steps}")
+    if args.seed < 0:
+        raise TsgError(f"--seed: must be >= 0, got {args.seed}")
     check_output_dir(Path(args.out))
     design = load_design(args.design)
     result = synthesize(design)
     vecs = golden_vectors(from_synthesis(result), coefficients(design.plant), args.steps, seed=args.seed)
     out = Path(args.out)
     hname = f"{design.name}.h"
-    write_files({out / hname: header_text(result),
+    write_files({child_path(out, hname): header_text(result),
                  out / "tsg_vectors.c": vectors_c_source(vecs, hname, design.name, design.sha256)})
     print(f"wrote {len(vecs)} golden vectors of {design.name} to {out}/tsg_vectors.c (+ {hname})")
     print("build and run on the host:")
@@ -130,10 +167,12 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     from .scenario import CASE1_X0, reference_closed_loop
     from .synth import synthesize
 
-    if args.random_steps < 2:
-        raise TsgError(f"--random-steps: need at least 2, got {args.random_steps}")
-    if args.trace_steps < 1:
-        raise TsgError(f"--trace-steps: need at least 1, got {args.trace_steps}")
+    if args.seed < 0:
+        raise TsgError(f"--seed: must be >= 0, got {args.seed}")
+    if not 2 <= args.random_steps <= 10_000_000:
+        raise TsgError(f"--random-steps: need at least 2 (and at most 10,000,000), got {args.random_steps}")
+    if not 1 <= args.trace_steps <= 10_000_000:
+        raise TsgError(f"--trace-steps: need at least 1 (and at most 10,000,000), got {args.trace_steps}")
     design = load_design(args.design)
     sp = from_synthesis(synthesize(design))
     coef = coefficients(design.plant)
@@ -173,12 +212,12 @@ def _cmd_sil(args: argparse.Namespace) -> int:
         return 0
     import math
 
-    from .export import check_output_dir
+    from .export import check_output_dir, child_path
 
     sc = load_scenario(args.scenario)
     if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
         raise TsgError(f"--duration must be a finite number > 0, got {args.duration}")
-    out = Path(args.out) if args.out else Path("out") / "sil" / sc.name
+    out = Path(args.out) if args.out else child_path(Path("out") / "sil", sc.name)
     check_output_dir(out)
     print(f"sil {sc.name}: design {sc.design.name}" + (f", header {sc.header.name}" if sc.header else "")
           + f", {sc.precision}, {args.duration or sc.duration:g} model time")
@@ -235,8 +274,9 @@ def _cmd_bench_target(args: argparse.Namespace) -> int:
                         fast_pow=not args.libm_pow, step=_step_beside(header) if args.specialized else None)
     print(target.format_report(rep))
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(rep, indent=2) + "\n", encoding="utf-8")
+        from .export import write_files
+
+        write_files({Path(args.json): json.dumps(rep, indent=2) + "\n"})
         print(f"wrote {args.json}")
     return 0
 
@@ -256,19 +296,20 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from .sil import header_time_scale
     from .synth import synthesize
 
-    if args.steps is not None and args.steps < 1:
-        raise TsgError(f"--steps: need at least 1 timed step, got {args.steps}")
+    if args.steps is not None and not 1 <= args.steps <= 100_000_000:
+        raise TsgError(f"--steps: need at least 1 timed step (and at most 100,000,000), got {args.steps}")
     if args.json:
-        from .export import check_output_path
+        from .export import check_outputs
 
-        check_output_path(Path(args.json))
+        check_outputs({"--json": args.json}, {"--header": args.header, "--design": args.design, "--trace": args.trace})
     if args.target is not None:
         return _cmd_bench_target(args)
     args.steps = 100_000 if args.steps is None else args.steps
-    if args.trace_steps < 1:
-        raise TsgError(f"--trace-steps: need at least 1 step, got {args.trace_steps}")
+    if not 1 <= args.trace_steps <= 10_000_000:
+        raise TsgError(f"--trace-steps: need at least 1 step (and at most 10,000,000), got {args.trace_steps}")
     if args.xhat0 is not None and not args.trace:
         raise TsgError("--xhat0: only with --trace (the default case-1 trace starts at the case-1 state)")
+    x0 = _xhat0(args.xhat0)
     if args.time_scale is not None and not (args.time_scale > 0 and args.time_scale < float("inf")):
         raise TsgError(f"--time-scale: must be a positive number of seconds per model unit, got {args.time_scale}")
     with tempfile.TemporaryDirectory(prefix="tsg-bench-") as tmp:
@@ -303,7 +344,6 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             raise TsgError(f"{header}: no TSG_<NAME>_TIME_SCALE macro; pass --time-scale")
         if args.trace:
             Y, R, V = read_inputs(args.trace)
-            x0 = _xhat0(args.xhat0)
             trace = Trace(Y, R, V, np.zeros(4) if x0 is None else x0, f"{args.trace} ({len(Y)} steps)")
         else:
             trace = case1_trace(ctl.params, plant_design, args.trace_steps)
@@ -319,7 +359,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``tsgyro-rt`` (one sub-command per stage)."""
-    ap = argparse.ArgumentParser(
+    ap = _Parser(
         prog="tsgyro-rt",
         description="Observer-based fixed-time SMC for a T-S fuzzy MEMS gyroscope: "
                     "LMI gain synthesis, C header export, C step replay, SIL and timing.",
@@ -364,8 +404,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "runs them through the core and prints 'N passed, N failed'.")
     p.add_argument("--design", required=True, metavar="D.toml", help="design file")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--steps", type=int, default=1000, metavar="N", help="number of vectors (default 1000)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the random cases (default 0)")
+    p.add_argument("--steps", type=_count, default=1000, metavar="N", help="number of vectors (default 1000)")
+    p.add_argument("--seed", type=_count, default=0, help="seed of the random cases, >= 0 (default 0)")
     p.set_defaults(func=_cmd_vectors)
 
     p = sub.add_parser("compare", help="C step vs numpy reference: bit-identity and float-build error",
@@ -375,9 +415,9 @@ def build_parser() -> argparse.ArgumentParser:
                                    "Exit code 1 if the double build is not bit-identical.")
     p.add_argument("--design", default=str(_GAINS / "paper_case1.toml"), metavar="D.toml",
                    help="design file (default: the source tree's gains/paper_case1.toml)")
-    p.add_argument("--random-steps", type=int, default=10000, metavar="N", help="random steps (default 10000)")
-    p.add_argument("--trace-steps", type=int, default=1000, metavar="N", help="closed-loop steps (default 1000)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--random-steps", type=_count, default=10000, metavar="N", help="random steps (default 10000)")
+    p.add_argument("--trace-steps", type=_count, default=1000, metavar="N", help="closed-loop steps (default 1000)")
+    p.add_argument("--seed", type=_count, default=0, help="seed of the random steps, >= 0 (default 0)")
     p.set_defaults(func=_cmd_compare)
 
     p = sub.add_parser("sil", help="software-in-the-loop run: the C step closed around the nonlinear plant",
@@ -387,7 +427,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "prints a 'metric | this run | paper' table (the paper's errors are "
                                    "s = X_r - Xhat; the true error X_r - X is reported beside them).")
     p.add_argument("scenario", help="built-in scenario (paper_case1, paper_case2) or a scenario file (TOML)")
-    p.add_argument("--duration", type=float, metavar="T", help="run length in model time (default: the scenario's)")
+    p.add_argument("--duration", type=_real, metavar="T", help="run length in model time (default: the scenario's)")
     p.add_argument("--out", metavar="DIR", help="output folder (default out/sil/NAME)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--show", action="store_true", help="print the built-in scenario file (a template) and exit")
@@ -412,15 +452,15 @@ def build_parser() -> argparse.ArgumentParser:
                           "from gains/paper_case1.toml's plant")
     p.add_argument("--precision", choices=("double", "float"), default="double",
                    help="build of the core (default double)")
-    p.add_argument("--steps", type=int, default=None, metavar="N",
+    p.add_argument("--steps", type=_count, default=None, metavar="N",
                    help="timed steps (default 100000; with --target emulated steps, default 1000)")
-    p.add_argument("--trace-steps", type=int, default=10_000, metavar="N",
+    p.add_argument("--trace-steps", type=_count, default=10_000, metavar="N",
                    help="length of the default case-1 trace (default 10000; it repeats over --steps)")
     p.add_argument("--trace", metavar="IN.csv",
                    help="use a recorded trace instead (replay input CSV: y1,y2,r1..r4,v1..v4, e.g. the inputs.csv of "
                         "`tsgyro-rt sil ... --save-inputs`)")
     p.add_argument("--xhat0", metavar="a,b,c,d", help="initial estimate for --trace (default 0,0,0,0)")
-    p.add_argument("--time-scale", type=float, metavar="S",
+    p.add_argument("--time-scale", type=_real, metavar="S",
                    help="seconds of wall time per model unit (default: the design's [timing].time_scale)")
     p.add_argument("--instructions", action="store_true",
                    help="also count instructions per step with valgrind --tool=callgrind (needs valgrind)")
@@ -429,8 +469,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="instead of the host: cross-compile the float core (arm-none-eabi-gcc) and count "
                         "instructions and cycles per step on an emulated Cortex-M4F (unicorn), 1000 steps "
                         "by default")
-    p.add_argument("--mhz", type=float, default=168.0, help="--target: core clock in MHz (default 168)")
-    p.add_argument("--loop-hz", type=float, default=None,
+    p.add_argument("--mhz", type=_real, default=168.0, help="--target: core clock in MHz (default 168)")
+    p.add_argument("--loop-hz", type=_real, default=None,
                    help="--target: loop rate (default 1/(h * time_scale) of the header: 100 kHz)")
     p.add_argument("--libm-pow", action="store_true",
                    help="--target: build without -DTSG_FAST_POW (libm exp2f/log2f instead of the fast powers)")

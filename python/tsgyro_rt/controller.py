@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from .errors import BuildError, TsgError
-from .params import FIELDS, StepParams
+from .params import FIELDS, SHAPES, StepParams, check_params, real_array
 
 STATUS_NAMES = {
     0x0001: "CLAMP_X", 0x0002: "CLAMP_Y", 0x0004: "SATURATED",
@@ -78,6 +78,16 @@ def params_from_struct(ffi: Any, p: Any) -> StepParams:
     return StepParams(**vals)
 
 
+def _input_vector(x: Any, what: str, n: int) -> Any:
+    """A step input as an indexable vector of n real numbers (numpy float arrays of that shape pass as they are)."""
+    if isinstance(x, np.ndarray) and x.shape == (n,) and x.dtype.kind == "f":
+        return x
+    a = real_array(x, what)
+    if a.shape != (n,):
+        raise TsgError(f"{what}: expected {n} numbers (shape ({n},)), got shape {a.shape}")
+    return a
+
+
 @dataclass(frozen=True)
 class RunResult:
     """Outputs of :meth:`Controller.run`: one row per step."""
@@ -120,10 +130,11 @@ class Controller:
         ffi = self._mod.ffi
         self._ffi = ffi
         if _struct is None:
+            check_params(params)
             _struct = ffi.new("tsg_params_t *")
             for name in FIELDS:
-                v = getattr(params, name)
-                if isinstance(v, np.ndarray):
+                v = real_array(getattr(params, name), f"StepParams.{name}", SHAPES[name])
+                if SHAPES[name]:
                     buf: np.ndarray = np.ascontiguousarray(v, dtype=self._dtype)
                     ffi.memmove(getattr(_struct, name), buf.tobytes(), buf.nbytes)
                 else:
@@ -197,7 +208,7 @@ class Controller:
         if xhat0 is None:
             st = self._mod.lib.tsg_reset(self._inst, self._ffi.NULL)
         else:
-            x = np.asarray(xhat0, dtype=float).reshape(-1)
+            x = real_array(xhat0, "xhat0").reshape(-1)
             if x.shape != (4,):
                 raise TsgError(f"xhat0 must have 4 entries, got {x.shape[0]}")
             buf = self._ffi.new("tsg_real_t[4]", [float(t) for t in x])
@@ -235,12 +246,16 @@ class Controller:
 
         Raises
         ------
+        TsgError
+            If y, r or v is not a vector of 2, 4, 4 real numbers (NaN and Inf are inputs the
+            step reports in its status).
         StepError
             On an error status, if the controller was built with ``raise_on_error``.
         """
-        for dst, src, n in ((self._y, y, 2), (self._r, r, 4), (self._v, v, 4)):
+        for dst, src, n, what in ((self._y, y, 2, "y"), (self._r, r, 4, "r"), (self._v, v, 4, "v")):
+            a = _input_vector(src, what, n)
             for j in range(n):
-                dst[j] = float(src[j])
+                dst[j] = float(a[j])
         st = int(self._mod.lib.tsg_step(self._inst, self._y, self._r, self._v, self._u))
         if self.raise_on_error and st & 0xFF00:
             raise StepError(st)
@@ -265,9 +280,9 @@ class Controller:
             On inconsistent shapes; :class:`StepError` (first failing step) with
             ``raise_on_error``.
         """
-        Yc: np.ndarray = np.ascontiguousarray(Y, dtype=self._dtype)
-        Rc: np.ndarray = np.ascontiguousarray(R, dtype=self._dtype)
-        Vc: np.ndarray = np.ascontiguousarray(V, dtype=self._dtype)
+        Yc: np.ndarray = np.ascontiguousarray(real_array(Y, "run(): Y"), dtype=self._dtype)
+        Rc: np.ndarray = np.ascontiguousarray(real_array(R, "run(): R"), dtype=self._dtype)
+        Vc: np.ndarray = np.ascontiguousarray(real_array(V, "run(): V"), dtype=self._dtype)
         n = Yc.shape[0] if Yc.ndim == 2 else -1
         if Yc.shape != (n, 2) or Rc.shape != (n, 4) or Vc.shape != (n, 4):
             raise TsgError(f"run() wants Y (n, 2), R (n, 4), V (n, 4); got {Yc.shape}, {Rc.shape}, {Vc.shape}")

@@ -24,7 +24,8 @@ from .errors import DesignError
 PLANT_KEYS = ("m", "w0", "q0", "omega_z", "dxx", "dyy", "dxy", "kxx", "kyy", "kxy", "kx3", "ky3")
 METHODS = ("lmi", "given")
 OBJECTIVES = ("min_gain", "feasibility")
-NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*$")
+#: A design name: an ASCII C identifier part (checked with fullmatch: no trailing newline slips through).
+NAME_RE = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
 
 
 @dataclass(frozen=True)
@@ -268,8 +269,11 @@ def parse_design(text: str, source: str = "<memory>") -> Design:
     if "name" not in data:
         raise r.fail("name", "missing key")
     name = data["name"]
-    if not isinstance(name, str) or not NAME_RE.match(name):
-        raise r.fail("name", f"must be a C identifier part (letters, digits, _), got {name!r}")
+    if not isinstance(name, str) or not NAME_RE.fullmatch(name):
+        raise r.fail("name", f"must be a C identifier part (ASCII letter first, then letters, digits, _), got {name!r}")
+    if name.lower().startswith("tsg_"):
+        raise r.fail("name", f"the prefix tsg_ is the core's (its files are tsg_*.h): {name!r} would make a header "
+                             "that shadows one of them; choose another name")
 
     t = r.table("plant")
     r.check_keys("[plant].", t, PLANT_KEYS)
@@ -357,6 +361,45 @@ def parse_design(text: str, source: str = "<memory>") -> Design:
                   sha256=_sha256(text.encode("utf-8")))
 
 
+#: Largest TOML file read (design and scenario files are a few kB).
+MAX_TOML_BYTES = 16 * 1024 * 1024
+
+
+def read_toml_text(path: Path, what: str) -> tuple[bytes, str]:
+    """The bytes and the UTF-8 text of a design or scenario file.
+
+    Parameters
+    ----------
+    path : Path
+    what : str
+        ``"design file"`` or ``"scenario file"``, for the messages.
+
+    Returns
+    -------
+    raw : bytes
+    text : str
+
+    Raises
+    ------
+    DesignError
+        If the file cannot be read, is not a regular file, is larger than 16 MiB, or is not UTF-8.
+    """
+    try:
+        if path.exists() and not path.is_file():
+            raise DesignError(f"{path}: cannot read {what}: not a regular file")
+        with path.open("rb") as fh:
+            raw = fh.read(MAX_TOML_BYTES + 1)
+    except OSError as exc:
+        raise DesignError(f"{path}: cannot read {what}: {exc.strerror}") from None
+    if len(raw) > MAX_TOML_BYTES:
+        raise DesignError(f"{path}: {what} larger than {MAX_TOML_BYTES // (1024 * 1024)} MiB; is it the right file?")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise DesignError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    return raw, text
+
+
 def load_design(path: str | Path) -> Design:
     """Read and validate a design file.
 
@@ -376,14 +419,7 @@ def load_design(path: str | Path) -> Design:
         the file and the key.
     """
     p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise DesignError(f"{p}: cannot read design file: {exc.strerror}") from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise DesignError(f"{p}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    raw, text = read_toml_text(p, "design file")
     d = parse_design(text, source=str(p))
     # hash of the exact bytes, so banners match `sha256sum FILE`
     return replace(d, sha256=_sha256(raw))

@@ -48,12 +48,48 @@ def _fmt_complex(z: complex) -> str:
     return f"{z.real:.4f}{z.imag:+.4f}j"
 
 
-def header_text(result: SynthesisResult) -> str:
+def _banner_path(path: str | Path) -> str:
+    """A path for a banner as the user gave it (posix); an absolute path is cut to its file name.
+
+    The bytes of a generated file must not depend on the folder it was generated in.
+    """
+    p = Path(path)
+    return p.name if p.is_absolute() else p.as_posix()
+
+
+def synth_command(design: str | Path, header: str | Path | None = None, json: str | Path | None = None,
+                  step: str | Path | None = None) -> str:
+    """The ``tsgyro-rt synth`` command line that regenerates a set of files, for the banners.
+
+    Parameters
+    ----------
+    design : str or Path
+        The design file, as the user gave it.
+    header, json, step : str or Path, optional
+        The outputs, as the user gave them.
+
+    Returns
+    -------
+    str
+        E.g. ``tsgyro-rt synth gains/paper_case1.toml --header gains/paper_case1.h``: relative
+        paths are written as given, absolute ones as their file name only.
+    """
+    parts = ["tsgyro-rt synth", _banner_path(design)]
+    for opt, val in (("--header", header), ("--json", json), ("--step", step)):
+        if val is not None:
+            parts += [opt, _banner_path(val)]
+    return " ".join(parts)
+
+
+def header_text(result: SynthesisResult, command: str | None = None) -> str:
     """Render the C gains header of a verified design.
 
     Parameters
     ----------
     result : SynthesisResult
+    command : str, optional
+        The command that regenerates the header, for the banner (:func:`synth_command`;
+        default ``tsgyro-rt synth <design file name> --header <name>.h``).
 
     Returns
     -------
@@ -75,7 +111,7 @@ def header_text(result: SynthesisResult) -> str:
         " * regions:     " + "; ".join(f"rule {i + 1}: {r.describe()}" for i, r in enumerate(result.regions)),
         f" * margins:     {margins} (1/time, per rule, guaranteed distance inside the region)",
         f" * sample:      h = {d.h!r} model time, time_scale = {d.time_scale!r} s per model unit",
-        f" * regenerate:  tsgyro-rt synth {src} --header {d.name}.h",
+        f" * regenerate:  {command or synth_command(src, header=d.name + '.h')}",
         " *",
         " * Use: static const tsg_params_t params = " + f"TSG_{up}_PARAMS_INIT;",
         " *      tsg_init(&inst, &params);",
@@ -127,10 +163,23 @@ def params_initializer(sp: StepParams) -> list[str]:
     return [x for b in body for x in b.split("\n")]
 
 
+#: Suffixes of the macros a gains header defines, ``TSG_<NAME>_<SUFFIX>`` (no core macro ends in one of them).
+HEADER_MACROS = ("HEADER_FORMAT", "NX", "NY", "NU", "NR", "SAMPLE_PERIOD", "TIME_SCALE", "PARAMS_INIT")
+
+
+def header_guard(name: str) -> str:
+    """Include guard of the gains header of design ``name``: ``TSG_GAINS_<NAME>_H``.
+
+    The fixed ``GAINS_`` part keeps it apart from the guards of the core's own headers
+    (``TSG_CTRL_H``, ``TSG_MATH_H``, ...) whatever the design is called.
+    """
+    return f"TSG_GAINS_{name.upper()}_H"
+
+
 def _header_body(sp: StepParams, name: str, time_scale: float) -> str:
     """Guard, macros and the ``TSG_<NAME>_PARAMS_INIT`` initializer of a header."""
     up = name.upper()
-    guard = f"TSG_{up}_H"
+    guard = header_guard(name)
     lines = [
         f"#ifndef {guard}",
         f"#define {guard}",
@@ -271,7 +320,11 @@ def header_timing(header: str | Path) -> tuple[float | None, float | None]:
 
 
 def check_output_path(path: Path, what: str = "output file") -> None:
-    """Raise InputError if ``path`` cannot be written as a file (a folder, or a parent that is a file).
+    """Raise InputError if ``path`` cannot be written as a regular file.
+
+    Refused: a folder, a FIFO, socket or device, a dangling symbolic link, a parent that
+    is a file or not writable. A symbolic link to a regular file is accepted (written
+    through).
 
     Parameters
     ----------
@@ -283,6 +336,12 @@ def check_output_path(path: Path, what: str = "output file") -> None:
 
     if path.is_dir():
         raise InputError(f"{path}: is a folder; give a file name for the {what}")
+    if path.is_symlink() and not path.exists():
+        raise InputError(f"{path}: is a dangling symbolic link; give a regular file for the {what}")
+    if path.exists() and not path.is_file():
+        raise InputError(f"{path}: is not a regular file (a FIFO, socket or device); give a regular file for the "
+                         f"{what}")
+    path = _write_target(path)
     for parent in path.parents:
         if parent.exists():
             if not parent.is_dir():
@@ -290,6 +349,82 @@ def check_output_path(path: Path, what: str = "output file") -> None:
             if not os.access(parent, os.W_OK):
                 raise InputError(f"{path}: folder {parent} is not writable")
             break
+
+
+def _write_target(path: Path) -> Path:
+    """The file a write to ``path`` replaces: the target of a symbolic link (which stays a link), else ``path``."""
+    return Path(os.path.realpath(path)) if path.is_symlink() else path
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    """Whether two paths name the same file (existing or not): same resolved path, or same inode."""
+    if os.path.realpath(a) == os.path.realpath(b):
+        return True
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def check_outputs(outputs: dict[str, Path | None], inputs: dict[str, Path | None] | None = None) -> None:
+    """Check the output files of a command before anything is computed or written.
+
+    Every output must be writable as a regular file (:func:`check_output_path`), no two
+    outputs may name the same file (``o/x.h`` and ``o/../o/x.h``), and no output may be
+    one of the command's inputs.
+
+    Parameters
+    ----------
+    outputs : dict
+        Option name (e.g. ``"--header"``) -> path; None entries are skipped.
+    inputs : dict, optional
+        Option name -> input path; None entries are skipped.
+
+    Raises
+    ------
+    InputError
+        Naming the option(s) and the path.
+    """
+    from .errors import InputError
+
+    outs = [(k, Path(v)) for k, v in outputs.items() if v is not None]
+    ins = [(k, Path(v)) for k, v in (inputs or {}).items() if v is not None]
+    for name, path in outs:
+        check_output_path(path, f"{name} output")
+    for i, (na, pa) in enumerate(outs):
+        for nb, pb in outs[i + 1:]:
+            if _same_file(pa, pb):
+                raise InputError(f"{na} {pa} and {nb} {pb} are the same file; give each output its own file")
+        for nb, pb in ins:
+            if _same_file(pa, pb):
+                raise InputError(f"{na} {pa} is the input {nb} {pb}; writing it would overwrite the input")
+
+
+def child_path(folder: Path, name: str) -> Path:
+    """``folder / name`` for a name that comes from a file (a scenario or design name), checked to stay inside.
+
+    Parameters
+    ----------
+    folder : Path
+    name : str
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    InputError
+        If ``name`` is empty, absolute, has a separator or a leading dot, or the path leaves ``folder``.
+    """
+    from .errors import InputError
+
+    inside = Path(os.path.abspath(folder))
+    p = Path(os.path.abspath(folder / name))
+    if (not name or name.startswith(".") or "/" in name or "\\" in name or "\0" in name
+            or p.parent != inside):
+        raise InputError(f"name {name!r} would make a path outside {folder}; use letters, digits, '_', '-', '.'")
+    return folder / name
 
 
 def check_output_dir(path: Path) -> None:
@@ -304,8 +439,10 @@ def check_output_dir(path: Path) -> None:
 def write_files(files: dict[Path, str]) -> None:
     """Write several text files so that either all appear or none is touched.
 
-    Every target is checked first (not a folder, parent creatable); each file then
-    goes to a temporary file in its target folder, and only when all are written are
+    Every target is checked first (a regular file or a new one, not a folder, FIFO or
+    device, no two the same file, parent creatable); each file then goes to a temporary
+    file in its target folder (a symbolic link to a regular file is written through and
+    stays a link), and only when all are written are
     they renamed into place. Files get the usual permissions (0666 less the umask).
 
     Parameters
@@ -322,11 +459,17 @@ def write_files(files: dict[Path, str]) -> None:
 
     for path in files:
         check_output_path(path)
+    paths = list(files)
+    for i, a in enumerate(paths):
+        for b in paths[i + 1:]:
+            if _same_file(a, b):
+                raise InputError(f"{a} and {b} are the same file; give each output its own file")
     umask = os.umask(0)
     os.umask(umask)
     tmps: list[tuple[str, Path]] = []
     try:
-        for path, text in files.items():
+        for target, text in files.items():
+            path = _write_target(target)  # a symbolic link is written through and stays a link
             path.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
             tmps.append((tmp, path))

@@ -17,6 +17,74 @@ from .synth import SynthesisResult
 
 #: Field order of tsg_params_t.
 FIELDS = ("A", "L", "inv_xmax2", "inv_ymax2", "eta", "chi", "alpha", "beta", "ad", "bd", "h", "u_max")
+#: Shape of each field of tsg_params_t (``()`` for a scalar).
+SHAPES: dict[str, tuple[int, ...]] = {
+    "A": (4, 4, 4), "L": (4, 4, 2), "inv_xmax2": (), "inv_ymax2": (), "eta": (4,), "chi": (4,), "alpha": (4,),
+    "beta": (4,), "ad": (), "bd": (), "h": (), "u_max": (4,)}
+
+
+def real_array(value: object, what: str, shape: tuple[int, ...] | None = None, finite: bool = False) -> np.ndarray:
+    """``value`` as a float64 array after checking its type, shape and (optionally) finiteness.
+
+    Parameters
+    ----------
+    value : object
+        A number, a sequence of numbers or an array of real numbers (booleans, strings,
+        complex and object arrays are refused, so that ``"12"`` is not read as [1, 2]).
+    what : str
+        Name of the field or argument, for the message.
+    shape : tuple of int, optional
+        Required shape; a scalar field has shape ``()``.
+    finite : bool
+        Refuse NaN and Inf entries.
+
+    Returns
+    -------
+    ndarray
+        A float64 copy.
+
+    Raises
+    ------
+    TsgError
+        Naming ``what`` and what is wrong with it.
+    """
+    from .errors import TsgError
+
+    if isinstance(value, (str, bytes, bytearray, memoryview)):
+        raise TsgError(f"{what}: expected real numbers, got {type(value).__name__} {value!r:.40}")
+    try:
+        a = np.asarray(value)
+    except (TypeError, ValueError) as exc:  # ragged nested lists
+        raise TsgError(f"{what}: expected an array of real numbers ({exc})") from None
+    if a.dtype.kind not in "fiu":
+        raise TsgError(f"{what}: expected real numbers, got an array of dtype {a.dtype}")
+    if shape is not None and a.shape != shape:
+        want = "a scalar" if shape == () else f"shape {shape}"
+        raise TsgError(f"{what}: expected {want}, got shape {a.shape}")
+    out = a.astype(np.float64)
+    if finite and not np.all(np.isfinite(out)):
+        raise TsgError(f"{what}: must be finite" if out.ndim == 0 else f"{what}: every entry must be finite")
+    return out
+
+
+def check_params(params: "StepParams") -> None:
+    """Check that every field of step constants has the shape of ``tsg_params_t`` and is finite and real.
+
+    Parameters
+    ----------
+    params : StepParams
+
+    Raises
+    ------
+    TsgError
+        Naming the first field that does not fit (``StepParams.A: expected shape (4, 4, 4), got (8, 4, 4)``).
+    """
+    from .errors import TsgError
+
+    if not isinstance(params, StepParams):
+        raise TsgError(f"expected StepParams, got {type(params).__name__}")
+    for name in FIELDS:
+        real_array(getattr(params, name), f"StepParams.{name}", SHAPES[name], finite=True)
 
 
 @dataclass(frozen=True)

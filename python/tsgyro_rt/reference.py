@@ -166,6 +166,9 @@ class ReferenceController:
     fast_pow: bool = False
 
     def __post_init__(self) -> None:
+        from .params import check_params
+
+        check_params(self.params)
         self._plan = blend_plan(self.params)
         self._powers = [(power_plan(float(a)), power_plan(float(b)))
                         for a, b in zip(self.params.alpha, self.params.beta)]

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -41,31 +42,44 @@ def read_inputs(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         column named), or no data rows.
     """
     p = Path(path)
+    if p.exists() and not p.is_file():
+        raise InputError(f"{p}: cannot read: not a regular file")
     try:
         fh = p.open(newline="", encoding="utf-8")
     except OSError as exc:
         raise InputError(f"{p}: cannot read: {exc.strerror}") from None
     rows: list[list[float]] = []
+    reader = csv.reader(fh)
     with fh:
-        for lineno, row in enumerate(csv.reader(fh), start=1):
+        while True:
+            try:
+                row = next(reader)
+            except StopIteration:
+                break
+            except UnicodeDecodeError as exc:
+                raise InputError(f"{p}: line {reader.line_num + 1}: not UTF-8 text ({exc.reason})") from None
+            except csv.Error as exc:
+                raise InputError(f"{p}: line {reader.line_num}: {exc}") from None
+            lineno = reader.line_num
             if not row or all(not c.strip() for c in row) or row[0].lstrip().startswith("#"):
                 continue
             cells = [c.strip() for c in row]
             if not rows and tuple(c.lower() for c in cells) == INPUT_COLUMNS:
                 continue
             if not rows and all(c and not _is_number(c) for c in cells):
+                got = ",".join(cells)
                 raise InputError(f"{p}: line {lineno}: a header row must read {','.join(INPUT_COLUMNS)}, "
-                                 f"got {','.join(cells)}")
+                                 f"got {got[:80]}" + ("..." if len(got) > 80 else ""))
             if len(cells) != len(INPUT_COLUMNS):
                 raise InputError(f"{p}: line {lineno}: expected {len(INPUT_COLUMNS)} columns "
                                  f"({','.join(INPUT_COLUMNS)}), got {len(cells)}")
             vals = []
             for col, c in enumerate(cells):
-                try:
-                    vals.append(float(c))
-                except ValueError:
+                x = parse_real(c)
+                if x is None:
                     raise InputError(f"{p}: line {lineno}, column {col + 1} ({INPUT_COLUMNS[col]}): "
-                                     f"not a number: {c!r}") from None
+                                     f"not a number: {c[:40]!r}" + ("..." if len(c) > 40 else ""))
+                vals.append(x)
             rows.append(vals)
     if not rows:
         raise InputError(f"{p}: no data rows (expected columns {','.join(INPUT_COLUMNS)})")
@@ -73,12 +87,33 @@ def read_inputs(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return a[:, 0:2], a[:, 2:6], a[:, 6:10]
 
 
+#: A decimal number as C's strtod and every CSV tool read it: ASCII digits, no digit separators
+#: (Python's float() also takes ``1_0`` and non-ASCII digits), or nan / inf / infinity.
+_REAL_RE = re.compile(r"[+-]?(?:(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|nan|inf|infinity)",
+                      re.ASCII | re.IGNORECASE)
+
+
+def parse_real(text: str) -> float | None:
+    """A number written in decimal (surrounding blanks allowed), or None if ``text`` is not one.
+
+    Parameters
+    ----------
+    text : str
+
+    Returns
+    -------
+    float or None
+        ``float(text)`` where ``text`` matches ``[+-]digits[.digits][e[+-]digits]``, ``nan``, ``inf``
+        or ``infinity``; None for anything else, e.g. ``1_0``, ``0x10`` or non-ASCII digits.
+    """
+    t = text.strip()
+    if len(t) > 400 or not _REAL_RE.fullmatch(t):
+        return None
+    return float(t)
+
+
 def _is_number(c: str) -> bool:
-    try:
-        float(c)
-    except ValueError:
-        return False
-    return True
+    return parse_real(c) is not None
 
 
 def _fmt(x: float) -> str:

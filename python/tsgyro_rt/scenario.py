@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from .design import TableReader
+from .design import TableReader, read_toml_text
 from .errors import DesignError
 from .model import Coefficients
 from .params import StepParams
@@ -114,6 +115,8 @@ def reference_closed_loop(params: StepParams, coef: Coefficients, n: int, x0: np
 #: Folder of the committed designs (source tree).
 GAINS_DIR = Path(__file__).resolve().parents[2] / "gains"
 
+#: A scenario name: it becomes a folder name (out/sil/NAME), so no separators and no leading dot.
+SCENARIO_NAME_RE = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}", re.ASCII)
 RATES = ("discrete", "analytic")
 DIST_KINDS = ("sine", "step", "noise")
 UNCERTAIN = ("a1", "a2", "b1", "b2", "c1", "c2", "d1", "d2", "e1", "e2")
@@ -291,6 +294,9 @@ def parse_scenario(text: str, source: str = "<memory>", base: Path | None = None
                             "xhat0", "dob", "reference", "disturbance", "plant_uncertainty", "sensor",
                             "actuator", "metrics", "paper"))
     name = r.string(data, "", "name", "scenario")
+    if not SCENARIO_NAME_RE.fullmatch(name):
+        raise r.fail("name", f"must be 1 to 100 letters, digits, '_', '-' or '.', not starting with '.' or '-' "
+                             f"(it names the output folder), got {name!r}")
     design = _resolve(base, r.string(data, "", "design", None))
     if not design.is_file():
         raise r.fail("design", f"design file not found: {design}")
@@ -453,8 +459,5 @@ def load_scenario(name_or_path: str) -> Scenario:
     p = Path(name_or_path)
     if not p.suffix == ".toml" and not p.exists():
         raise DesignError(f"{name_or_path}: neither a built-in scenario ({', '.join(BUILTIN)}) nor a file")
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise DesignError(f"{p}: cannot read scenario file: {exc.strerror}") from None
+    _, text = read_toml_text(p, "scenario file")
     return parse_scenario(text, str(p), base=p.resolve().parent)

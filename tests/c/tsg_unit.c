@@ -107,7 +107,11 @@ int main(void)
         tsg_params_t p = base;
         bad_h(&p);
         (void)tsg_init(&inst, &p);
+        for (j = 0; j < 4; ++j) {
+            u[j] = TSG_R(7.0);
+        }
         check(tsg_step(&inst, y, r, v, u) == TSG_STATUS_ERR_ARG, "step after failed init");
+        check(u[0] == TSG_R(7.0) && u[3] == TSG_R(7.0), "step after failed init writes nothing, not even u");
         check(tsg_reset(&inst, NULL) == TSG_STATUS_ERR_ARG, "reset after failed init");
     }
 
@@ -123,9 +127,17 @@ int main(void)
 
     /* step: NULL arguments */
     check(tsg_step(NULL, y, r, v, u) == TSG_STATUS_ERR_ARG, "step NULL inst");
-    check(tsg_step(&inst, NULL, r, v, u) == TSG_STATUS_ERR_ARG, "step NULL y");
-    check(tsg_step(&inst, y, NULL, v, u) == TSG_STATUS_ERR_ARG, "step NULL r");
-    check(tsg_step(&inst, y, r, NULL, u) == TSG_STATUS_ERR_ARG, "step NULL v");
+    for (k = 0; k < 3; ++k) {
+        for (j = 0; j < 4; ++j) {
+            u[j] = TSG_R(7.0);
+        }
+        before = inst;
+        check(tsg_step(&inst, k == 0 ? NULL : y, k == 1 ? NULL : r, k == 2 ? NULL : v, u) == TSG_STATUS_ERR_ARG &&
+                  same_state(&inst, &before),
+              "step NULL y, r or v: ERR_ARG, state unchanged");
+        check(u[0] == TSG_R(0) && u[1] == TSG_R(0) && u[2] == TSG_R(0) && u[3] == TSG_R(0),
+              "step NULL y, r or v on a bound instance: u = 0");
+    }
     check(tsg_step(&inst, y, r, v, NULL) == TSG_STATUS_ERR_ARG, "step NULL u");
 
     /* a clean step, then non-finite inputs in every argument */
