@@ -12,6 +12,7 @@
 
 #include <stddef.h>
 
+#include "tsg_checks.h"
 #include "tsg_math.h"
 
 #if defined(TSG_FAST_POW) && !defined(TSG_SPECIALIZED_STEP)
@@ -329,31 +330,16 @@ tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[TSG_NY], const ts
     unsigned e;
     int j;
 
-    if ((inst == NULL) || (inst->params == NULL)) {
-        return TSG_STATUS_ERR_ARG; /* no parameters bound: u is not written */
+    st = tsg_check_step_args(inst, y, r, v, u);
+    if (st != TSG_STATUS_OK) {
+        return st;
     }
-    if ((y == NULL) || (r == NULL) || (v == NULL) || (u == NULL)) {
-        if (u != NULL) {
-            u[0] = TSG_ZERO;
-            u[1] = TSG_ZERO;
-            u[2] = TSG_ZERO;
-            u[3] = TSG_ZERO;
-        }
-        return TSG_STATUS_ERR_ARG;
+    st = tsg_check_step_inputs(y, r, v, u);
+    if (st != TSG_STATUS_OK) {
+        return st;
     }
     p = inst->params;
     pl = &inst->plan;
-
-    /* finite inputs: x - x is 0 for a finite x and NaN for Inf/NaN */
-    z = (((((((((y[0] - y[0]) + (y[1] - y[1])) + (r[0] - r[0])) + (r[1] - r[1])) + (r[2] - r[2])) +
-            (r[3] - r[3])) + (v[0] - v[0])) + (v[1] - v[1])) + (v[2] - v[2])) + (v[3] - v[3]);
-    if (!(z == z)) {
-        u[0] = TSG_ZERO;
-        u[1] = TSG_ZERO;
-        u[2] = TSG_ZERO;
-        u[3] = TSG_ZERO;
-        return TSG_STATUS_ERR_INPUT;
-    }
 
     /* switching terms first, while few values are live across the libm calls */
     for (j = 0; j < TSG_NX; ++j) {
@@ -430,10 +416,7 @@ tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[TSG_NY], const ts
     z = (((((((((un[0] - un[0]) + (un[1] - un[1])) + (un[2] - un[2])) + (un[3] - un[3])) + (xn[0] - xn[0])) +
             (xn[1] - xn[1])) + (xn[2] - xn[2])) + (xn[3] - xn[3])) + (ln0 - ln0)) + (ln1 - ln1);
     if (!(z == z)) {
-        u[0] = TSG_ZERO;
-        u[1] = TSG_ZERO;
-        u[2] = TSG_ZERO;
-        u[3] = TSG_ZERO;
+        tsg_zero_u(u);
         return TSG_STATUS_ERR_NUMERIC;
     }
     for (j = 0; j < TSG_NX; ++j) {

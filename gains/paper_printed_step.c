@@ -10,6 +10,7 @@
  *     static const tsg_params_t params = TSG_PAPER_PRINTED_PARAMS_INIT;
  */
 #include "tsg_ctrl.h"
+#include "tsg_checks.h"
 #include "tsg_math.h"
 
 #ifdef TSG_FAST_POW
@@ -95,7 +96,7 @@ const tsg_params_t *tsg_specialized_params(void)
 tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[TSG_NY], const tsg_real_t r[TSG_NX],
                       const tsg_real_t v[TSG_NX], tsg_real_t u[TSG_NU])
 {
-    tsg_status_t st = TSG_STATUS_OK;
+    tsg_status_t st;
     tsg_real_t z;
     tsg_real_t s;
     tsg_real_t sx;
@@ -136,27 +137,13 @@ tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[TSG_NY], const ts
     tsg_real_t l30;
     tsg_real_t l31;
 
-    if ((inst == NULL) || (inst->params == NULL)) {
-        return TSG_STATUS_ERR_ARG; /* no parameters bound: u is not written */
+    st = tsg_check_step_args(inst, y, r, v, u);
+    if (st != TSG_STATUS_OK) {
+        return st;
     }
-    if ((y == NULL) || (r == NULL) || (v == NULL) || (u == NULL)) {
-        if (u != NULL) {
-            u[0] = TSG_ZERO;
-            u[1] = TSG_ZERO;
-            u[2] = TSG_ZERO;
-            u[3] = TSG_ZERO;
-        }
-        return TSG_STATUS_ERR_ARG;
-    }
-    /* finite inputs: x - x is 0 for a finite x and NaN for Inf/NaN */
-    z = (((((((((y[0] - y[0]) + (y[1] - y[1])) + (r[0] - r[0])) + (r[1] - r[1])) + (r[2] - r[2])) +
-            (r[3] - r[3])) + (v[0] - v[0])) + (v[1] - v[1])) + (v[2] - v[2])) + (v[3] - v[3]);
-    if (!(z == z)) {
-        u[0] = TSG_ZERO;
-        u[1] = TSG_ZERO;
-        u[2] = TSG_ZERO;
-        u[3] = TSG_ZERO;
-        return TSG_STATUS_ERR_INPUT;
+    st = tsg_check_step_inputs(y, r, v, u);
+    if (st != TSG_STATUS_OK) {
+        return st;
     }
     xh0 = inst->xhat[0];
     xh1 = inst->xhat[1];
@@ -306,10 +293,7 @@ tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[TSG_NY], const ts
     z = (((((((((u0 - u0) + (u1 - u1)) + (u2 - u2)) + (u3 - u3)) + (xn0 - xn0)) + (xn1 - xn1)) +
             (xn2 - xn2)) + (xn3 - xn3)) + (ln0 - ln0)) + (ln1 - ln1);
     if (!(z == z)) {
-        u[0] = TSG_ZERO;
-        u[1] = TSG_ZERO;
-        u[2] = TSG_ZERO;
-        u[3] = TSG_ZERO;
+        tsg_zero_u(u);
         return TSG_STATUS_ERR_NUMERIC;
     }
     inst->xhat[0] = xn0;

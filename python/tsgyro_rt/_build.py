@@ -23,7 +23,8 @@ from cffi import FFI
 CSRC = Path(__file__).resolve().parents[2] / "csrc"
 CORE_SOURCES = ("tsg_ctrl.c", "tsg_fastmath.c", "host/tsg_host.c", "host/tsg_sil.c", "host/tsg_bench.c",
                 "host/tsg_fastmath_host.c")
-CORE_HEADERS = ("tsg_ctrl.h", "tsg_math.h", "tsg_fastmath.h", "host/tsg_host.h", "host/tsg_sil.h", "host/tsg_bench.h",
+CORE_HEADERS = ("tsg_ctrl.h", "tsg_checks.h", "tsg_math.h", "tsg_fastmath.h", "host/tsg_host.h", "host/tsg_sil.h",
+                "host/tsg_bench.h",
                 "host/tsg_clock.h", "host/tsg_fastmath_host.h")
 #: Compile flags: ISO C99 and no FMA contraction (bit-exact against the reference).
 CFLAGS = ["-std=c99", "-O2", "-ffp-contract=off"]
