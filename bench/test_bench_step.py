@@ -28,12 +28,12 @@ def test_one_step_via_cffi(benchmark, params, trace, precision, kind):
     """One lib.tsg_step call from Python on preallocated cffi arrays (the cffi call cost included)."""
     ctl = _controller(params, precision, kind)
     ctl.reset(trace.xhat0)
-    ffi, lib = ctl._ffi, ctl._mod.lib
+    ffi, lib = ctl.binding.ffi, ctl.binding.lib
     y = ffi.new("tsg_real_t[2]", list(trace.Y[100]))
     r = ffi.new("tsg_real_t[4]", list(trace.R[100]))
     v = ffi.new("tsg_real_t[4]", list(trace.V[100]))
     u = ffi.new("tsg_real_t[4]")
-    inst = ctl._inst
+    inst = ctl.binding.instance
     benchmark(lib.tsg_step, inst, y, r, v, u)
 
 
@@ -52,8 +52,8 @@ def test_steps_in_the_c_loop(benchmark, params, trace, precision, kind):
     ctl = _controller(params, precision, kind)
     n = trace.steps
     y, r, v, x0, keep = bench._c_arrays(ctl, trace)
-    lib = ctl._mod.lib
-    elapsed = benchmark(lib.tsg_bench_loop, ctl._inst, x0, n, y, r, v, n)
+    lib = ctl.binding.lib
+    elapsed = benchmark(lib.tsg_bench_loop, ctl.binding.instance, x0, n, y, r, v, n)
     del keep
     benchmark.extra_info["steps"] = n
     benchmark.extra_info["ns_per_step_last_round"] = elapsed / n

@@ -129,7 +129,7 @@ def test_every_folding_rule_keeps_bit_identity(tmp_path, case1_params, inputs, p
 def test_tsg_init_rejects_other_parameters():
     """A specialized build runs only the constants it was generated for."""
     spec = Controller.from_header(GAINS / "paper_case1.h", step=GAINS / "paper_case1_step.c")
-    ffi, lib = spec._ffi, spec._mod.lib
+    ffi, lib = spec.binding.ffi, spec.binding.lib
     same = ffi.new("tsg_params_t *", spec._params_struct[0])
     inst = ffi.new("tsg_instance_t *")
     assert lib.tsg_init(inst, same) == 0
@@ -147,10 +147,10 @@ def test_tsg_init_rejects_other_parameters():
 
 def test_specialized_step_argument_and_fault_paths():
     spec = Controller.from_header(GAINS / "paper_case1.h", step=GAINS / "paper_case1_step.c")
-    ffi, lib = spec._ffi, spec._mod.lib
+    ffi, lib = spec.binding.ffi, spec.binding.lib
     y, r, v, u = (ffi.new(f"tsg_real_t[{n}]") for n in (2, 4, 4, 4))
     assert lib.tsg_step(ffi.NULL, y, r, v, u) == 0x0400
-    assert lib.tsg_step(spec._inst, y, ffi.NULL, v, u) == 0x0400
+    assert lib.tsg_step(spec.binding.instance, y, ffi.NULL, v, u) == 0x0400
     assert lib.tsg_step(ffi.new("tsg_instance_t *"), y, r, v, u) == 0x0400  # not initialized
     spec.reset([0.1, -0.2, 0.3, 0.4])
     u_, st = spec.step([np.nan, 0.0], [0.0] * 4, [0.0] * 4)

@@ -229,9 +229,11 @@ def test_closed_loop_unchanged_within_the_bound(precision, floor):
       a factor 2 covers the second-order coupling through the observer gains and the plant's
       cubic springs.
     """
-    c = fm.closed_loop_compare("paper_case1", 0.3, precision)
+    from tsgyro_rt.fastpow_loop import closed_loop_compare
+
+    c = closed_loop_compare("paper_case1", 0.3, precision)
     h = c.h
-    assert math.isfinite(c.t_e1_exact) and abs(c.t_e1_exact - 0.0936) < 5e-4
+    assert c.t_e1_exact is not None and c.t_e1_fast is not None and abs(c.t_e1_exact - 0.0936) < 5e-4
     assert abs(c.t_e1_fast - c.t_e1_exact) <= c.t_e1_exact * E_EFF / (1 - E_EFF) + h * (1 + 1e-9)
     tol = 2.0 * E_EFF * c.s_variation
     assert np.all(np.abs(c.err_band_fast - c.err_band_exact) <= tol), (c.err_band_fast - c.err_band_exact, tol)

@@ -106,17 +106,17 @@ def test_step_and_run_check_their_inputs(case1_params):
 @pytest.mark.parametrize("precision", ["double", "float"])
 def test_error_statuses_write_u_as_documented(step, precision):
     ctl = Controller.from_header(GAINS / "paper_case1.h", precision=precision, step=step)
-    ffi, lib = ctl._mod.ffi, ctl._mod.lib
+    ffi, lib = ctl.binding.ffi, ctl.binding.lib
     y, r, v = ffi.new("tsg_real_t[2]", [0.005, 0.015]), ffi.new("tsg_real_t[4]"), ffi.new("tsg_real_t[4]")
     u = ffi.new("tsg_real_t[4]", [7.0] * 4)
     # bound instance, a NULL input: ERR_ARG, u = 0, state unchanged
-    before = (list(ctl._inst.xhat), list(ctl._inst.lhat))
+    before = (list(ctl.binding.instance.xhat), list(ctl.binding.instance.lhat))
     for args in ((ffi.NULL, r, v), (y, ffi.NULL, v), (y, r, ffi.NULL)):
         u[0:4] = [7.0] * 4
-        assert lib.tsg_step(ctl._inst, *args, u) == lib.TSG_STATUS_ERR_ARG
+        assert lib.tsg_step(ctl.binding.instance, *args, u) == lib.TSG_STATUS_ERR_ARG
         assert list(u) == [0.0] * 4
-        assert (list(ctl._inst.xhat), list(ctl._inst.lhat)) == before
-    assert lib.tsg_step(ctl._inst, y, r, v, ffi.NULL) == lib.TSG_STATUS_ERR_ARG
+        assert (list(ctl.binding.instance.xhat), list(ctl.binding.instance.lhat)) == before
+    assert lib.tsg_step(ctl.binding.instance, y, r, v, ffi.NULL) == lib.TSG_STATUS_ERR_ARG
     # never bound (zeroed), or after a failed tsg_init: ERR_ARG and u is not written
     zeroed = ffi.new("tsg_instance_t *")
     u[0:4] = [7.0] * 4

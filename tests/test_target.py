@@ -45,9 +45,9 @@ def build(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def trace():
-    from tsgyro_rt.target import case1_trace
+    from tsgyro_rt.target import header_trace
 
-    return case1_trace(STEPS, HEADER)
+    return header_trace(STEPS, HEADER)
 
 
 @pytest.fixture(scope="module")

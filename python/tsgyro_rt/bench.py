@@ -114,7 +114,7 @@ def case1_trace(params: StepParams, plant_design: Any, n: int = DEFAULT_TRACE_ST
 def _c_arrays(ctl: Controller, trace: Trace) -> tuple[Any, ...]:
     """Trace as C arrays of the controller's precision (kept alive by the returned tuple)."""
     dt = np.float64 if ctl.precision == "double" else np.float32
-    ffi = ctl._ffi
+    ffi = ctl.binding.ffi
     bufs = [np.ascontiguousarray(a, dtype=dt) for a in (trace.Y, trace.R, trace.V, trace.xhat0)]
     ptrs = [ffi.cast("tsg_real_t *", ffi.from_buffer(b)) for b in bufs]
     return (*ptrs, bufs)
@@ -145,8 +145,8 @@ def step_times(ctl: Controller, trace: Trace, steps: int, warmup: int | None = N
     warm = min(steps, 10_000) if warmup is None else warmup
     y, r, v, x0, keep = _c_arrays(ctl, trace)
     ns = np.zeros(steps, dtype=np.int64)
-    ffi = ctl._ffi
-    st = ctl._mod.lib.tsg_bench_steps(ctl._inst, x0, trace.steps, y, r, v, warm, steps,
+    ffi = ctl.binding.ffi
+    st = ctl.binding.lib.tsg_bench_steps(ctl.binding.instance, x0, trace.steps, y, r, v, warm, steps,
                                       ffi.cast("int64_t *", ffi.from_buffer(ns)))
     del keep
     if st & 0x0400:
@@ -157,15 +157,15 @@ def step_times(ctl: Controller, trace: Trace, steps: int, warmup: int | None = N
 def clock_overhead(ctl: Controller, n: int = 100_000) -> np.ndarray:
     """Back-to-back intervals of the harness clock (the loop of :func:`step_times` without the step)."""
     ns = np.zeros(n, dtype=np.int64)
-    ffi = ctl._ffi
-    ctl._mod.lib.tsg_bench_clock(n, ffi.cast("int64_t *", ffi.from_buffer(ns)))
+    ffi = ctl.binding.ffi
+    ctl.binding.lib.tsg_bench_clock(n, ffi.cast("int64_t *", ffi.from_buffer(ns)))
     return ns
 
 
 def loop_ns(ctl: Controller, trace: Trace, steps: int, repeats: int = 5) -> float:
     """Mean ns per step of a tight C loop over the trace (``tsg_bench_loop``), median of repeats."""
     y, r, v, x0, keep = _c_arrays(ctl, trace)
-    runs = [ctl._mod.lib.tsg_bench_loop(ctl._inst, x0, trace.steps, y, r, v, steps) / steps
+    runs = [ctl.binding.lib.tsg_bench_loop(ctl.binding.instance, x0, trace.steps, y, r, v, steps) / steps
             for _ in range(repeats)]
     del keep
     return float(np.median(runs))
@@ -192,12 +192,12 @@ def cffi_call_ns(ctl: Controller, trace: Trace, calls: int = 2000, batches: int 
     wrapper_ns : float
         :meth:`Controller.step` with numpy inputs (conversions and the returned array included).
     """
-    ffi, lib = ctl._ffi, ctl._mod.lib
+    ffi, lib = ctl.binding.ffi, ctl.binding.lib
     n = min(calls, trace.steps)
     rows = [(ffi.new("tsg_real_t[2]", list(trace.Y[k])), ffi.new("tsg_real_t[4]", list(trace.R[k])),
              ffi.new("tsg_real_t[4]", list(trace.V[k]))) for k in range(n)]
     u = ffi.new("tsg_real_t[4]")
-    inst = ctl._inst
+    inst = ctl.binding.instance
     step = lib.tsg_step
     ctl.reset(trace.xhat0)
     raw = _median_call_ns(lambda a: step(inst, a[0], a[1], a[2], u), rows, batches)

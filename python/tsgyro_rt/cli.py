@@ -63,27 +63,15 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _cmd_synth(args: argparse.Namespace) -> int:
+    from .artifacts import write_artifacts
     from .design import load_design
-    from .export import check_outputs, header_text, report_json, report_text, synth_command, write_files
+    from .export import check_outputs, report_text
     from .synth import synthesize
 
     check_outputs({"--header": args.header, "--json": args.json, "--step": args.step}, {"design": args.design})
-    design = load_design(args.design)
-    result = synthesize(design)
+    result = synthesize(load_design(args.design))
     print(report_text(result))
-    command = synth_command(args.design, header=args.header, json=args.json, step=args.step)
-    files: dict[Path, str] = {}
-    if args.header:
-        files[Path(args.header)] = header_text(result, command)
-    if args.json:
-        files[Path(args.json)] = report_json(result)
-    if args.step:
-        from .codegen import step_text
-
-        files[Path(args.step)] = step_text(result, Path(args.header).name if args.header else "",
-                                           Path(args.step).name, command)
-    write_files(files)
-    for p in files:
+    for p in write_artifacts(result, args.header, args.json, args.step, design_path=args.design):
         print(f"wrote {p}")
     return 0
 

@@ -552,5 +552,10 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+__all__ = ["APT_HINT", "TargetError", "find_tool", "CONDS", "Insn", "Disassembly", "normalize", "parse_objdump",
+           "disassemble", "CycleModel", "StackReport", "read_su", "frame_from_disasm", "call_graph", "stack_usage",
+           "reachable", "main"]
+
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

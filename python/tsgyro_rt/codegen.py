@@ -343,3 +343,6 @@ def _template(name: str) -> string.Template:
 def step_file_name(header: str | Path) -> str:
     """Default name of the generated step beside a header: ``<stem>_step.c``."""
     return f"{Path(header).stem}_step.c"
+
+
+__all__ = ["STEP_FORMAT", "step_text", "step_source", "step_file_name"]

@@ -89,6 +89,34 @@ def _input_vector(x: Any, what: str, n: int) -> Any:
 
 
 @dataclass(frozen=True)
+class Binding:
+    """The compiled C library behind a :class:`Controller`, for harnesses that call it directly.
+
+    The SIL loop, the benchmarks and the tests call C functions of the same module
+    (``tsg_sil_run``, ``tsg_bench_steps``, ...) on the controller's own instance.
+
+    Attributes
+    ----------
+    ffi : cffi.FFI
+        The module's FFI (``ffi.new``, ``ffi.cast``, ``ffi.from_buffer``).
+    lib : object
+        The module's C functions and macros (``lib.tsg_step``, ``lib.TSG_STATUS_ERR_ARG``, ...).
+    instance : cdata ``tsg_instance_t *``
+        The controller's instance (its state is the controller's).
+    params : cdata ``tsg_params_t *``
+        The parameters bound to the instance (kept alive by the controller).
+    dtype : type
+        ``numpy.float64`` or ``numpy.float32``: the numpy type of ``tsg_real_t``.
+    """
+
+    ffi: Any
+    lib: Any
+    instance: Any
+    params: Any
+    dtype: type
+
+
+@dataclass(frozen=True)
 class RunResult:
     """Outputs of :meth:`Controller.run`: one row per step."""
 
@@ -217,6 +245,12 @@ class Controller:
             raise TsgError(f"reset failed: status 0x{st:04x} ({status_text(st)})")
 
     @property
+    def binding(self) -> Binding:
+        """The compiled module, instance and parameters of this controller (see :class:`Binding`)."""
+        return Binding(ffi=self._ffi, lib=self._mod.lib, instance=self._inst, params=self._params_struct,
+                       dtype=self._dtype)
+
+    @property
     def xhat(self) -> np.ndarray:
         """Current state estimate (a copy)."""
         return np.array([self._inst.xhat[j] for j in range(4)], dtype=float)
@@ -303,3 +337,7 @@ class Controller:
             if bad.size:
                 raise StepError(int(ST[bad[0]]), int(bad[0]))
         return RunResult(u=U.astype(float), xhat=XH.astype(float), lhat=LH.astype(float), status=ST)
+
+
+__all__ = ["STATUS_NAMES", "status_text", "StepError", "core_module", "params_from_struct", "Binding", "RunResult",
+           "Controller"]

@@ -163,3 +163,7 @@ def float_error(params: StepParams, Y: np.ndarray, R: np.ndarray, V: np.ndarray,
         return float(np.max(np.abs(a - b)) / max(float(np.max(np.abs(b))), np.finfo(float).tiny))
 
     return FloatError(len(Y), nrel(rf.u, rr["u"]), nrel(rf.xhat, rr["xhat"]), nrel(rf.lhat, rr["lhat"]))
+
+
+__all__ = ["Comparison", "random_cases", "compare_random", "compare_run", "random_walk", "FloatError",
+           "float_error"]

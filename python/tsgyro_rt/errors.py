@@ -35,3 +35,6 @@ class InputError(TsgError):
 
 class BuildError(TsgError):
     """The C core could not be compiled for the requested configuration."""
+
+
+__all__ = ["TsgError", "DesignError", "SynthesisError", "VerificationError", "InputError", "BuildError"]

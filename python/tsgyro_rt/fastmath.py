@@ -31,8 +31,9 @@ committed values that ``csrc/tsg_fastmath.c`` spells with 9 significant digits,
 and a test checks that all three agree. :func:`measure_error` measures the relative
 error against the exact power and in ulps of the correctly rounded one;
 :data:`REL_ERROR_BOUND` is the documented bound, and ``python -m
-tsgyro_rt.fastmath`` prints the coefficients, the error sweep and the closed-loop
-comparison of :func:`closed_loop_compare`.
+tsgyro_rt.fastmath`` prints the coefficients and the error sweep. The closed-loop
+comparison (libm powers against the fast path in the SIL) is
+:func:`tsgyro_rt.fastpow_loop.closed_loop_compare`, in the verification layer.
 """
 
 from __future__ import annotations
@@ -406,102 +407,8 @@ SWEEP_ALPHAS = (1e-3, 0.25, 0.5, 0.75, 0.8, 0.875, 0.9999999)
 SWEEP_BETAS = (1.0000001, 1.25, 1.4, 1.5, 1.75, 1.9999999, 2.0)
 
 
-# --------------------------------------------------------------------------------------
-# closed loop: exact vs fast switching term, in the SIL (the compiled C step)
-# --------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class LoopComparison:
-    """The float core with libm powers vs with ``-DTSG_FAST_POW``, in the same SIL closed loop.
-
-    Attributes
-    ----------
-    steps : int
-    h : float
-    t_e1_exact, t_e1_fast : float
-        Settling time of s_1 into |s_1| <= 1e-6 (nan if not settled).
-    s_final_exact, s_final_fast : ndarray, shape (4,)
-        max |s_j| over the last 10 % of the run.
-    err_band_exact, err_band_fast : ndarray, shape (4,)
-        max |X_r - X|_j over the last 10 % of the run.
-    max_du : float
-        Largest |u_fast - u_exact| over the run.
-    max_dx : ndarray, shape (4,)
-        Largest |X_fast - X_exact| per state over the run.
-    s_variation : ndarray, shape (4,)
-        sum_k |s_(k+1) - s_k| of the exact run, which is sum_k h |g_k| (g the switching
-        term) because the discrete law gives s_(k+1) = s_k - h g_k: the impulse of the
-        switching term, which a relative error e of the powers perturbs by at most e times.
-    """
-
-    steps: int
-    h: float
-    t_e1_exact: float
-    t_e1_fast: float
-    s_final_exact: np.ndarray
-    s_final_fast: np.ndarray
-    err_band_exact: np.ndarray
-    err_band_fast: np.ndarray
-    max_du: float
-    max_dx: np.ndarray
-    s_variation: np.ndarray
-
-
-def settling_time(t: np.ndarray, e: np.ndarray, band: float) -> float:
-    """First time after which |e| stays <= band (nan if it never settles)."""
-    out = np.flatnonzero(np.abs(e) > band)
-    if out.size == 0:
-        return float(t[0])
-    if out[-1] + 1 >= len(t):
-        return math.nan
-    return float(t[out[-1] + 1])
-
-
-def closed_loop_compare(scenario: str = "paper_case1", duration: float = 0.3,
-                        precision: str = "float") -> LoopComparison:
-    """Run a SIL scenario with the core's libm powers and with ``-DTSG_FAST_POW``, and compare.
-
-    Both runs execute the compiled C step (compiled with the scenario's header), so
-    this is the closed loop a firmware build would see.
-
-    Parameters
-    ----------
-    scenario : str
-        Built-in scenario name or scenario file.
-    duration : float
-        Model time (0.3 = 30,000 steps at h = 1e-5).
-    precision : {"float", "double"}
-
-    Returns
-    -------
-    LoopComparison
-    """
-    from dataclasses import replace
-
-    from . import sil
-    from .scenario import load_scenario
-
-    sc = replace(load_scenario(scenario), precision=precision)
-    ra = sil.run(replace(sc, fast_pow=False), duration=duration)
-    rb = sil.run(replace(sc, fast_pow=True), duration=duration)
-    n = len(ra.t)
-    tail = slice(n - max(1, n // 10), n)
-    sa, sb = ra.Xr - ra.Xhat, rb.Xr - rb.Xhat
-    ea, eb = ra.Xr - ra.X, rb.Xr - rb.X
-    return LoopComparison(
-        steps=n, h=ra.h,
-        t_e1_exact=settling_time(ra.t, sa[:, 0], 1e-6), t_e1_fast=settling_time(rb.t, sb[:, 0], 1e-6),
-        s_final_exact=np.max(np.abs(sa[tail]), axis=0), s_final_fast=np.max(np.abs(sb[tail]), axis=0),
-        err_band_exact=np.max(np.abs(ea[tail]), axis=0), err_band_fast=np.max(np.abs(eb[tail]), axis=0),
-        max_du=float(np.max(np.abs(ra.u - rb.u))),
-        max_dx=np.max(np.abs(ra.X - rb.X), axis=0),
-        s_variation=np.sum(np.abs(np.diff(sa, axis=0)), axis=0),
-    )
-
-
 def main() -> None:  # pragma: no cover - report printer
-    """Print the derived coefficients (C literals), the error sweep and the closed-loop comparison."""
+    """Print the derived coefficients (C literals) and the error sweep."""
     import sys
 
     co = derive_coefficients()
@@ -523,15 +430,7 @@ def main() -> None:  # pragma: no cover - report printer
             print(f"  a^{which:5s} p = {p:<10.8g} {sum(st.count for st in stats):>9d} values  max rel "
                   f"{worst.max_rel:.3g} (a = {worst.worst_a:.9g})  max {max(st.max_ulp for st in stats)} ulp",
                   flush=True)
-    for prec in ("float", "double"):
-        c = closed_loop_compare("paper_case1", 0.3, prec)
-        print(f"SIL closed loop, paper case 1, {c.steps} steps, {prec} core: libm powers vs TSG_FAST_POW:")
-        print(f"  T_e1 {c.t_e1_exact:.6g} vs {c.t_e1_fast:.6g}  (h = {c.h:g})")
-        print(f"  max|s| last 10 %  {np.array2string(c.s_final_exact, precision=3)} vs "
-              f"{np.array2string(c.s_final_fast, precision=3)}")
-        print(f"  max|X_r - X| last 10 %  {np.array2string(c.err_band_exact, precision=4)} vs "
-              f"{np.array2string(c.err_band_fast, precision=4)}")
-        print(f"  max|du| {c.max_du:.3g}   max|dX| {np.array2string(c.max_dx, precision=3)}")
+    print("closed loop with the fast powers: python -m tsgyro_rt.fastpow_loop")
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -9,11 +9,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .design import Design
-from .synth import SynthesisResult
+
+if TYPE_CHECKING:  # a type only: params (layer 1) does not import synth (layer 2)
+    from .synth import SynthesisResult
 
 #: Field order of tsg_params_t.
 FIELDS = ("A", "L", "inv_xmax2", "inv_ymax2", "eta", "chi", "alpha", "beta", "ad", "bd", "h", "u_max")
@@ -174,6 +177,10 @@ def step_params(design: Design, L: np.ndarray, A: np.ndarray) -> StepParams:
         ad=ad, bd=bd, h=design.h, u_max=u_max)
 
 
-def from_synthesis(result: SynthesisResult) -> StepParams:
+def from_synthesis(result: "SynthesisResult") -> StepParams:
     """Step constants of a verified synthesis result."""
     return step_params(result.design, result.L, result.A)
+
+
+__all__ = ["FIELDS", "SHAPES", "real_array", "check_params", "StepParams", "dob_coefficients", "step_params",
+           "from_synthesis"]

@@ -60,3 +60,6 @@ class Plant:
             k4 = rhs(k, x + dt * k3, u, d1)
             x = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         return x
+
+
+__all__ = ["Plant"]

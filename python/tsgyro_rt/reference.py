@@ -265,3 +265,8 @@ class ReferenceController:
             out["lhat"][k] = self.lhat
             out["status"][k] = st
         return out
+
+
+__all__ = ["STATUS_OK", "STATUS_CLAMP_X", "STATUS_CLAMP_Y", "STATUS_SATURATED", "STATUS_ERR_INPUT",
+           "STATUS_ERR_NUMERIC", "STATUS_ERR_ARG", "STATUS_ERR_MASK", "power_plan", "switching", "BlendPlan",
+           "blend_plan", "ReferenceController"]

@@ -146,3 +146,7 @@ def replay(ctl: Controller, Y: np.ndarray, R: np.ndarray, V: np.ndarray,
     """Reset the controller (lhat = 0, xhat = xhat0 or 0) and run the inputs in one C loop."""
     ctl.reset(xhat0)
     return ctl.run(Y, R, V)
+
+
+__all__ = ["INPUT_COLUMNS", "OUTPUT_COLUMNS", "read_inputs", "parse_real", "outputs_text", "write_inputs",
+           "replay"]

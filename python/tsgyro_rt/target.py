@@ -29,7 +29,7 @@ import json
 import struct
 import subprocess
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -41,7 +41,7 @@ from .cm4 import (CycleModel, Disassembly, Insn, StackReport, TargetError, disas
 from .errors import TsgError
 
 __all__ = ["BuildInfo", "EmulationResult", "HostComparison", "TargetError", "cross_build", "emulate",
-           "compare_host", "report", "case1_trace", "main"]
+           "compare_host", "report", "header_trace", "main"]
 
 ROOT = CSRC.parent
 GAINS = ROOT / "gains"
@@ -283,24 +283,129 @@ class EmulationResult:
         return self.base_cycles + refill * self.taken
 
 
-@dataclass
-class _Counter:
-    """Per-step bookkeeping of the hooks (one per emulation run, not shared)."""
+@dataclass(frozen=True)
+class _Charge:
+    """What a stretch of code costs: a basic block, or one instruction."""
 
-    entry: int
-    in_step: bool = False
-    ret: int = 0
-    sp_entry: int = 0
-    n: int = 0
-    base: int = 0
-    taken: int = 0
-    prev_end: int = -1
-    prev_ls: bool = False
-    counts: list[tuple[int, int, int]] = field(default_factory=list)
-    funcs: dict[str, int] = field(default_factory=dict)
-    unknown: dict[str, int] = field(default_factory=dict)
-    classes: dict[str, int] = field(default_factory=dict)
-    min_sp_entry: int = 1 << 32
+    n: int                                 #: instructions
+    base: int                              #: cycles before pipelining and refills
+    first_ls: bool                         #: the first instruction is a single load/store
+    last_ls: bool                          #: the last instruction is a single load/store
+    funcs: tuple[tuple[str, int], ...]     #: instructions per function
+    classes: tuple[tuple[str, int], ...]   #: instructions per cycle-model class
+    unknown: tuple[str, ...]               #: mnemonics the cycle model does not know
+
+
+class _StepCounter:
+    """Counts instructions and cycles of every tsg_step call (one per emulation run, not shared).
+
+    Both hook modes go through :meth:`charge`: the block hook with a cached summary of a
+    basic block, the code hook with the summary of one instruction.
+
+    Parameters
+    ----------
+    model : CycleModel
+    dis : Disassembly
+    entry : int
+        Address of tsg_step.
+    """
+
+    def __init__(self, model: CycleModel, dis: Disassembly, entry: int) -> None:
+        self.model, self.dis, self.entry = model, dis, entry
+        self.in_step = False
+        self.ret = 0
+        self.n = self.base = self.taken = 0
+        self.prev_end = -1
+        self.prev_ls = False
+        self.min_sp_entry = 1 << 32
+        self.counts: list[tuple[int, int, int]] = []
+        self.funcs: dict[str, int] = {}
+        self.unknown: dict[str, int] = {}
+        self.classes: dict[str, int] = {}
+        self._blocks: dict[tuple[int, int], _Charge] = {}
+        self._insns: dict[tuple[int, bool], _Charge] = {}
+
+    def block(self, start: int, size: int) -> _Charge:
+        """The cost of the basic block at ``start`` (cached)."""
+        info = self._blocks.get((start, size))
+        if info is None:
+            blk = self.dis.block(start, size)
+            base, prev = 0, False
+            per: dict[str, int] = {}
+            cls: dict[str, int] = {}
+            for ins in blk:
+                base += self.model.cost(ins, prev)
+                prev = self.model.is_ls_single(ins)
+                per[ins.func] = per.get(ins.func, 0) + 1
+                k = self.model.classify(ins)
+                cls[k] = cls.get(k, 0) + 1
+            unk = tuple(i.mnemonic for i in blk if self.model.classify(i) == "unknown")
+            info = _Charge(len(blk), base, self.model.is_ls_single(blk[0]), prev, tuple(per.items()),
+                           tuple(cls.items()), unk)
+            self._blocks[(start, size)] = info
+        return info
+
+    def instruction(self, ins: Insn, after_ls: bool) -> _Charge:
+        """The cost of one instruction, issued after a single load/store or not (cached)."""
+        key = (ins.addr, after_ls)
+        info = self._insns.get(key)
+        if info is None:
+            k = self.model.classify(ins)
+            ls = self.model.is_ls_single(ins)
+            info = _Charge(1, self.model.cost(ins, after_ls), ls, ls, ((ins.func, 1),), ((k, 1),),
+                           (ins.mnemonic,) if k == "unknown" else ())
+            self._insns[key] = info
+        return info
+
+    def charge(self, info: _Charge, cycles: int) -> None:
+        """Add a stretch of code to the current step, at ``cycles`` base cycles (the one charge path)."""
+        self.n += info.n
+        self.base += cycles
+        self.prev_ls = info.last_ls
+        for f, k in info.funcs:
+            self.funcs[f] = self.funcs.get(f, 0) + k
+        for mn in info.unknown:
+            self.unknown[mn] = self.unknown.get(mn, 0) + 1
+        for cl, cnt in info.classes:
+            self.classes[cl] = self.classes.get(cl, 0) + cnt
+
+    def begin(self, lr: int, sp: int) -> None:
+        """tsg_step was entered (return address lr, stack pointer sp)."""
+        self.in_step, self.ret = True, lr & ~1
+        self.min_sp_entry = min(self.min_sp_entry, sp)
+        self.n = self.base = self.taken = 0
+
+    def end(self) -> None:
+        """tsg_step returned: record its counts."""
+        self.in_step = False
+        self.counts.append((self.n, self.base, self.taken))
+
+
+def _map_job(uc: Any, Yf: np.ndarray, Rf: np.ndarray, Vf: np.ndarray, x0: np.ndarray) -> dict[str, int]:
+    """Map the trace and output buffers after TRACE_BASE, write the inputs and the job; their addresses."""
+    n = Yf.shape[0]
+    layout = [("y", Yf.nbytes), ("r", Rf.nbytes), ("v", Vf.nbytes), ("u", 16 * n), ("xhat", 16 * n),
+              ("lhat", 8 * n), ("status", 4 * n), ("job", struct.calcsize(JOB_FORMAT))]
+    addr: dict[str, int] = {}
+    a = TRACE_BASE
+    for name, size in layout:
+        addr[name] = a
+        a += (size + 15) & ~15
+    uc.mem_map(TRACE_BASE, (a - TRACE_BASE + 0xFFF) & ~0xFFF)
+    uc.mem_write(addr["y"], Yf.tobytes())
+    uc.mem_write(addr["r"], Rf.tobytes())
+    uc.mem_write(addr["v"], Vf.tobytes())
+    uc.mem_write(addr["job"], struct.pack(JOB_FORMAT, n, addr["y"], addr["r"], addr["v"], addr["u"],
+                                          addr["xhat"], addr["lhat"], addr["status"], *x0.tolist()))
+    return addr
+
+
+def _read_outputs(uc: Any, addr: dict[str, int], n: int) -> dict[str, np.ndarray]:
+    """u (n, 4), xhat (n, 4), lhat (n, 2) and status (n,) as the image wrote them."""
+    out = {k: np.frombuffer(bytes(uc.mem_read(addr[k], 4 * m * n)), dtype="<f4").copy().reshape(n, m)
+           for k, m in (("u", 4), ("xhat", 4), ("lhat", 2))}
+    out["status"] = np.frombuffer(bytes(uc.mem_read(addr["status"], 4 * n)), dtype="<u4").copy()
+    return out
 
 
 def _load_image(uc: Any, elf: Path) -> dict[str, int]:
@@ -391,88 +496,31 @@ def emulate(elf: str | Path, Y: np.ndarray, R: np.ndarray, V: np.ndarray, xhat0:
     uc.ctl_set_cpu_model(A.UC_CPU_ARM_CORTEX_M4)
     uc.mem_map(FLASH_BASE, FLASH_SIZE)
     uc.mem_map(RAM_BASE, RAM_SIZE)
-    layout = [("y", Yf.nbytes), ("r", Rf.nbytes), ("v", Vf.nbytes), ("u", 16 * n), ("xhat", 16 * n),
-              ("lhat", 8 * n), ("status", 4 * n), ("job", struct.calcsize(JOB_FORMAT))]
-    addr: dict[str, int] = {}
-    a = TRACE_BASE
-    for name, size in layout:
-        addr[name] = a
-        a += (size + 15) & ~15
-    uc.mem_map(TRACE_BASE, (a - TRACE_BASE + 0xFFF) & ~0xFFF)
+    addr = _map_job(uc, Yf, Rf, Vf, x0)
     syms = _load_image(uc, elf)
     stack_top, stack_low = syms["__stack_top"], syms["__bss_end"]
     uc.mem_write(stack_low, bytes([STACK_PAINT]) * (stack_top - stack_low))
     _enable_fpu(uc)
-    uc.mem_write(addr["y"], Yf.tobytes())
-    uc.mem_write(addr["r"], Rf.tobytes())
-    uc.mem_write(addr["v"], Vf.tobytes())
-    uc.mem_write(addr["job"], struct.pack(JOB_FORMAT, n, addr["y"], addr["r"], addr["v"], addr["u"],
-                                          addr["xhat"], addr["lhat"], addr["status"], *x0.tolist()))
 
-    c = _Counter(entry=syms["tsg_step"] & ~1)
+    c = _StepCounter(model, dis, entry=syms["tsg_step"] & ~1)
     insns = dis.insns
-    BlockInfo = tuple[int, int, bool, bool, tuple[tuple[str, int], ...], tuple[str, ...], tuple[tuple[str, int], ...]]
-    cost_cache: dict[tuple[int, int], BlockInfo] = {}
-
-    def block_info(start: int, size: int) -> BlockInfo:
-        info = cost_cache.get((start, size))
-        if info is None:
-            blk = dis.block(start, size)
-            base, prev = 0, False
-            per: dict[str, int] = {}
-            cls: dict[str, int] = {}
-            for ins in blk:
-                base += model.cost(ins, prev)
-                prev = model.is_ls_single(ins)
-                per[ins.func] = per.get(ins.func, 0) + 1
-                k = model.classify(ins)
-                cls[k] = cls.get(k, 0) + 1
-            unk = tuple(i.mnemonic for i in blk if model.classify(i) == "unknown")
-            info = (len(blk), base, model.is_ls_single(blk[0]), prev, tuple(per.items()), unk, tuple(cls.items()))
-            cost_cache[(start, size)] = info
-        return info
-
-    def account(info: BlockInfo, base: int) -> None:
-        c.n += info[0]
-        c.base += base
-        c.prev_ls = info[3]
-        for f, k in info[4]:
-            c.funcs[f] = c.funcs.get(f, 0) + k
-        for mn in info[5]:
-            c.unknown[mn] = c.unknown.get(mn, 0) + 1
-        for cls, cnt in info[6]:
-            c.classes[cls] = c.classes.get(cls, 0) + cnt
+    it_covered = _it_covered(dis)
 
     def on_block(uc_: Any, start: int, size: int, _: Any) -> None:
         if c.in_step:
             if start != c.prev_end:
                 c.taken += 1
             if start == c.ret:
-                c.in_step = False
-                c.counts.append((c.n, c.base, c.taken))
+                c.end()
             else:
-                info = block_info(start, size)
+                info = c.block(start, size)
                 # a block entered by fall-through may pipeline its first load/store with the last one
-                account(info, info[1] - int(start == c.prev_end and c.prev_ls and info[2]))
+                c.charge(info, info.base - int(start == c.prev_end and c.prev_ls and info.first_ls))
         elif start == c.entry:
-            info = block_info(start, size)
-            c.in_step, c.ret = True, uc_.reg_read(A.UC_ARM_REG_LR) & ~1
-            c.min_sp_entry = min(c.min_sp_entry, uc_.reg_read(A.UC_ARM_REG_SP))
-            c.n = c.base = c.taken = 0
-            account(info, info[1])
+            info = c.block(start, size)
+            c.begin(uc_.reg_read(A.UC_ARM_REG_LR), uc_.reg_read(A.UC_ARM_REG_SP))
+            c.charge(info, info.base)
         c.prev_end = start + size
-
-    it_covered = _it_covered(dis)
-
-    def charge(ins: Insn, after_ls: bool) -> None:
-        c.base += model.cost(ins, after_ls)
-        c.prev_ls = model.is_ls_single(ins)
-        c.n += 1
-        c.funcs[ins.func] = c.funcs.get(ins.func, 0) + 1
-        k = model.classify(ins)
-        c.classes[k] = c.classes.get(k, 0) + 1
-        if k == "unknown":
-            c.unknown[ins.mnemonic] = c.unknown.get(ins.mnemonic, 0) + 1
 
     def on_code(uc_: Any, pc: int, size: int, _: Any) -> None:
         if c.in_step:
@@ -482,19 +530,17 @@ def emulate(elf: str | Path, Y: np.ndarray, R: np.ndarray, V: np.ndarray, xhat0:
                 a = c.prev_end
                 while a < pc and a in it_covered:
                     skipped = insns[a]
-                    charge(skipped, c.prev_ls)
+                    info = c.instruction(skipped, c.prev_ls)
+                    c.charge(info, info.base)
                     a += skipped.size
                 if a != pc:
                     c.taken += 1
             if pc == c.ret:
-                c.in_step = False
-                c.counts.append((c.n, c.base, c.taken))
+                c.end()
                 c.prev_end = pc + size
                 return
         elif pc == c.entry:
-            c.in_step, c.ret = True, uc_.reg_read(A.UC_ARM_REG_LR) & ~1
-            c.min_sp_entry = min(c.min_sp_entry, uc_.reg_read(A.UC_ARM_REG_SP))
-            c.n = c.base = c.taken = 0
+            c.begin(uc_.reg_read(A.UC_ARM_REG_LR), uc_.reg_read(A.UC_ARM_REG_SP))
             c.prev_end, c.prev_ls = -1, False
         else:
             c.prev_end = pc + size
@@ -502,7 +548,8 @@ def emulate(elf: str | Path, Y: np.ndarray, R: np.ndarray, V: np.ndarray, xhat0:
         ins = insns.get(pc)
         if ins is None:
             raise TargetError(f"executed 0x{pc:08x}, which is not in the disassembly")
-        charge(ins, c.prev_ls and pc == c.prev_end)
+        info = c.instruction(ins, c.prev_ls and pc == c.prev_end)
+        c.charge(info, info.base)
         c.prev_end = pc + size
 
     if mode == "block":
@@ -526,14 +573,12 @@ def emulate(elf: str | Path, Y: np.ndarray, R: np.ndarray, V: np.ndarray, xhat0:
     stack = bytes(uc.mem_read(stack_low, stack_top - stack_low))
     lowest = next((i for i, b in enumerate(stack) if b != STACK_PAINT), len(stack)) + stack_low
     arr = np.array(c.counts, dtype=np.int64)
-    out = {k: np.frombuffer(bytes(uc.mem_read(addr[k], s)), dtype="<f4").copy()
-           for k, s in (("u", 16 * n), ("xhat", 16 * n), ("lhat", 8 * n))}
-    status = np.frombuffer(bytes(uc.mem_read(addr["status"], 4 * n)), dtype="<u4").copy()
+    out = _read_outputs(uc, addr, n)
     return EmulationResult(
         instructions=arr[:, 0], base_cycles=arr[:, 1], taken=arr[:, 2],
         cycles=arr[:, 1] + model.refill * arr[:, 2],
-        u=out["u"].reshape(n, 4), xhat=out["xhat"].reshape(n, 4), lhat=out["lhat"].reshape(n, 2),
-        status=status, run_status=int(uc.reg_read(A.UC_ARM_REG_R0)),
+        u=out["u"], xhat=out["xhat"], lhat=out["lhat"],
+        status=out["status"], run_status=int(uc.reg_read(A.UC_ARM_REG_R0)),
         stack_measured=int(c.min_sp_entry - lowest),
         by_function={f: k / n for f, k in sorted(c.funcs.items(), key=lambda t: -t[1])},
         by_class={f: k / n for f, k in sorted(c.classes.items(), key=lambda t: -t[1])},
@@ -675,9 +720,9 @@ def header_timing(header: str | Path) -> tuple[float, float]:
     return h, ts
 
 
-def case1_trace(steps: int, header: str | Path = DEFAULT_HEADER, design: str | Path = DEFAULT_DESIGN
-                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Inputs of ``steps`` periods of the paper's case-1 closed loop (numpy reference step, RK4 plant).
+def header_trace(steps: int, header: str | Path = DEFAULT_HEADER, design: str | Path = DEFAULT_DESIGN
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The case-1 trace of :func:`tsgyro_rt.bench.case1_trace` for the constants of a gains header.
 
     Parameters
     ----------
@@ -692,14 +737,12 @@ def case1_trace(steps: int, header: str | Path = DEFAULT_HEADER, design: str | P
     Y, R, V, xhat0 : ndarray
         (steps, 2), (steps, 4), (steps, 4), (4,), float64.
     """
+    from .bench import case1_trace
     from .controller import Controller
     from .design import load_design
-    from .model import coefficients
-    from .scenario import CASE1_X0, reference_closed_loop
 
-    params = Controller.from_header(header, "double").params
-    Y, R, V = reference_closed_loop(params, coefficients(load_design(design).plant), steps)
-    return Y, R, V, CASE1_X0.copy()
+    t = case1_trace(Controller.from_header(header, "double").params, load_design(design), steps)
+    return t.Y, t.R, t.V, t.xhat0
 
 
 def summarize(build: BuildInfo, emu: EmulationResult, cmp: HostComparison | None, mhz: float,
@@ -792,7 +835,7 @@ def report(mhz: float = 168.0, loop_hz: float | None = None, steps: int = 1000,
     h, ts = header_timing(header)
     rate = loop_hz if loop_hz is not None else 1.0 / (h * ts)
     build = cross_build(header, out_dir, fast_pow=fast_pow, step=step)
-    Y, R, V, x0 = case1_trace(steps, header, design)
+    Y, R, V, x0 = header_trace(steps, header, design)
     emu = emulate(build.elf, Y, R, V, x0, model=model)
     tol = tolerance_ulp if tolerance_ulp is not None else (0 if fast_pow else DEFAULT_TOLERANCE_ULP)
     cmp = compare_host(emu, header, Y, R, V, x0, tolerance_ulp=tol, fast_pow=fast_pow)

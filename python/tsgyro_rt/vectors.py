@@ -178,3 +178,6 @@ def build_command(out_dir: Path, csrc: Path, exe: Path, cc: str = "cc", extra: t
     """Compiler command that builds the replay program for a vector folder."""
     return [cc, "-std=c99", "-O2", "-ffp-contract=off", *extra, f"-I{csrc}", f"-I{csrc / 'host'}", f"-I{out_dir}",
             *(str(csrc / s) for s in VECTOR_SOURCES), str(out_dir / "tsg_vectors.c"), "-lm", "-o", str(exe)]
+
+
+__all__ = ["VECTOR_SOURCES", "Vector", "term_scales", "golden_vectors", "vectors_c_source", "build_command"]
