@@ -141,7 +141,7 @@ def test_instruction_count_is_deterministic_and_scales_with_steps(trace):
 @needs_valgrind
 @pytest.mark.parametrize("precision,limit", [("double", 1000), ("float", 700)])
 def test_step_instruction_budget_on_the_case1_trace(case1_trace, precision, limit):
-    """Issue 5 goal: <= 1,000 (double) / 700 (float) instructions per step, libm included (was 1,913 / 1,396)."""
+    """The step budget: <= 1,000 (double) / 700 (float) instructions per step, libm included (was 1,913 / 1,396)."""
     Y, R, V = case1_trace
     t = bench.Trace(Y, R, V, X0.copy(), "case-1")
     n = bench.instructions_per_step(GAINS / "paper_case1.h", t, precision)

@@ -1,4 +1,4 @@
-"""Fast float |a|^alpha, |a|^beta (csrc/tsg_fastmath.c, issue 6): coefficients, bit identity, bound, closed loop."""
+"""Fast float |a|^alpha, |a|^beta (csrc/tsg_fastmath.c): coefficients, bit identity, bound, closed loop."""
 
 from __future__ import annotations
 

@@ -283,7 +283,7 @@ def test_specialized_step_on_the_target_equals_the_generic_host_step(spec_emu, t
 
 
 def test_specialized_step_fits_the_budget_with_2x_headroom(spec_build, spec_emu, emu):
-    """Issue 6 goal: worst case <= 840 of 1680 cycles (168 MHz, 100 kHz) for any refill P = 1..3."""
+    """The 2x headroom goal: worst case <= 840 of 1680 cycles (168 MHz, 100 kHz) for any refill P = 1..3."""
     from tsgyro_rt.target import summarize
 
     rep = summarize(spec_build, spec_emu, None, 168.0, 1e5, 1e-5, 1.0)

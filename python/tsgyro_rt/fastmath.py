@@ -1,4 +1,4 @@
-"""Fast float ``|a|^alpha``, ``|a|^beta`` for the switching terms (issue 6; ``csrc/tsg_fastmath.c``).
+"""Fast float ``|a|^alpha``, ``|a|^beta`` for the switching terms (``csrc/tsg_fastmath.c``).
 
 The float step evaluates ``eta sig^alpha(s) + chi sig^beta(s)`` per state. With
 libm that is two ``powf`` calls (~250 instructions each on a Cortex-M4F). The fast
