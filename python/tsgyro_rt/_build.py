@@ -5,6 +5,9 @@ At install time ``setup.py`` builds two extension modules from ``csrc/``:
 At run time :func:`compile_with_header` builds the same sources together with an
 exported gains header, cached by content hash, so that SIL runs and benchmarks
 execute exactly what firmware compiles.
+
+setup.py executes this file outside the package (cffi's ``cffi_modules``): the module
+level imports nothing of the package; run-time functions import it when called.
 """
 
 from __future__ import annotations
@@ -19,8 +22,7 @@ from types import ModuleType
 
 from cffi import FFI
 
-#: The C sources of the core and of the host helpers.
-CSRC = Path(__file__).resolve().parents[2] / "csrc"
+#: The C sources of the core and of the host helpers (relative to :func:`tsgyro_rt.resources.csrc_dir`).
 CORE_SOURCES = ("tsg_ctrl.c", "tsg_fastmath.c", "host/tsg_host.c", "host/tsg_sil.c", "host/tsg_bench.c",
                 "host/tsg_fastmath_host.c")
 CORE_HEADERS = ("tsg_ctrl.h", "tsg_math.h", "tsg_fastmath.h", "host/tsg_host.h", "host/tsg_sil.h", "host/tsg_bench.h",
@@ -113,7 +115,8 @@ _GUARD_RE = re.compile(r"^#define\s+TSG_([A-Z0-9_]+)_PARAMS_INIT\b", re.MULTILIN
 
 
 def make_ffi(precision: str, module_name: str, header: Path | None = None,
-             relative_to: Path | None = None, fast_pow: bool = False, step: Path | None = None) -> FFI:
+             relative_to: Path | None = None, fast_pow: bool = False, step: Path | None = None,
+             csrc: Path | None = None) -> FFI:
     """An FFI builder for the core in one precision, optionally with a gains header.
 
     Parameters
@@ -130,6 +133,8 @@ def make_ffi(precision: str, module_name: str, header: Path | None = None,
     step : Path, optional
         Design-specialized step file (``tsgyro-rt synth --step``; needs ``header``):
         compiled in with ``-DTSG_SPECIALIZED_STEP`` in place of the generic ``tsg_step``.
+    csrc : Path, optional
+        Folder of the C sources (default :func:`tsgyro_rt.resources.csrc_dir`).
 
     Returns
     -------
@@ -139,6 +144,10 @@ def make_ffi(precision: str, module_name: str, header: Path | None = None,
         raise ValueError(f"{step}: a specialized step needs the gains header of its design")
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    if csrc is None:
+        from .resources import csrc_dir
+
+        csrc = csrc_dir()
     ffi = FFI()
     ffi.cdef(_CDEF.format(real=precision, extra=_HEADER_CDEF if header else ""))
     src = ('#include "tsg_ctrl.h"\n#include "tsg_fastmath.h"\n#include "host/tsg_host.h"\n'
@@ -151,7 +160,7 @@ def make_ffi(precision: str, module_name: str, header: Path | None = None,
         src += (f'#include "{header.name}"\n'
                 f"static const tsg_params_t tsg_header_params_obj = TSG_{m.group(1)}_PARAMS_INIT;\n"
                 "const tsg_params_t *tsg_header_params(void) { return &tsg_header_params_obj; }\n")
-    base = CSRC if relative_to is None else Path(os.path.relpath(CSRC, relative_to))
+    base = csrc if relative_to is None else Path(os.path.relpath(csrc, relative_to))
     include_dirs = [str(base)] + ([str(header.resolve().parent)] if header is not None else [])
     ffi.set_source(
         module_name, src,
@@ -166,24 +175,28 @@ def make_ffi(precision: str, module_name: str, header: Path | None = None,
     return ffi
 
 
+# The install-time builders run from the project root (setup.py): the sources are ./csrc.
+
 def ffi_double() -> FFI:
     """Install-time builder of ``tsgyro_rt._tsg_double`` (called by setup.py)."""
-    return make_ffi("double", "tsgyro_rt._tsg_double", relative_to=Path.cwd())
+    return make_ffi("double", "tsgyro_rt._tsg_double", relative_to=Path.cwd(), csrc=Path.cwd() / "csrc")
 
 
 def ffi_float() -> FFI:
     """Install-time builder of ``tsgyro_rt._tsg_float`` (called by setup.py)."""
-    return make_ffi("float", "tsgyro_rt._tsg_float", relative_to=Path.cwd())
+    return make_ffi("float", "tsgyro_rt._tsg_float", relative_to=Path.cwd(), csrc=Path.cwd() / "csrc")
 
 
 def ffi_double_fastpow() -> FFI:
     """Install-time builder of ``tsgyro_rt._tsg_double_fastpow`` (-DTSG_FAST_POW; for the equivalence tests)."""
-    return make_ffi("double", "tsgyro_rt._tsg_double_fastpow", relative_to=Path.cwd(), fast_pow=True)
+    return make_ffi("double", "tsgyro_rt._tsg_double_fastpow", relative_to=Path.cwd(), fast_pow=True,
+                    csrc=Path.cwd() / "csrc")
 
 
 def ffi_float_fastpow() -> FFI:
     """Install-time builder of ``tsgyro_rt._tsg_float_fastpow`` (-DTSG_FAST_POW: the float firmware build)."""
-    return make_ffi("float", "tsgyro_rt._tsg_float_fastpow", relative_to=Path.cwd(), fast_pow=True)
+    return make_ffi("float", "tsgyro_rt._tsg_float_fastpow", relative_to=Path.cwd(), fast_pow=True,
+                    csrc=Path.cwd() / "csrc")
 
 
 def module_name(precision: str, fast_pow: bool = False) -> str:
@@ -200,12 +213,12 @@ def cache_dir() -> Path:
     return Path(base) / "tsgyro-rt"
 
 
-def _build_key(precision: str, header: Path, fast_pow: bool = False, step: Path | None = None) -> str:
+def _build_key(precision: str, header: Path, fast_pow: bool, step: Path | None, csrc: Path) -> str:
     h = hashlib.sha256()
     for part in (precision, "fast_pow" if fast_pow else "libm", " ".join(CFLAGS), sys.version, sys.platform):
         h.update(part.encode())
     for name in CORE_SOURCES + CORE_HEADERS:
-        h.update((CSRC / name).read_bytes())
+        h.update((csrc / name).read_bytes())
     h.update(header.read_bytes())
     if step is not None:
         h.update(b"step")
@@ -235,6 +248,7 @@ def compile_with_header(header: str | Path, precision: str = "double", fast_pow:
         ``tsg_header_params()`` besides the core functions.
     """
     from .errors import BuildError
+    from .resources import csrc_dir
 
     header = Path(header).resolve()
     if not header.is_file():
@@ -242,9 +256,8 @@ def compile_with_header(header: str | Path, precision: str = "double", fast_pow:
     step = Path(step).resolve() if step is not None else None
     if step is not None and not step.is_file():
         raise BuildError(f"{step}: step file not found")
-    if not (CSRC / "tsg_ctrl.c").is_file():
-        raise BuildError(f"C sources not found in {CSRC}; install tsgyro-rt from its source tree (pip install -e .)")
-    key = _build_key(precision, header, fast_pow, step)
+    csrc = csrc_dir()
+    key = _build_key(precision, header, fast_pow, step, csrc)
     name = f"_tsg_hdr_{precision}{'_fastpow' if fast_pow else ''}{'_step' if step else ''}_{key}"
     if name in sys.modules:
         return sys.modules[name]
@@ -253,7 +266,7 @@ def compile_with_header(header: str | Path, precision: str = "double", fast_pow:
     found = [p for p in out.glob(f"{name}*.so")] + [p for p in out.glob(f"{name}*.pyd")]
     if not found:
         try:
-            ffi = make_ffi(precision, name, header=header, fast_pow=fast_pow, step=step)
+            ffi = make_ffi(precision, name, header=header, fast_pow=fast_pow, step=step, csrc=csrc)
         except ValueError as exc:
             raise BuildError(str(exc)) from None
         try:

@@ -34,11 +34,12 @@ from typing import Any
 
 import numpy as np
 
-from ._build import CFLAGS, CSRC
+from ._build import CFLAGS
 from .controller import Controller
 from .errors import BuildError, TsgError
 from .params import StepParams
 from .reference import ReferenceController
+from .resources import csrc_dir
 
 #: Default number of timed steps.
 DEFAULT_STEPS = 100_000
@@ -229,12 +230,13 @@ def runner_command(header: Path, exe: Path, precision: str = "double", cc: str =
     m = _GUARD_RE.search(header.read_text(encoding="utf-8"))
     if m is None:
         raise BuildError(f"{header}: no TSG_<NAME>_PARAMS_INIT macro; is it a tsgyro-rt gains header?")
+    csrc = csrc_dir()
     return [cc, *CFLAGS, *(["-DTSG_USE_FLOAT"] if precision == "float" else []),
             *(["-DTSG_FAST_POW"] if fast_pow else []), *(["-DTSG_SPECIALIZED_STEP"] if step else []),
-            f"-I{CSRC}", f"-I{header.resolve().parent}", f'-DTSG_BENCH_HEADER="{header.name}"',
+            f"-I{csrc}", f"-I{header.resolve().parent}", f'-DTSG_BENCH_HEADER="{header.name}"',
             f"-DTSG_BENCH_PARAMS=TSG_{m.group(1)}_PARAMS_INIT",
-            str(CSRC / "tsg_ctrl.c"), str(CSRC / "tsg_fastmath.c"), *([str(Path(step).resolve())] if step else []),
-            str(CSRC / "host" / "tsg_bench_main.c"), "-lm", "-o", str(exe)]
+            str(csrc / "tsg_ctrl.c"), str(csrc / "tsg_fastmath.c"), *([str(Path(step).resolve())] if step else []),
+            str(csrc / "host" / "tsg_bench_main.c"), "-lm", "-o", str(exe)]
 
 
 _TOTALS_RE = re.compile(r"^(?:summary|totals):\s+(\d+)", re.MULTILINE)

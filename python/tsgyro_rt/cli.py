@@ -14,8 +14,13 @@ from typing import Callable, Sequence
 from . import __version__
 from .errors import TsgError
 
-#: The committed designs of the source tree (defaults that work from any folder).
-_GAINS = Path(__file__).resolve().parents[2] / "gains"
+
+def _design_or_default(design: str | None) -> str:
+    """A --design argument, or the built-in gains/paper_case1.toml (a default that works from any folder)."""
+    from .resources import gains_dir
+
+    return design if design is not None else str(gains_dir() / "paper_case1.toml")
+
 
 EPILOG = """\
 data flow: DESIGN.toml -> synth (LMI gains, verified) -> header .h -> C step
@@ -96,11 +101,11 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 
 
 def _cmd_vectors(args: argparse.Namespace) -> int:
-    from ._build import CSRC
     from .design import load_design
     from .export import header_text, write_files
     from .model import coefficients
     from .params import from_synthesis
+    from .resources import csrc_dir
     from .synth import synthesize
     from .vectors import build_command, golden_vectors, vectors_c_source
 
@@ -109,6 +114,7 @@ def _cmd_vectors(args: argparse.Namespace) -> int:
     if args.steps < 10:
         raise TsgError(f"--steps: need at least 10 vectors, got {args.steps}")
     check_output_dir(Path(args.out))
+    csrc = csrc_dir()  # for the build command printed at the end: fail before anything is written
     design = load_design(args.design)
     result = synthesize(design)
     vecs = golden_vectors(from_synthesis(result), coefficients(design.plant), args.steps, seed=args.seed)
@@ -118,7 +124,7 @@ def _cmd_vectors(args: argparse.Namespace) -> int:
                  out / "tsg_vectors.c": vectors_c_source(vecs, hname, design.name, design.sha256)})
     print(f"wrote {len(vecs)} golden vectors of {design.name} to {out}/tsg_vectors.c (+ {hname})")
     print("build and run on the host:")
-    print("  " + " ".join(build_command(out, CSRC, out / "replay")) + f" && {out / 'replay'}")
+    print("  " + " ".join(build_command(out, csrc, out / "replay")) + f" && {out / 'replay'}")
     return 0
 
 
@@ -134,7 +140,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
         raise TsgError(f"--random-steps: need at least 2, got {args.random_steps}")
     if args.trace_steps < 1:
         raise TsgError(f"--trace-steps: need at least 1, got {args.trace_steps}")
-    design = load_design(args.design)
+    design = load_design(_design_or_default(args.design))
     sp = from_synthesis(synthesize(design))
     coef = coefficients(design.plant)
     trace = reference_closed_loop(sp, coef, args.trace_steps)
@@ -163,11 +169,12 @@ def _cmd_sil(args: argparse.Namespace) -> int:
     if args.show:
         if args.scenario not in BUILTIN:
             raise TsgError(f"--show prints a built-in scenario ({', '.join(BUILTIN)}), not {args.scenario!r}")
-        from .scenario import GAINS_DIR
+        from .resources import gains_dir
 
         text = BUILTIN[args.scenario]
+        gains = gains_dir()
         for key in ("design", "header"):  # absolute paths: the template works wherever it is saved
-            text = re.sub(rf'^{key} = "([^"]+)"', lambda m: f'{key} = "{(GAINS_DIR / m.group(1)).as_posix()}"',
+            text = re.sub(rf'^{key} = "([^"]+)"', lambda m: f'{key} = "{(gains / m.group(1)).as_posix()}"',
                           text, flags=re.MULTILINE)
         print(text, end="")
         return 0
@@ -230,7 +237,7 @@ def _cmd_bench_target(args: argparse.Namespace) -> int:
         print(f"note: {steps} steps; >= 1000 give a representative figure", file=sys.stderr)
     if not args.mhz > 0:
         raise TsgError(f"--mhz must be > 0, got {args.mhz}")
-    header = Path(args.header) if args.header else target.DEFAULT_HEADER
+    header = Path(args.header) if args.header else target.default_header()
     rep = target.report(mhz=args.mhz, loop_hz=args.loop_hz, steps=steps, header=header,
                         fast_pow=not args.libm_pow, step=_step_beside(header) if args.specialized else None)
     print(target.format_report(rep))
@@ -246,13 +253,13 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from ._build import CSRC
     from .bench import Budget, Trace, case1_trace, report_text, run_bench, write_json
     from .controller import Controller
     from .design import load_design
     from .export import header_text
     from .params import from_synthesis
     from .replay import read_inputs
+    from .resources import gains_dir
     from .sil import header_time_scale
     from .synth import synthesize
 
@@ -278,10 +285,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
                 raise TsgError(f"{header}: header file not found")
             ctl = Controller.from_header(header, precision=args.precision, fast_pow=args.fast_pow,
                                          step=_step_beside(header) if args.specialized else None)
-            plant_design = load_design(CSRC.parent / "gains" / "paper_case1.toml")
+            plant_design = load_design(gains_dir() / "paper_case1.toml")
             time_scale = header_time_scale(header)
             name = header.name
         else:
+            args.design = _design_or_default(args.design)
             design = load_design(args.design)
             result = synthesize(design)
             plant_design = design
@@ -373,8 +381,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "long random walk and a case-1 closed loop, and print the largest relative "
                                    "difference; then the float build's error against the double reference. "
                                    "Exit code 1 if the double build is not bit-identical.")
-    p.add_argument("--design", default=str(_GAINS / "paper_case1.toml"), metavar="D.toml",
-                   help="design file (default: the source tree's gains/paper_case1.toml)")
+    p.add_argument("--design", default=None, metavar="D.toml",
+                   help="design file (default: the built-in gains/paper_case1.toml)")
     p.add_argument("--random-steps", type=int, default=10000, metavar="N", help="random steps (default 10000)")
     p.add_argument("--trace-steps", type=int, default=1000, metavar="N", help="closed-loop steps (default 1000)")
     p.add_argument("--seed", type=int, default=0)
@@ -405,8 +413,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "with its ratio to C. --instructions adds instructions per step from valgrind "
                                    "callgrind (a count that does not depend on the machine's noise).")
     src = p.add_mutually_exclusive_group()
-    src.add_argument("--design", metavar="D.toml", default=str(_GAINS / "paper_case1.toml"),
-                     help="design file, synthesized now (default: the source tree's gains/paper_case1.toml)")
+    src.add_argument("--design", metavar="D.toml", default=None,
+                     help="design file, synthesized now (default: the built-in gains/paper_case1.toml)")
     src.add_argument("--header", metavar="H.h",
                      help="generated gains header, compiled with the core (cached); the trace and w0 then come "
                           "from gains/paper_case1.toml's plant")

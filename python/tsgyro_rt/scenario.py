@@ -23,6 +23,7 @@ from .model import Coefficients
 from .params import StepParams
 from .plant import Plant
 from .reference import ReferenceController
+from .resources import gains_dir
 
 
 def paper_reference(t: np.ndarray) -> np.ndarray:
@@ -110,9 +111,6 @@ def reference_closed_loop(params: StepParams, coef: Coefficients, n: int, x0: np
 # --------------------------------------------------------------------------------------
 # SIL scenarios: file format, built-ins
 # --------------------------------------------------------------------------------------
-
-#: Folder of the committed designs (source tree).
-GAINS_DIR = Path(__file__).resolve().parents[2] / "gains"
 
 RATES = ("discrete", "analytic")
 DIST_KINDS = ("sine", "step", "noise")
@@ -449,7 +447,7 @@ def load_scenario(name_or_path: str) -> Scenario:
         Unknown name, unreadable file or invalid content.
     """
     if name_or_path in BUILTIN:
-        return parse_scenario(BUILTIN[name_or_path], f"<built-in {name_or_path}>", base=GAINS_DIR)
+        return parse_scenario(BUILTIN[name_or_path], f"<built-in {name_or_path}>", base=gains_dir())
     p = Path(name_or_path)
     if not p.suffix == ".toml" and not p.exists():
         raise DesignError(f"{name_or_path}: neither a built-in scenario ({', '.join(BUILTIN)}) nor a file")

@@ -35,18 +35,15 @@ from typing import Any
 
 import numpy as np
 
-from ._build import CSRC, cache_dir
+from ._build import cache_dir
 from .cm4 import (CycleModel, Disassembly, Insn, StackReport, TargetError, disassemble, find_tool,
                   read_su, reachable, stack_usage)
 from .errors import TsgError
+from .resources import csrc_dir, gains_dir
 
 __all__ = ["BuildInfo", "EmulationResult", "HostComparison", "TargetError", "cross_build", "emulate",
-           "compare_host", "report", "case1_trace", "main"]
+           "compare_host", "report", "case1_trace", "default_header", "default_design", "main"]
 
-ROOT = CSRC.parent
-GAINS = ROOT / "gains"
-DEFAULT_HEADER = GAINS / "paper_case1.h"
-DEFAULT_DESIGN = GAINS / "paper_case1.toml"
 CROSS = "arm-none-eabi-"
 
 #: Memory map of the emulated part (STM32F4-like; see csrc/host/tsg_target.ld).
@@ -59,6 +56,16 @@ TRACE_BASE = 0x6000_0000
 RETURN_ADDR = FLASH_BASE + FLASH_SIZE - 0x10
 STACK_PAINT = 0xA5
 JOB_FORMAT = "<8I4f"  # tsg_target_job_t on the 32-bit target, float build
+
+
+def default_header() -> Path:
+    """The built-in gains header of the paper's case 1 (``gains/paper_case1.h``)."""
+    return gains_dir() / "paper_case1.h"
+
+
+def default_design() -> Path:
+    """The built-in design of the paper's case 1 (``gains/paper_case1.toml``)."""
+    return gains_dir() / "paper_case1.toml"
 
 
 # --------------------------------------------------------------------------------------
@@ -109,7 +116,7 @@ class BuildInfo:
 
 def core_objects(build: Path, step: Path | None = None) -> list[Path]:
     """Objects of the firmware core in a build folder: one per ``csrc/*.c``, and the specialized step's."""
-    objs = [build / (src.stem + ".o") for src in sorted(CSRC.glob("*.c"))]
+    objs = [build / (src.stem + ".o") for src in sorted(csrc_dir().glob("*.c"))]
     return objs + ([build / (step.stem + ".o")] if step is not None else [])
 
 
@@ -147,7 +154,8 @@ def _symbol_sizes(elf: Path) -> dict[str, tuple[int, int]]:
 def default_build_dir(header: Path, opt: str, fast_pow: bool = True, step: Path | None = None) -> Path:
     """Cache folder of a cross build, keyed by the sources, the header and the options."""
     h = hashlib.sha256()
-    files = sorted(CSRC.glob("*.[ch]")) + [CSRC / n for n in (
+    csrc = csrc_dir()
+    files = sorted(csrc.glob("*.[ch]")) + [csrc / n for n in (
         "Makefile", "host/tsg_host.c", "host/tsg_host.h", "host/tsg_target_bench.c", "host/tsg_target_bench.h",
         "host/tsg_target.ld")]
     for path in files:
@@ -162,7 +170,7 @@ def default_build_dir(header: Path, opt: str, fast_pow: bool = True, step: Path 
     return cache_dir() / f"target-cortex-m4f-{h.hexdigest()[:16]}"
 
 
-def cross_build(header: str | Path = DEFAULT_HEADER, out_dir: str | Path | None = None,
+def cross_build(header: str | Path | None = None, out_dir: str | Path | None = None,
                 opt: str = "-O2", fast_pow: bool = True, step: str | Path | None = None) -> BuildInfo:
     """Cross-compile the float core and the benchmark image for the Cortex-M4F.
 
@@ -171,8 +179,8 @@ def cross_build(header: str | Path = DEFAULT_HEADER, out_dir: str | Path | None 
 
     Parameters
     ----------
-    header : str or Path
-        Gains header written by ``tsgyro-rt synth --header``.
+    header : str or Path, optional
+        Gains header written by ``tsgyro-rt synth --header`` (default :func:`default_header`).
     out_dir : str or Path, optional
         Build folder (default: a cache folder keyed by the sources and the header).
     opt : str
@@ -192,7 +200,7 @@ def cross_build(header: str | Path = DEFAULT_HEADER, out_dir: str | Path | None 
     TargetError
         If the toolchain is missing or the build fails.
     """
-    header = Path(header).resolve()
+    header = Path(header).resolve() if header is not None else default_header()
     if not header.is_file():
         raise TargetError(f"{header}: header file not found")
     step = Path(step).resolve() if step is not None else None
@@ -202,7 +210,7 @@ def cross_build(header: str | Path = DEFAULT_HEADER, out_dir: str | Path | None 
     size_exe = find_tool(CROSS + "size")
     make = find_tool("make")
     build = Path(out_dir).resolve() if out_dir is not None else default_build_dir(header, opt, fast_pow, step)
-    cmd = [make, "-C", str(CSRC), "PLATFORM=cortex-m4f", f"BUILD={build}", f"HEADER={header}", f"OPT={opt}",
+    cmd = [make, "-C", str(csrc_dir()), "PLATFORM=cortex-m4f", f"BUILD={build}", f"HEADER={header}", f"OPT={opt}",
            f"FAST_POW={1 if fast_pow else 0}", f"STEP={step if step is not None else ''}",
            f"PYTHON={sys.executable}"]
     p = subprocess.run(cmd, capture_output=True, text=True)
@@ -675,17 +683,17 @@ def header_timing(header: str | Path) -> tuple[float, float]:
     return h, ts
 
 
-def case1_trace(steps: int, header: str | Path = DEFAULT_HEADER, design: str | Path = DEFAULT_DESIGN
+def case1_trace(steps: int, header: str | Path | None = None, design: str | Path | None = None
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Inputs of ``steps`` periods of the paper's case-1 closed loop (numpy reference step, RK4 plant).
 
     Parameters
     ----------
     steps : int
-    header : str or Path
-        Gains header (the controller constants).
-    design : str or Path
-        Design file (the plant coefficients).
+    header : str or Path, optional
+        Gains header (the controller constants; default :func:`default_header`).
+    design : str or Path, optional
+        Design file (the plant coefficients; default :func:`default_design`).
 
     Returns
     -------
@@ -697,8 +705,9 @@ def case1_trace(steps: int, header: str | Path = DEFAULT_HEADER, design: str | P
     from .model import coefficients
     from .scenario import CASE1_X0, reference_closed_loop
 
-    params = Controller.from_header(header, "double").params
-    Y, R, V = reference_closed_loop(params, coefficients(load_design(design).plant), steps)
+    params = Controller.from_header(header if header is not None else default_header(), "double").params
+    plant = load_design(design if design is not None else default_design()).plant
+    Y, R, V = reference_closed_loop(params, coefficients(plant), steps)
     return Y, R, V, CASE1_X0.copy()
 
 
@@ -741,7 +750,7 @@ def summarize(build: BuildInfo, emu: EmulationResult, cmp: HostComparison | None
 
 
 def report(mhz: float = 168.0, loop_hz: float | None = None, steps: int = 1000,
-           header: str | Path = DEFAULT_HEADER, design: str | Path = DEFAULT_DESIGN,
+           header: str | Path | None = None, design: str | Path | None = None,
            model: CycleModel | None = None, out_dir: str | Path | None = None,
            tolerance_ulp: int | None = None, fast_pow: bool = True,
            step: str | Path | None = None) -> dict[str, Any]:
@@ -756,8 +765,9 @@ def report(mhz: float = 168.0, loop_hz: float | None = None, steps: int = 1000,
         for the paper's h = 1e-5 at 1 s per model unit).
     steps : int
         Trace length (>= 1000 for a representative figure).
-    header, design : str or Path
-        Gains header (what the target runs) and design file (plant of the trace).
+    header, design : str or Path, optional
+        Gains header (what the target runs) and design file (plant of the trace);
+        default the built-in ones of the paper's case 1.
     model : CycleModel, optional
     out_dir : str or Path, optional
         Build folder (default: cached).
@@ -786,7 +796,7 @@ def report(mhz: float = 168.0, loop_hz: float | None = None, steps: int = 1000,
     """
     if mhz <= 0 or (loop_hz is not None and loop_hz <= 0) or steps < 1:
         raise TargetError(f"need mhz > 0, loop_hz > 0 and steps >= 1; got {mhz}, {loop_hz}, {steps}")
-    header = Path(header)
+    header = Path(header) if header is not None else default_header()
     if not header.is_file():
         raise TargetError(f"{header}: header file not found")
     h, ts = header_timing(header)
@@ -844,8 +854,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--mhz", type=float, default=168.0, help="core clock, MHz (default 168)")
     ap.add_argument("--loop-hz", type=float, default=None, help="loop rate (default 1/(h*time_scale) of the header)")
     ap.add_argument("--steps", type=int, default=1000, help="steps of the case-1 trace (default 1000)")
-    ap.add_argument("--header", default=str(DEFAULT_HEADER))
-    ap.add_argument("--design", default=str(DEFAULT_DESIGN), help="design file of the trace's plant")
+    ap.add_argument("--header", default=None, help="gains header (default: the built-in gains/paper_case1.h)")
+    ap.add_argument("--design", default=None,
+                    help="design file of the trace's plant (default: the built-in gains/paper_case1.toml)")
     ap.add_argument("--refill", type=int, default=2, choices=(1, 2, 3),
                     help="pipeline refill P of a taken branch (1..3, default 2)")
     ap.add_argument("--json", default=None, help="write the figures as JSON to this file")
