@@ -3,8 +3,8 @@
 At install time ``setup.py`` builds two extension modules from ``csrc/``:
 ``tsgyro_rt._tsg_double`` and ``tsgyro_rt._tsg_float`` (``-DTSG_USE_FLOAT``).
 At run time :func:`compile_with_header` builds the same sources together with an
-exported gains header, cached by content hash, so that SIL runs and benchmarks
-execute exactly what firmware compiles.
+exported gains header, cached by content hash (:mod:`tsgyro_rt._cache`), so that SIL
+runs and benchmarks execute exactly what firmware compiles.
 
 setup.py executes this file outside the package (cffi's ``cffi_modules``): the module
 level imports nothing of the package; run-time functions import it when called.
@@ -13,9 +13,11 @@ level imports nothing of the package; run-time functions import it when called.
 from __future__ import annotations
 
 import hashlib
+import importlib.machinery
 import importlib.util
 import os
 import re
+import shutil
 import sys
 from pathlib import Path
 from types import ModuleType
@@ -139,6 +141,12 @@ def make_ffi(precision: str, module_name: str, header: Path | None = None,
     Returns
     -------
     cffi.FFI
+
+    Raises
+    ------
+    ValueError
+        Unknown precision, a step without a header, or a header without the
+        ``TSG_<NAME>_PARAMS_INIT`` macro.
     """
     if step is not None and header is None:
         raise ValueError(f"{step}: a specialized step needs the gains header of its design")
@@ -152,6 +160,8 @@ def make_ffi(precision: str, module_name: str, header: Path | None = None,
     ffi.cdef(_CDEF.format(real=precision, extra=_HEADER_CDEF if header else ""))
     src = ('#include "tsg_ctrl.h"\n#include "tsg_fastmath.h"\n#include "host/tsg_host.h"\n'
            '#include "host/tsg_sil.h"\n#include "host/tsg_bench.h"\n#include "host/tsg_fastmath_host.h"\n')
+    base = csrc if relative_to is None else Path(os.path.relpath(csrc, relative_to))
+    include_dirs = [str(base)]
     if header is not None:
         text = header.read_text(encoding="utf-8")
         m = _GUARD_RE.search(text)
@@ -160,8 +170,7 @@ def make_ffi(precision: str, module_name: str, header: Path | None = None,
         src += (f'#include "{header.name}"\n'
                 f"static const tsg_params_t tsg_header_params_obj = TSG_{m.group(1)}_PARAMS_INIT;\n"
                 "const tsg_params_t *tsg_header_params(void) { return &tsg_header_params_obj; }\n")
-    base = csrc if relative_to is None else Path(os.path.relpath(csrc, relative_to))
-    include_dirs = [str(base)] + ([str(header.resolve().parent)] if header is not None else [])
+        include_dirs.append(str(header.resolve().parent))
     ffi.set_source(
         module_name, src,
         sources=[str(base / s) for s in CORE_SOURCES] + ([str(step.resolve())] if step is not None else []),
@@ -204,31 +213,35 @@ def module_name(precision: str, fast_pow: bool = False) -> str:
     return f"tsgyro_rt._tsg_{precision}{'_fastpow' if fast_pow else ''}"
 
 
-def cache_dir() -> Path:
-    """Where run-time builds are cached: ``$TSGYRO_RT_CACHE`` or ``~/.cache/tsgyro-rt``."""
-    env = os.environ.get("TSGYRO_RT_CACHE")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "tsgyro-rt"
-
-
-def _build_key(precision: str, header: Path, fast_pow: bool, step: Path | None, csrc: Path) -> str:
+def _build_key(precision: str, header: bytes, fast_pow: bool, step: bytes | None, csrc: Path) -> str:
+    """Content hash of a run-time build: options, interpreter, every core source, the header and the step."""
     h = hashlib.sha256()
     for part in (precision, "fast_pow" if fast_pow else "libm", " ".join(CFLAGS), sys.version, sys.platform):
         h.update(part.encode())
     for name in CORE_SOURCES + CORE_HEADERS:
         h.update((csrc / name).read_bytes())
-    h.update(header.read_bytes())
+    h.update(header)
     if step is not None:
         h.update(b"step")
-        h.update(step.read_bytes())
+        h.update(step)
     return h.hexdigest()[:20]
+
+
+def _module_file(entry: Path, name: str) -> Path | None:
+    """The extension module ``name`` in a cache entry, if there is one."""
+    suffixes = tuple(importlib.machinery.EXTENSION_SUFFIXES)
+    found = sorted(p for p in entry.iterdir() if p.name.startswith(name + ".") and p.name.endswith(suffixes))
+    return found[0] if found else None
 
 
 def compile_with_header(header: str | Path, precision: str = "double", fast_pow: bool = False,
                         step: str | Path | None = None) -> ModuleType:
     """Compile the core with a gains header (cached by content hash) and import it.
+
+    The build is an entry of the run-time cache (:func:`tsgyro_rt._cache.cached_entry`):
+    built once under a lock when several processes ask at the same time, renamed into
+    place when complete, and verified (size and sha256 of its files) before it is loaded;
+    a damaged entry is rebuilt.
 
     Parameters
     ----------
@@ -246,7 +259,14 @@ def compile_with_header(header: str | Path, precision: str = "double", fast_pow:
     module
         The cffi extension module (attributes ``ffi`` and ``lib``); ``lib`` has
         ``tsg_header_params()`` besides the core functions.
+
+    Raises
+    ------
+    BuildError
+        A missing header or step file, a file that is not a gains header, missing C
+        sources, or a failed compilation.
     """
+    from ._cache import cache_dir, cached_entry
     from .errors import BuildError
     from .resources import csrc_dir
 
@@ -257,27 +277,35 @@ def compile_with_header(header: str | Path, precision: str = "double", fast_pow:
     if step is not None and not step.is_file():
         raise BuildError(f"{step}: step file not found")
     csrc = csrc_dir()
-    key = _build_key(precision, header, fast_pow, step, csrc)
+    header_bytes = header.read_bytes()
+    key = _build_key(precision, header_bytes, fast_pow, step.read_bytes() if step is not None else None, csrc)
     name = f"_tsg_hdr_{precision}{'_fastpow' if fast_pow else ''}{'_step' if step else ''}_{key}"
     if name in sys.modules:
         return sys.modules[name]
-    out = cache_dir() / name
-    out.mkdir(parents=True, exist_ok=True)
-    found = [p for p in out.glob(f"{name}*.so")] + [p for p in out.glob(f"{name}*.pyd")]
-    if not found:
+
+    def build(folder: Path) -> None:
         try:
             ffi = make_ffi(precision, name, header=header, fast_pow=fast_pow, step=step, csrc=csrc)
         except ValueError as exc:
             raise BuildError(str(exc)) from None
         try:
-            path = ffi.compile(tmpdir=str(out), verbose=False)
+            ffi.compile(tmpdir=str(folder), verbose=False)
         except Exception as exc:  # cffi raises distutils/setuptools errors of several kinds
             what = f"{header}" + (f" and {step}" if step is not None else "")
             raise BuildError(f"{what}: compiling the core with this header failed: {exc}") from None
-        found = [Path(path)]
-    spec = importlib.util.spec_from_file_location(name, found[0])
+        for p in folder.iterdir():  # keep the module and its C source; drop the objects
+            if p.is_dir():
+                shutil.rmtree(p)
+            elif p.suffix in (".o", ".obj"):
+                p.unlink()
+
+    entry = cached_entry(cache_dir() / name, build)
+    path = _module_file(entry, name)
+    if path is None:
+        raise BuildError(f"{entry}: cache entry without the extension module {name}; delete the folder")
+    spec = importlib.util.spec_from_file_location(name, path)
     if spec is None or spec.loader is None:  # pragma: no cover
-        raise BuildError(f"cannot load {found[0]}")
+        raise BuildError(f"cannot load {path}")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     sys.modules[name] = mod

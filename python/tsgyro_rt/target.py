@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from ._build import cache_dir
+from ._cache import cache_dir, cached_entry
 from .cm4 import (CycleModel, Disassembly, Insn, StackReport, TargetError, disassemble, find_tool,
                   read_su, reachable, stack_usage)
 from .errors import TsgError
@@ -45,6 +45,8 @@ __all__ = ["BuildInfo", "EmulationResult", "HostComparison", "TargetError", "cro
            "compare_host", "report", "case1_trace", "default_header", "default_design", "main"]
 
 CROSS = "arm-none-eabi-"
+#: What ``make`` printed, kept in a cached build folder (:attr:`BuildInfo.make_output`).
+MAKE_LOG = "make-output.txt"
 
 #: Memory map of the emulated part (STM32F4-like; see csrc/host/tsg_target.ld).
 FLASH_BASE, FLASH_SIZE = 0x0800_0000, 1 << 20
@@ -177,12 +179,18 @@ def cross_build(header: str | Path | None = None, out_dir: str | Path | None = N
     Runs ``make -C csrc PLATFORM=cortex-m4f BUILD=out_dir HEADER=header``: every object
     with the strict warning set and ``-Werror``, so a warning fails the build.
 
+    Without ``out_dir`` the build is an entry of the run-time cache
+    (:func:`tsgyro_rt._cache.cached_entry`, folder :func:`default_build_dir`): built once
+    under a lock by concurrent processes, in a private folder renamed into place when
+    complete, verified before use and rebuilt when damaged.
+
     Parameters
     ----------
     header : str or Path, optional
         Gains header written by ``tsgyro-rt synth --header`` (default :func:`default_header`).
     out_dir : str or Path, optional
-        Build folder (default: a cache folder keyed by the sources and the header).
+        Build folder, built incrementally by make (default: a cache entry keyed by the
+        sources, the header and the options).
     opt : str
         Optimization flag.
     fast_pow : bool
@@ -209,14 +217,25 @@ def cross_build(header: str | Path | None = None, out_dir: str | Path | None = N
     find_tool(CROSS + "gcc")
     size_exe = find_tool(CROSS + "size")
     make = find_tool("make")
-    build = Path(out_dir).resolve() if out_dir is not None else default_build_dir(header, opt, fast_pow, step)
-    cmd = [make, "-C", str(csrc_dir()), "PLATFORM=cortex-m4f", f"BUILD={build}", f"HEADER={header}", f"OPT={opt}",
-           f"FAST_POW={1 if fast_pow else 0}", f"STEP={step if step is not None else ''}",
-           f"PYTHON={sys.executable}"]
-    p = subprocess.run(cmd, capture_output=True, text=True)
-    output = p.stdout + p.stderr
-    if p.returncode != 0:
-        raise TargetError(f"cross build failed ({' '.join(cmd)}):\n{output.strip()}")
+    csrc = csrc_dir()
+
+    def run_make(folder: Path) -> str:
+        cmd = [make, "-C", str(csrc), "PLATFORM=cortex-m4f", f"BUILD={folder}", f"HEADER={header}", f"OPT={opt}",
+               f"FAST_POW={1 if fast_pow else 0}", f"STEP={step if step is not None else ''}",
+               f"PYTHON={sys.executable}"]
+        p = subprocess.run(cmd, capture_output=True, text=True)
+        output = p.stdout + p.stderr
+        if p.returncode != 0:
+            raise TargetError(f"cross build failed ({' '.join(cmd)}):\n{output.strip()}")
+        return output
+
+    if out_dir is not None:
+        build = Path(out_dir).resolve()
+        output = run_make(build)
+    else:
+        build = cached_entry(default_build_dir(header, opt, fast_pow, step),
+                             lambda folder: (folder / MAKE_LOG).write_text(run_make(folder), encoding="utf-8"))
+        output = (build / MAKE_LOG).read_text(encoding="utf-8")
     elf = build / "tsg_bench.elf"
     objs = core_objects(build, step)
     text, data, bss = _size_berkeley(size_exe, objs)
