@@ -224,6 +224,56 @@ def test_leftovers_of_an_interrupted_build_are_removed(tmp_path):
 
 
 # --------------------------------------------------------------------------------------
+# header file names
+# --------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("name", ['quote"d.h', "back\\slash.h", "with space.h", "ünïcødé.h",
+                                  "it's a \"gains\" \\ header ü.h"])
+def test_any_header_file_name_builds(tmp_path, monkeypatch, name):
+    from tsgyro_rt._build import compile_with_header
+    from tsgyro_rt.controller import Controller
+
+    monkeypatch.setenv("TSGYRO_RT_CACHE", str(tmp_path / "cache"))
+    header = tmp_path / name
+    # other bytes than the committed header (a comment), so that this is a build of its own
+    header.write_bytes(HEADER.read_bytes() + f"/* copy {name!r} */\n".encode())
+    mod = compile_with_header(header)
+    ref = compile_with_header(HEADER)
+    assert mod.__name__ != ref.__name__
+    for field in ("h", "ad", "bd", "inv_xmax2"):
+        assert getattr(mod.lib.tsg_header_params(), field) == getattr(ref.lib.tsg_header_params(), field)
+    a, b = Controller.from_header(header), Controller.from_header(HEADER)
+    y, r, v = np.array([0.1, -0.2]), np.array([0.01, 0.02, 0.0, 0.1]), np.zeros(4)
+    assert np.array_equal(a.step(y, r, v)[0], b.step(y, r, v)[0])
+
+
+def test_module_names_carry_the_content_hash(tmp_path, monkeypatch):
+    from tsgyro_rt._build import compile_with_header
+
+    monkeypatch.setenv("TSGYRO_RT_CACHE", str(tmp_path / "cache"))
+    one, two = tmp_path / "one.h", tmp_path / "two.h"
+    one.write_bytes(HEADER.read_bytes() + b"/* one */\n")
+    two.write_bytes(HEADER.read_bytes() + b"/* one */\n")
+    assert compile_with_header(one).__name__ == compile_with_header(two).__name__  # content, not file name
+    two.write_bytes(HEADER.read_bytes() + b"/* two */\n")
+    m1, m2 = compile_with_header(one), compile_with_header(two)
+    assert m1.__name__ != m2.__name__
+    assert m2.__name__.startswith("_tsg_hdr_double_") and len(m2.__name__.rsplit("_", 1)[1]) == 20
+
+
+def test_make_ffi_refuses_a_name_that_include_cannot_spell(tmp_path):
+    from tsgyro_rt._build import make_ffi
+
+    header = tmp_path / 'a"b.h'
+    header.write_bytes(HEADER.read_bytes())
+    with pytest.raises(ValueError, match="#include cannot spell"):
+        make_ffi("double", "_x", header=header)
+    copy = tmp_path / "plain.h"
+    copy.write_bytes(HEADER.read_bytes())
+    make_ffi("double", "_x", header=header, header_copy=copy)  # the copy is what gets included
+
+
+# --------------------------------------------------------------------------------------
 # the Cortex-M4F build cache
 # --------------------------------------------------------------------------------------
 

@@ -116,9 +116,15 @@ _HEADER_CDEF = "const tsg_params_t *tsg_header_params(void);"
 _GUARD_RE = re.compile(r"^#define\s+TSG_([A-Z0-9_]+)_PARAMS_INIT\b", re.MULTILINE)
 
 
+#: File name of the copy of a gains header in a run-time build folder: the generated
+#: source includes this name, so the user's file may have any name.
+HEADER_COPY = "tsg_design_gains.h"
+_INCLUDE_NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.+-]*$")
+
+
 def make_ffi(precision: str, module_name: str, header: Path | None = None,
              relative_to: Path | None = None, fast_pow: bool = False, step: Path | None = None,
-             csrc: Path | None = None) -> FFI:
+             csrc: Path | None = None, header_copy: Path | None = None) -> FFI:
     """An FFI builder for the core in one precision, optionally with a gains header.
 
     Parameters
@@ -137,6 +143,11 @@ def make_ffi(precision: str, module_name: str, header: Path | None = None,
         compiled in with ``-DTSG_SPECIALIZED_STEP`` in place of the generic ``tsg_step``.
     csrc : Path, optional
         Folder of the C sources (default :func:`tsgyro_rt.resources.csrc_dir`).
+    header_copy : Path, optional
+        A copy of ``header`` under a plain file name (letters, digits, ``_.+-``), e.g.
+        :data:`HEADER_COPY` in the build folder: the generated source includes the copy,
+        so ``header`` itself may have any name. Default: ``header``, whose name must then
+        be plain.
 
     Returns
     -------
@@ -145,8 +156,9 @@ def make_ffi(precision: str, module_name: str, header: Path | None = None,
     Raises
     ------
     ValueError
-        Unknown precision, a step without a header, or a header without the
-        ``TSG_<NAME>_PARAMS_INIT`` macro.
+        Unknown precision, a step without a header, a header without the
+        ``TSG_<NAME>_PARAMS_INIT`` macro, or an included file name that a C
+        ``#include`` cannot spell.
     """
     if step is not None and header is None:
         raise ValueError(f"{step}: a specialized step needs the gains header of its design")
@@ -167,10 +179,14 @@ def make_ffi(precision: str, module_name: str, header: Path | None = None,
         m = _GUARD_RE.search(text)
         if m is None:
             raise ValueError(f"{header}: no TSG_<NAME>_PARAMS_INIT macro; is it a tsgyro-rt gains header?")
-        src += (f'#include "{header.name}"\n'
+        included = header if header_copy is None else header_copy
+        if not _INCLUDE_NAME_RE.match(included.name):
+            raise ValueError(f"{included}: a file name that #include cannot spell; build from a copy under a "
+                             f"plain name (letters, digits, _.+-)")
+        src += (f'#include "{included.name}"\n'
                 f"static const tsg_params_t tsg_header_params_obj = TSG_{m.group(1)}_PARAMS_INIT;\n"
                 "const tsg_params_t *tsg_header_params(void) { return &tsg_header_params_obj; }\n")
-        include_dirs.append(str(header.resolve().parent))
+        include_dirs.append(str(included.resolve().parent))
     ffi.set_source(
         module_name, src,
         sources=[str(base / s) for s in CORE_SOURCES] + ([str(step.resolve())] if step is not None else []),
@@ -241,7 +257,8 @@ def compile_with_header(header: str | Path, precision: str = "double", fast_pow:
     The build is an entry of the run-time cache (:func:`tsgyro_rt._cache.cached_entry`):
     built once under a lock when several processes ask at the same time, renamed into
     place when complete, and verified (size and sha256 of its files) before it is loaded;
-    a damaged entry is rebuilt.
+    a damaged entry is rebuilt. The header is compiled from a copy in the build folder,
+    so its file name may contain any character.
 
     Parameters
     ----------
@@ -284,8 +301,11 @@ def compile_with_header(header: str | Path, precision: str = "double", fast_pow:
         return sys.modules[name]
 
     def build(folder: Path) -> None:
+        copy = folder / HEADER_COPY
+        copy.write_bytes(header_bytes)
         try:
-            ffi = make_ffi(precision, name, header=header, fast_pow=fast_pow, step=step, csrc=csrc)
+            ffi = make_ffi(precision, name, header=header, fast_pow=fast_pow, step=step, csrc=csrc,
+                           header_copy=copy)
         except ValueError as exc:
             raise BuildError(str(exc)) from None
         try:
@@ -293,7 +313,7 @@ def compile_with_header(header: str | Path, precision: str = "double", fast_pow:
         except Exception as exc:  # cffi raises distutils/setuptools errors of several kinds
             what = f"{header}" + (f" and {step}" if step is not None else "")
             raise BuildError(f"{what}: compiling the core with this header failed: {exc}") from None
-        for p in folder.iterdir():  # keep the module and its C source; drop the objects
+        for p in folder.iterdir():  # keep the module, its C source and the header; drop the objects
             if p.is_dir():
                 shutil.rmtree(p)
             elif p.suffix in (".o", ".obj"):
