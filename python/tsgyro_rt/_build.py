@@ -3,29 +3,32 @@
 At install time ``setup.py`` builds two extension modules from ``csrc/``:
 ``tsgyro_rt._tsg_double`` and ``tsgyro_rt._tsg_float`` (``-DTSG_USE_FLOAT``).
 At run time :func:`compile_with_header` builds the same sources together with an
-exported gains header, cached by content hash, so that SIL runs and benchmarks
-execute exactly what firmware compiles.
+exported gains header, cached by content hash (:mod:`tsgyro_rt._cache`), so that SIL
+runs and benchmarks execute exactly what firmware compiles.
+
+setup.py executes this file outside the package (cffi's ``cffi_modules``): the module
+level imports nothing of the package; run-time functions import it when called.
 """
 
 from __future__ import annotations
 
 import hashlib
+import importlib.machinery
 import importlib.util
 import os
 import re
+import shutil
 import sys
 from pathlib import Path
 from types import ModuleType
 
 from cffi import FFI
 
-#: The C sources of the core and of the host helpers.
-CSRC = Path(__file__).resolve().parents[2] / "csrc"
+#: The C sources of the core and of the host helpers (relative to :func:`tsgyro_rt.resources.csrc_dir`).
 CORE_SOURCES = ("tsg_ctrl.c", "tsg_fastmath.c", "host/tsg_host.c", "host/tsg_sil.c", "host/tsg_bench.c",
                 "host/tsg_fastmath_host.c")
 CORE_HEADERS = ("tsg_ctrl.h", "tsg_checks.h", "tsg_math.h", "tsg_fastmath.h", "host/tsg_host.h", "host/tsg_sil.h",
-                "host/tsg_bench.h",
-                "host/tsg_clock.h", "host/tsg_fastmath_host.h")
+                "host/tsg_bench.h", "host/tsg_clock.h", "host/tsg_fastmath_host.h")
 #: Compile flags: ISO C99 and no FMA contraction (bit-exact against the reference).
 CFLAGS = ["-std=c99", "-O2", "-ffp-contract=off"]
 PRECISIONS = ("double", "float")
@@ -113,8 +116,15 @@ _HEADER_CDEF = "const tsg_params_t *tsg_header_params(void);"
 _GUARD_RE = re.compile(r"^#define\s+TSG_([A-Z0-9_]+)_PARAMS_INIT\b", re.MULTILINE)
 
 
+#: File name of the copy of a gains header in a run-time build folder: the generated
+#: source includes this name, so the user's file may have any name.
+HEADER_COPY = "tsg_design_gains.h"
+_INCLUDE_NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.+-]*$")
+
+
 def make_ffi(precision: str, module_name: str, header: Path | None = None,
-             relative_to: Path | None = None, fast_pow: bool = False, step: Path | None = None) -> FFI:
+             relative_to: Path | None = None, fast_pow: bool = False, step: Path | None = None,
+             csrc: Path | None = None, header_copy: Path | None = None) -> FFI:
     """An FFI builder for the core in one precision, optionally with a gains header.
 
     Parameters
@@ -131,29 +141,52 @@ def make_ffi(precision: str, module_name: str, header: Path | None = None,
     step : Path, optional
         Design-specialized step file (``tsgyro-rt synth --step``; needs ``header``):
         compiled in with ``-DTSG_SPECIALIZED_STEP`` in place of the generic ``tsg_step``.
+    csrc : Path, optional
+        Folder of the C sources (default :func:`tsgyro_rt.resources.csrc_dir`).
+    header_copy : Path, optional
+        A copy of ``header`` under a plain file name (letters, digits, ``_.+-``), e.g.
+        :data:`HEADER_COPY` in the build folder: the generated source includes the copy,
+        so ``header`` itself may have any name. Default: ``header``, whose name must then
+        be plain.
 
     Returns
     -------
     cffi.FFI
+
+    Raises
+    ------
+    ValueError
+        Unknown precision, a step without a header, a header without the
+        ``TSG_<NAME>_PARAMS_INIT`` macro, or an included file name that a C
+        ``#include`` cannot spell.
     """
     if step is not None and header is None:
         raise ValueError(f"{step}: a specialized step needs the gains header of its design")
     if precision not in PRECISIONS:
         raise ValueError(f"precision must be one of {PRECISIONS}, got {precision!r}")
+    if csrc is None:
+        from .resources import csrc_dir
+
+        csrc = csrc_dir()
     ffi = FFI()
     ffi.cdef(_CDEF.format(real=precision, extra=_HEADER_CDEF if header else ""))
     src = ('#include "tsg_ctrl.h"\n#include "tsg_fastmath.h"\n#include "host/tsg_host.h"\n'
            '#include "host/tsg_sil.h"\n#include "host/tsg_bench.h"\n#include "host/tsg_fastmath_host.h"\n')
+    base = csrc if relative_to is None else Path(os.path.relpath(csrc, relative_to))
+    include_dirs = [str(base)]
     if header is not None:
         text = header.read_text(encoding="utf-8")
         m = _GUARD_RE.search(text)
         if m is None:
             raise ValueError(f"{header}: no TSG_<NAME>_PARAMS_INIT macro; is it a tsgyro-rt gains header?")
-        src += (f'#include "{header.name}"\n'
+        included = header if header_copy is None else header_copy
+        if not _INCLUDE_NAME_RE.match(included.name):
+            raise ValueError(f"{included}: a file name that #include cannot spell; build from a copy under a "
+                             f"plain name (letters, digits, _.+-)")
+        src += (f'#include "{included.name}"\n'
                 f"static const tsg_params_t tsg_header_params_obj = TSG_{m.group(1)}_PARAMS_INIT;\n"
                 "const tsg_params_t *tsg_header_params(void) { return &tsg_header_params_obj; }\n")
-    base = CSRC if relative_to is None else Path(os.path.relpath(CSRC, relative_to))
-    include_dirs = [str(base)] + ([str(header.resolve().parent)] if header is not None else [])
+        include_dirs.append(str(included.resolve().parent))
     ffi.set_source(
         module_name, src,
         sources=[str(base / s) for s in CORE_SOURCES] + ([str(step.resolve())] if step is not None else []),
@@ -167,24 +200,28 @@ def make_ffi(precision: str, module_name: str, header: Path | None = None,
     return ffi
 
 
+# The install-time builders run from the project root (setup.py): the sources are ./csrc.
+
 def ffi_double() -> FFI:
     """Install-time builder of ``tsgyro_rt._tsg_double`` (called by setup.py)."""
-    return make_ffi("double", "tsgyro_rt._tsg_double", relative_to=Path.cwd())
+    return make_ffi("double", "tsgyro_rt._tsg_double", relative_to=Path.cwd(), csrc=Path.cwd() / "csrc")
 
 
 def ffi_float() -> FFI:
     """Install-time builder of ``tsgyro_rt._tsg_float`` (called by setup.py)."""
-    return make_ffi("float", "tsgyro_rt._tsg_float", relative_to=Path.cwd())
+    return make_ffi("float", "tsgyro_rt._tsg_float", relative_to=Path.cwd(), csrc=Path.cwd() / "csrc")
 
 
 def ffi_double_fastpow() -> FFI:
     """Install-time builder of ``tsgyro_rt._tsg_double_fastpow`` (-DTSG_FAST_POW; for the equivalence tests)."""
-    return make_ffi("double", "tsgyro_rt._tsg_double_fastpow", relative_to=Path.cwd(), fast_pow=True)
+    return make_ffi("double", "tsgyro_rt._tsg_double_fastpow", relative_to=Path.cwd(), fast_pow=True,
+                    csrc=Path.cwd() / "csrc")
 
 
 def ffi_float_fastpow() -> FFI:
     """Install-time builder of ``tsgyro_rt._tsg_float_fastpow`` (-DTSG_FAST_POW: the float firmware build)."""
-    return make_ffi("float", "tsgyro_rt._tsg_float_fastpow", relative_to=Path.cwd(), fast_pow=True)
+    return make_ffi("float", "tsgyro_rt._tsg_float_fastpow", relative_to=Path.cwd(), fast_pow=True,
+                    csrc=Path.cwd() / "csrc")
 
 
 def module_name(precision: str, fast_pow: bool = False) -> str:
@@ -192,31 +229,36 @@ def module_name(precision: str, fast_pow: bool = False) -> str:
     return f"tsgyro_rt._tsg_{precision}{'_fastpow' if fast_pow else ''}"
 
 
-def cache_dir() -> Path:
-    """Where run-time builds are cached: ``$TSGYRO_RT_CACHE`` or ``~/.cache/tsgyro-rt``."""
-    env = os.environ.get("TSGYRO_RT_CACHE")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "tsgyro-rt"
-
-
-def _build_key(precision: str, header: Path, fast_pow: bool = False, step: Path | None = None) -> str:
+def _build_key(precision: str, header: bytes, fast_pow: bool, step: bytes | None, csrc: Path) -> str:
+    """Content hash of a run-time build: options, interpreter, every core source, the header and the step."""
     h = hashlib.sha256()
     for part in (precision, "fast_pow" if fast_pow else "libm", " ".join(CFLAGS), sys.version, sys.platform):
         h.update(part.encode())
     for name in CORE_SOURCES + CORE_HEADERS:
-        h.update((CSRC / name).read_bytes())
-    h.update(header.read_bytes())
+        h.update((csrc / name).read_bytes())
+    h.update(header)
     if step is not None:
         h.update(b"step")
-        h.update(step.read_bytes())
+        h.update(step)
     return h.hexdigest()[:20]
+
+
+def _module_file(entry: Path, name: str) -> Path | None:
+    """The extension module ``name`` in a cache entry, if there is one."""
+    suffixes = tuple(importlib.machinery.EXTENSION_SUFFIXES)
+    found = sorted(p for p in entry.iterdir() if p.name.startswith(name + ".") and p.name.endswith(suffixes))
+    return found[0] if found else None
 
 
 def compile_with_header(header: str | Path, precision: str = "double", fast_pow: bool = False,
                         step: str | Path | None = None) -> ModuleType:
     """Compile the core with a gains header (cached by content hash) and import it.
+
+    The build is an entry of the run-time cache (:func:`tsgyro_rt._cache.cached_entry`):
+    built once under a lock when several processes ask at the same time, renamed into
+    place when complete, and verified (size and sha256 of its files) before it is loaded;
+    a damaged entry is rebuilt. The header is compiled from a copy in the build folder,
+    so its file name may contain any character.
 
     Parameters
     ----------
@@ -234,8 +276,16 @@ def compile_with_header(header: str | Path, precision: str = "double", fast_pow:
     module
         The cffi extension module (attributes ``ffi`` and ``lib``); ``lib`` has
         ``tsg_header_params()`` besides the core functions.
+
+    Raises
+    ------
+    BuildError
+        A missing header or step file, a file that is not a gains header, missing C
+        sources, or a failed compilation.
     """
+    from ._cache import cache_dir, cached_entry
     from .errors import BuildError
+    from .resources import csrc_dir
 
     header = Path(header).resolve()
     if not header.is_file():
@@ -243,29 +293,39 @@ def compile_with_header(header: str | Path, precision: str = "double", fast_pow:
     step = Path(step).resolve() if step is not None else None
     if step is not None and not step.is_file():
         raise BuildError(f"{step}: step file not found")
-    if not (CSRC / "tsg_ctrl.c").is_file():
-        raise BuildError(f"C sources not found in {CSRC}; install tsgyro-rt from its source tree (pip install -e .)")
-    key = _build_key(precision, header, fast_pow, step)
+    csrc = csrc_dir()
+    header_bytes = header.read_bytes()
+    key = _build_key(precision, header_bytes, fast_pow, step.read_bytes() if step is not None else None, csrc)
     name = f"_tsg_hdr_{precision}{'_fastpow' if fast_pow else ''}{'_step' if step else ''}_{key}"
     if name in sys.modules:
         return sys.modules[name]
-    out = cache_dir() / name
-    out.mkdir(parents=True, exist_ok=True)
-    found = [p for p in out.glob(f"{name}*.so")] + [p for p in out.glob(f"{name}*.pyd")]
-    if not found:
+
+    def build(folder: Path) -> None:
+        copy = folder / HEADER_COPY
+        copy.write_bytes(header_bytes)
         try:
-            ffi = make_ffi(precision, name, header=header, fast_pow=fast_pow, step=step)
+            ffi = make_ffi(precision, name, header=header, fast_pow=fast_pow, step=step, csrc=csrc,
+                           header_copy=copy)
         except ValueError as exc:
             raise BuildError(str(exc)) from None
         try:
-            path = ffi.compile(tmpdir=str(out), verbose=False)
+            ffi.compile(tmpdir=str(folder), verbose=False)
         except Exception as exc:  # cffi raises distutils/setuptools errors of several kinds
             what = f"{header}" + (f" and {step}" if step is not None else "")
             raise BuildError(f"{what}: compiling the core with this header failed: {exc}") from None
-        found = [Path(path)]
-    spec = importlib.util.spec_from_file_location(name, found[0])
+        for p in folder.iterdir():  # keep the module, its C source and the header; drop the objects
+            if p.is_dir():
+                shutil.rmtree(p)
+            elif p.suffix in (".o", ".obj"):
+                p.unlink()
+
+    entry = cached_entry(cache_dir() / name, build)
+    path = _module_file(entry, name)
+    if path is None:
+        raise BuildError(f"{entry}: cache entry without the extension module {name}; delete the folder")
+    spec = importlib.util.spec_from_file_location(name, path)
     if spec is None or spec.loader is None:  # pragma: no cover
-        raise BuildError(f"cannot load {found[0]}")
+        raise BuildError(f"cannot load {path}")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     sys.modules[name] = mod
