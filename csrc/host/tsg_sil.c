@@ -137,3 +137,196 @@ int tsg_sil_run(tsg_instance_t *inst, const tsg_sil_config_t *cfg, tsg_sil_state
     st->loop_ns_sum += tsg_clock_ns() - loop0;
     return 0;
 }
+
+int tsg_metrics_init(tsg_metrics_t *m, uint64_t final_start, const double band[TSG_METRICS_NE], double budget_ns)
+{
+    size_t c;
+    size_t j;
+    if (m == NULL || band == NULL) {
+        return -1;
+    }
+    m->steps = 0u;
+    m->final_start = final_start;
+    m->budget_ns = budget_ns;
+    for (c = 0u; c < TSG_METRICS_NE; ++c) {
+        m->band[c] = band[c];
+        m->e_first[c] = 0.0;
+        m->e_last[c] = 0.0;
+        m->e_min[c] = HUGE_VAL;
+        m->e_max[c] = -HUGE_VAL;
+        m->e_absmax[c] = -HUGE_VAL;
+        m->e_nan[c] = 0u;
+        m->last_out[c] = -1;
+        m->tail_min[c] = HUGE_VAL;
+        m->tail_max[c] = -HUGE_VAL;
+        m->fin_min[c] = HUGE_VAL;
+        m->fin_max[c] = -HUGE_VAL;
+        m->fin_nan[c] = 0u;
+    }
+    m->est_rows = 0u;
+    for (j = 0u; j < 4u; ++j) {
+        m->est_sq[j] = 0.0;
+        m->est_max[j] = -HUGE_VAL;
+        m->u_sq[j] = 0.0;
+        m->u_tv[j] = 0.0;
+        m->u_max[j] = -HUGE_VAL;
+        m->u_prev[j] = 0.0;
+        m->u_nan[j] = 0u;
+    }
+    for (j = 0u; j < 2u; ++j) {
+        m->de_sq[j] = 0.0;
+        m->de_max[j] = -HUGE_VAL;
+        m->de_nan[j] = 0u;
+    }
+    m->deadline_misses = 0u;
+    for (j = 0u; j < 32u; ++j) {
+        m->status_bits[j] = 0u;
+    }
+    m->ns_max = INT64_MIN;
+    m->ns_over = 0u;
+    return 0;
+}
+
+/** @brief Adds one value of tracking error c at step k (settling, extremes, final band).
+ *  @param[in,out] m accumulator
+ *  @param[in]     c error index
+ *  @param[in]     e value
+ *  @param[in]     k step index */
+static void track(tsg_metrics_t *m, size_t c, double e, uint64_t k)
+{
+    const double a = fabs(e);
+    if (k == 0u) {
+        m->e_first[c] = e;
+    }
+    m->e_last[c] = e;
+    if (isnan(e)) {
+        m->e_nan[c] = 1u;
+    } else {
+        if (e < m->e_min[c]) {
+            m->e_min[c] = e;
+        }
+        if (e > m->e_max[c]) {
+            m->e_max[c] = e;
+        }
+        if (a > m->e_absmax[c]) {
+            m->e_absmax[c] = a;
+        }
+    }
+    if (!(a <= m->band[c])) { /* NaN counts as outside */
+        m->last_out[c] = (int64_t)k;
+        m->tail_min[c] = HUGE_VAL;
+        m->tail_max[c] = -HUGE_VAL;
+    } else {
+        if (e < m->tail_min[c]) {
+            m->tail_min[c] = e;
+        }
+        if (e > m->tail_max[c]) {
+            m->tail_max[c] = e;
+        }
+    }
+    if (k >= m->final_start) {
+        if (isnan(e)) {
+            m->fin_nan[c] = 1u;
+        } else {
+            if (e < m->fin_min[c]) {
+                m->fin_min[c] = e;
+            }
+            if (e > m->fin_max[c]) {
+                m->fin_max[c] = e;
+            }
+        }
+    }
+}
+
+/** @brief max |v| into *mx, or the NaN flag.
+ *  @param[in]     v   value
+ *  @param[in,out] mx  running maximum of |v|
+ *  @param[in,out] nan set to 1 by a NaN */
+static void absmax(double v, double *mx, uint32_t *nan)
+{
+    const double a = fabs(v);
+    if (isnan(a)) {
+        *nan = 1u;
+    } else if (a > *mx) {
+        *mx = a;
+    } else {
+        /* not larger */
+    }
+}
+
+int tsg_metrics_update(tsg_metrics_t *m, size_t n, const double *r, const double *x, const double *xhat,
+                       const double *d, size_t d_stride, const double *lhat, const double *u,
+                       const uint32_t *status, const int64_t *step_ns, uint64_t *hist, size_t hist_bins)
+{
+    size_t i;
+    size_t j;
+    if (m == NULL || r == NULL || x == NULL || xhat == NULL || d == NULL || lhat == NULL || u == NULL
+        || status == NULL || step_ns == NULL || (hist == NULL && hist_bins > 0u) || d_stride < 2u) {
+        return -1;
+    }
+    for (i = 0u; i < n; ++i) {
+        const uint64_t k = m->steps;
+        double est[4];
+        int ok = 1;
+        uint32_t s = status[i];
+        const int64_t ns = step_ns[i];
+        for (j = 0u; j < 4u; ++j) {
+            const double rj = r[i * 4u + j];
+            track(m, j, rj - xhat[i * 4u + j], k);
+            track(m, 4u + j, rj - x[i * 4u + j], k);
+            est[j] = x[i * 4u + j] - xhat[i * 4u + j];
+            if (isnan(est[j])) {
+                ok = 0;
+            }
+        }
+        if (ok) {
+            m->est_rows += 1u;
+            for (j = 0u; j < 4u; ++j) {
+                const double a = fabs(est[j]);
+                m->est_sq[j] += est[j] * est[j];
+                if (a > m->est_max[j]) {
+                    m->est_max[j] = a;
+                }
+            }
+        }
+        for (j = 0u; j < 2u; ++j) {
+            const double de = d[i * d_stride + j] - lhat[i * 2u + j];
+            m->de_sq[j] += de * de;
+            absmax(de, &m->de_max[j], &m->de_nan[j]);
+        }
+        for (j = 0u; j < 4u; ++j) {
+            const double uj = u[i * 4u + j];
+            m->u_sq[j] += uj * uj;
+            if (k > 0u) {
+                m->u_tv[j] += fabs(uj - m->u_prev[j]);
+            }
+            m->u_prev[j] = uj;
+            absmax(uj, &m->u_max[j], &m->u_nan[j]);
+        }
+        for (j = 0u; s != 0u; ++j) {
+            if ((s & 1u) != 0u) {
+                m->status_bits[j] += 1u;
+            }
+            s >>= 1u;
+        }
+        if (ns > m->ns_max) {
+            m->ns_max = ns;
+        }
+        if ((double)ns > m->budget_ns) {
+            m->deadline_misses += 1u;
+        }
+        if (ns < 0) {
+            if (hist_bins > 0u) {
+                hist[0] += 1u;
+            } else {
+                m->ns_over += 1u;
+            }
+        } else if ((uint64_t)ns >= (uint64_t)hist_bins) {
+            m->ns_over += 1u;
+        } else {
+            hist[(size_t)ns] += 1u;
+        }
+        m->steps = k + 1u;
+    }
+    return 0;
+}

@@ -72,6 +72,83 @@ int tsg_sil_run(tsg_instance_t *inst, const tsg_sil_config_t *cfg, tsg_sil_state
                 double *y_out, double *x_out, double *xhat_out, double *lhat_out, double *u_out, double *ua_out,
                 uint32_t *status, int64_t *step_ns);
 
+/** Number of tracking-error signals of tsg_metrics_t: s = r - xhat (0..3), then the true error r - x (4..7). */
+#define TSG_METRICS_NE 8
+
+/**
+ * Online metrics of a SIL run, accumulated step by step (tsg_metrics_update()) in the
+ * order of the run, so that every sum equals numpy's sequential sum along axis 0 of the
+ * full traces (python/tsgyro_rt/metrics.py: OnlineMetrics turns it into the metric dict).
+ * Minima and maxima ignore NaN and record it in the *_nan flags (numpy's min/max propagate NaN).
+ */
+typedef struct {
+    uint64_t steps;                    /**< steps accumulated so far (index of the next one) */
+    uint64_t final_start;              /**< first step of the final band (last 10 % of the run) */
+    double band[TSG_METRICS_NE];       /**< settling band of each error */
+    double budget_ns;                  /**< real-time budget of one step, ns */
+    double e_first[TSG_METRICS_NE];    /**< error at step 0 */
+    double e_last[TSG_METRICS_NE];     /**< error at the last step */
+    double e_min[TSG_METRICS_NE];      /**< minimum of the error (NaN ignored) */
+    double e_max[TSG_METRICS_NE];      /**< maximum of the error (NaN ignored) */
+    double e_absmax[TSG_METRICS_NE];   /**< maximum of |error| (NaN ignored) */
+    uint32_t e_nan[TSG_METRICS_NE];    /**< 1 once the error was NaN */
+    int64_t last_out[TSG_METRICS_NE];  /**< last step with !(|error| <= band), -1 for none */
+    double tail_min[TSG_METRICS_NE];   /**< minimum of the error after last_out */
+    double tail_max[TSG_METRICS_NE];   /**< maximum of the error after last_out */
+    double fin_min[TSG_METRICS_NE];    /**< minimum over the final band (NaN ignored) */
+    double fin_max[TSG_METRICS_NE];    /**< maximum over the final band (NaN ignored) */
+    uint32_t fin_nan[TSG_METRICS_NE];  /**< 1 once the error was NaN in the final band */
+    uint64_t est_rows;                 /**< steps whose estimation error x - xhat has no NaN */
+    double est_sq[4];                  /**< sum of (x - xhat)^2 over those steps */
+    double est_max[4];                 /**< maximum of |x - xhat| over those steps */
+    double de_sq[2];                   /**< sum of (d - lhat)^2 */
+    double de_max[2];                  /**< maximum of |d - lhat| (NaN ignored) */
+    uint32_t de_nan[2];                /**< 1 once d - lhat was NaN */
+    double u_sq[4];                    /**< sum of u^2 */
+    double u_tv[4];                    /**< sum of |u_k - u_{k-1}| */
+    double u_max[4];                   /**< maximum of |u| (NaN ignored) */
+    double u_prev[4];                  /**< u of the last step */
+    uint32_t u_nan[4];                 /**< 1 once u was NaN */
+    uint64_t deadline_misses;          /**< steps with step_ns > budget_ns */
+    uint64_t status_bits[32];          /**< steps with status bit b set */
+    int64_t ns_max;                    /**< largest step time, ns */
+    uint64_t ns_over;                  /**< steps whose time is past the histogram's last bin */
+} tsg_metrics_t;
+
+/**
+ * @brief Starts an empty accumulation.
+ * @param[out] m           accumulator
+ * @param[in]  final_start first step of the final band
+ * @param[in]  band        settling band of each of the TSG_METRICS_NE errors
+ * @param[in]  budget_ns   real-time budget of one step, ns
+ * @return 0, or -1 for a NULL argument
+ */
+int tsg_metrics_init(tsg_metrics_t *m, uint64_t final_start, const double band[TSG_METRICS_NE], double budget_ns);
+
+/**
+ * @brief Adds n consecutive steps of a run to the accumulator.
+ *
+ * Step times go to a histogram of 1 ns bins: hist[t] counts the steps of t ns
+ * (negative times in bin 0), times of hist_bins ns and more count in ns_over.
+ * @param[in,out] m        accumulator
+ * @param[in]     n        number of steps
+ * @param[in]     r        references r_k, n x 4
+ * @param[in]     x        plant states, n x 4
+ * @param[in]     xhat     estimates before the step, n x 4
+ * @param[in]     d        disturbances, n rows of 2, row k at d[k * d_stride]
+ * @param[in]     d_stride doubles between consecutive rows of d (2 when contiguous)
+ * @param[in]     lhat     disturbance estimates before the step, n x 2
+ * @param[in]     u        commands, n x 4
+ * @param[in]     status   step status, n values
+ * @param[in]     step_ns  step times in ns, n values
+ * @param[in,out] hist     histogram of the step times, hist_bins counters
+ * @param[in]     hist_bins number of 1 ns bins
+ * @return 0, or -1 for a NULL argument or d_stride < 2 (nothing done)
+ */
+int tsg_metrics_update(tsg_metrics_t *m, size_t n, const double *r, const double *x, const double *xhat,
+                       const double *d, size_t d_stride, const double *lhat, const double *u,
+                       const uint32_t *status, const int64_t *step_ns, uint64_t *hist, size_t hist_bins);
+
 /**
  * @brief Right-hand side of the nonlinear plant.
  * @param[in]  c  coefficients

@@ -95,6 +95,43 @@ int tsg_sil_run(tsg_instance_t *inst, const tsg_sil_config_t *cfg, tsg_sil_state
                 const tsg_real_t *r, const tsg_real_t *v, const double *noise, const double *dist,
                 double *y_out, double *x_out, double *xhat_out, double *lhat_out, double *u_out, double *ua_out,
                 uint32_t *status, int64_t *step_ns);
+typedef struct {{
+    uint64_t steps;
+    uint64_t final_start;
+    double band[8];
+    double budget_ns;
+    double e_first[8];
+    double e_last[8];
+    double e_min[8];
+    double e_max[8];
+    double e_absmax[8];
+    uint32_t e_nan[8];
+    int64_t last_out[8];
+    double tail_min[8];
+    double tail_max[8];
+    double fin_min[8];
+    double fin_max[8];
+    uint32_t fin_nan[8];
+    uint64_t est_rows;
+    double est_sq[4];
+    double est_max[4];
+    double de_sq[2];
+    double de_max[2];
+    uint32_t de_nan[2];
+    double u_sq[4];
+    double u_tv[4];
+    double u_max[4];
+    double u_prev[4];
+    uint32_t u_nan[4];
+    uint64_t deadline_misses;
+    uint64_t status_bits[32];
+    int64_t ns_max;
+    uint64_t ns_over;
+}} tsg_metrics_t;
+int tsg_metrics_init(tsg_metrics_t *m, uint64_t final_start, const double band[8], double budget_ns);
+int tsg_metrics_update(tsg_metrics_t *m, size_t n, const double *r, const double *x, const double *xhat,
+                       const double *d, size_t d_stride, const double *lhat, const double *u,
+                       const uint32_t *status, const int64_t *step_ns, uint64_t *hist, size_t hist_bins);
 void tsg_plant_rhs(const tsg_plant_coef_t *c, const double X[4], const double u[4], const double d[2],
                    double dX[4]);
 void tsg_fast_pow2f(float a, float alpha, float beta, float *pa, float *pb);
