@@ -139,20 +139,106 @@ class DisturbanceTerm:
 
     def sample(self, t: np.ndarray) -> np.ndarray:
         """Values at the (uniform) times ``t``, shape (len(t), 2)."""
-        if self.kind == "sine":
-            return self.amplitude * np.sin(np.outer(t, self.frequency) + self.phase)
+        return self.sample_columns(t).T
+
+    def sample_columns(self, t: np.ndarray) -> np.ndarray:
+        """:meth:`sample` transposed, shape (2, len(t)): one row an axis (numpy runs faster along rows)."""
+        t = np.asarray(t, dtype=float)
+        if self.kind == "sine":  # amplitude * sin(t * frequency + phase), as numpy would broadcast it
+            ph = np.multiply.outer(self.frequency, t)
+            ph += self.phase[:, None]
+            np.sin(ph, out=ph)
+            ph *= self.amplitude[:, None]
+            return ph
         if self.kind == "step":
-            return np.where((t >= self.time)[:, None], self.amplitude, 0.0)
-        # noise: exact discretization of a stationary Ornstein-Uhlenbeck process on the grid
+            return np.where((t >= self.time)[None, :], self.amplitude[:, None], 0.0)
+        dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
+        return NoiseStream(self, dt).take_columns(len(t))
+
+
+class NoiseStream:
+    """The ``noise`` term of a disturbance on a uniform grid, drawn in consecutive pieces.
+
+    Exact discretization of a stationary Ornstein-Uhlenbeck process: ``out[0] = w[0]``,
+    ``out[m] = a out[m-1] + sqrt(1 - a^2) w[m]`` with ``a = exp(-bandwidth dt)`` and w
+    standard normal from the term's seed, times ``rms``. The generator's draws are a
+    stream and the filter state is carried from piece to piece, so that pieces of any
+    sizes, concatenated, equal one piece of the total length bit for bit.
+
+    Parameters
+    ----------
+    term : DisturbanceTerm
+        A term of kind ``noise``.
+    dt : float
+        Grid spacing.
+    """
+
+    def __init__(self, term: DisturbanceTerm, dt: float) -> None:
+        self._a = math.exp(-term.bandwidth * dt)
+        self._b = math.sqrt(1.0 - self._a * self._a)
+        self._rng = np.random.default_rng(term.seed)
+        self._rms = term.rms
+        self._zi: np.ndarray | None = None  # filter state after the last sample, a * out[-1]
+
+    def take(self, count: int) -> np.ndarray:
+        """The next ``count`` grid values, shape (count, 2)."""
+        return self.take_columns(count).T
+
+    def take_columns(self, count: int) -> np.ndarray:
+        """:meth:`take` transposed, shape (2, count)."""
         from scipy.signal import lfilter
 
-        dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
-        a = math.exp(-self.bandwidth * dt)
-        w = np.random.default_rng(self.seed).standard_normal((len(t), 2))
-        # out[0] = w[0]; out[m] = a out[m-1] + sqrt(1 - a^2) w[m]
-        out = lfilter([math.sqrt(1.0 - a * a)], [1.0, -a], w[1:], axis=0, zi=a * w[:1])[0] if len(t) > 1 else w[:0]
-        out = np.vstack([w[:1], out])
-        return out * self.rms
+        w = self._rng.standard_normal((count, 2)).T  # the draws fill rows (time-major), as for one draw
+        a, b = self._a, self._b
+        if count == 0:
+            return w.copy()
+        if self._zi is None:  # first sample of the process: out[0] = w[0]
+            first, w = w[:, :1], w[:, 1:]
+            self._zi = a * first
+        else:
+            first = w[:, :0]
+        if w.shape[1] == 0:
+            return first * self._rms[:, None]
+        rest, self._zi = lfilter([b], [1.0, -a], w, axis=1, zi=self._zi)
+        return np.hstack([first, rest]) * self._rms[:, None]
+
+
+class DisturbanceStream:
+    """The disturbance of a scenario on the grid ``t_i = i dt`` (i = 0, 1, ...), in consecutive pieces.
+
+    ``take(n1)``, ``take(n2)``, ... concatenated equal
+    ``Scenario.disturbance(np.arange(n1 + n2 + ...) * dt)`` bit for bit, without ever
+    holding the whole grid (long SIL runs generate it chunk by chunk).
+
+    Parameters
+    ----------
+    terms : tuple of DisturbanceTerm
+    dt : float
+        Grid spacing (> 0).
+    """
+
+    def __init__(self, terms: tuple[DisturbanceTerm, ...], dt: float) -> None:
+        self._terms = terms
+        self._dt = dt
+        self._next = 0
+        self._noise = {i: NoiseStream(tm, dt) for i, tm in enumerate(terms) if tm.kind == "noise"}
+
+    def take(self, count: int) -> np.ndarray:
+        """Values at the next ``count`` grid points, shape (count, 2)."""
+        t = np.arange(self._next, self._next + count, dtype=float) * self._dt  # i dt, as np.arange(n) * dt
+        out = np.zeros((2, count))
+        for i, term in enumerate(self._terms):
+            out += self._noise[i].take_columns(count) if i in self._noise else term.sample_columns(t)
+        self._next += count
+        return _rows(out)
+
+
+def _rows(cols: np.ndarray) -> np.ndarray:
+    """The C-contiguous transpose of a (k, n) array, one column at a time (faster than a transposed copy)."""
+    out = np.empty((cols.shape[1], cols.shape[0]))
+    for j in range(cols.shape[0]):
+        out[:, j] = cols[j]
+    return out
 
 
 @dataclass(frozen=True)
@@ -188,12 +274,18 @@ class Scenario:
     true_band_rel: float
     paper: dict[str, Any] | None
     source: str = "<memory>"
+    trace_every: int | None = None
 
     def reference(self, t: np.ndarray) -> np.ndarray:
         """X_r(t) = [Ax sin(wx t), Ay sin(wy t), derivatives], shape (len(t), 4)."""
         A, w = self.ref_amplitude, self.ref_frequency
-        ph = np.outer(t, w)
-        return np.hstack([A * np.sin(ph), A * w * np.cos(ph)])
+        ph = np.multiply.outer(w, np.asarray(t, dtype=float))  # (2, n): numpy runs faster along rows
+        out = np.empty((4, ph.shape[1]))
+        np.sin(ph, out=out[:2])
+        out[:2] *= A[:, None]
+        np.cos(ph, out=out[2:])
+        out[2:] *= (A * w)[:, None]
+        return _rows(out)  # [A sin(w t), A w cos(w t)]
 
     def reference_rate_analytic(self, t: np.ndarray) -> np.ndarray:
         """dX_r/dt, shape (len(t), 4)."""
@@ -204,6 +296,10 @@ class Scenario:
     def reference_amplitudes(self) -> np.ndarray:
         """Amplitude of each reference component [Ax, Ay, Ax wx, Ay wy]."""
         return np.concatenate([np.abs(self.ref_amplitude), np.abs(self.ref_amplitude * self.ref_frequency)])
+
+    def disturbance_stream(self, dt: float) -> DisturbanceStream:
+        """The disturbance on the grid ``i dt``, generated piece by piece (see :class:`DisturbanceStream`)."""
+        return DisturbanceStream(self.disturbances, dt)
 
     def disturbance(self, t: np.ndarray) -> np.ndarray:
         """Sum of the disturbance terms at times t, shape (len(t), 2)."""
@@ -234,6 +330,8 @@ def parse_scenario(text: str, source: str = "<memory>", base: Path | None = None
         x0 = [0.005, 0.015, 0.0, 0.0]       # initial plant state
         xhat0 = [0.005, 0.015, 0.0, 0.0]    # initial estimate (default: x0)
         dob = true                          # false: DOB gain set to zero (bd = 0)
+        trace_every = 1                     # keep every N-th step in traces.npz (default: from the
+                                            # run length, full resolution up to 200,000 steps)
 
         [reference]
         amplitude = [1.0, 1.2]
@@ -288,7 +386,7 @@ def parse_scenario(text: str, source: str = "<memory>", base: Path | None = None
     r = TableReader(source, data)
     base = Path.cwd() if base is None else base
     r.check_keys("", data, ("name", "design", "header", "precision", "fast_pow", "duration", "substeps", "rate", "x0",
-                            "xhat0", "dob", "reference", "disturbance", "plant_uncertainty", "sensor",
+                            "xhat0", "dob", "trace_every", "reference", "disturbance", "plant_uncertainty", "sensor",
                             "actuator", "metrics", "paper"))
     name = r.string(data, "", "name", "scenario")
     design = _resolve(base, r.string(data, "", "design", None))
@@ -307,6 +405,7 @@ def parse_scenario(text: str, source: str = "<memory>", base: Path | None = None
     x0 = r.array(data, "", "x0", (4,)) if "x0" in data else CASE1_X0.copy()
     xhat0 = r.array(data, "", "xhat0", (4,)) if "xhat0" in data else x0.copy()
     dob = r.boolean(data, "", "dob", True)
+    trace_every = r.integer(data, "", "trace_every", 1, minimum=1) if "trace_every" in data else None
 
     ref = data.get("reference", {})
     r.check_keys("[reference].", ref, ("amplitude", "frequency"))
@@ -391,7 +490,7 @@ def parse_scenario(text: str, source: str = "<memory>", base: Path | None = None
                     disturbances=tuple(terms), plant_uncertainty=unc, noise_rms=noise, quantization=quant,
                     delay=delay, sensor_seed=seed, act_max=act_max, nan_steps=tuple(nan_steps),
                     hold_on_error=on_error == "hold", dob=dob,
-                    s_band=s_band, true_band_rel=true_band, paper=paper, source=source)
+                    s_band=s_band, true_band_rel=true_band, paper=paper, source=source, trace_every=trace_every)
 
 
 #: Built-in scenarios of the paper (DESIGN.md section 7), as scenario-file text.
