@@ -98,12 +98,14 @@ def outputs_text(res: RunResult) -> str:
     return "\n".join(lines) + "\n"
 
 
+def input_rows_text(Y: np.ndarray, R: np.ndarray, V: np.ndarray) -> str:
+    """Rows of a replay input CSV (no header row), one line a step, 17 digits."""
+    return "".join(",".join(_fmt(float(x)) for x in (*Y[k], *R[k], *V[k])) + "\n" for k in range(len(Y)))
+
+
 def write_inputs(path: str | Path, Y: np.ndarray, R: np.ndarray, V: np.ndarray) -> None:
     """Write step inputs as a replay input CSV (with header row, 17 digits)."""
-    lines = [",".join(INPUT_COLUMNS)]
-    for k in range(len(Y)):
-        lines.append(",".join(_fmt(float(x)) for x in (*Y[k], *R[k], *V[k])))
-    Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+    Path(path).write_text(",".join(INPUT_COLUMNS) + "\n" + input_rows_text(Y, R, V), encoding="utf-8")
 
 
 def replay(ctl: Controller, Y: np.ndarray, R: np.ndarray, V: np.ndarray,

@@ -5,6 +5,13 @@ plant, calls ``tsg_step`` (timed around the call alone with a monotonic clock)
 and integrates the cubic-spring gyroscope with RK4 substeps, u held (ZOH).
 Python prepares the signals (reference, its rate, the disturbance on the
 half-substep grid, sensor noise and injected faults) and evaluates the run.
+
+Long runs take bounded memory: the signals are generated chunk by chunk
+(:data:`CHUNK` steps; the same values as for the whole run at once), the metrics
+are accumulated online (:class:`tsgyro_rt.metrics.OnlineMetrics`), and the
+traces keep every ``trace_every``-th step only (:func:`default_trace_every`).
+A run whose traces and buffers would not fit in the memory available is refused
+before it starts (:func:`check_memory`).
 """
 
 from __future__ import annotations
@@ -12,9 +19,10 @@ from __future__ import annotations
 import math
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import IO, Any, Callable
 
 import numpy as np
 
@@ -28,41 +36,70 @@ from .synth import synthesize
 
 #: Steps per call of the C loop (the progress line is updated between calls).
 CHUNK = 20000
+#: Rows of the half-substep disturbance grid per chunk at most (fewer steps per chunk for many substeps).
+DIST_ROWS = 8 * CHUNK + 1
+#: Trace rows kept by default: longer runs keep every ``ceil(steps / TRACE_ROWS)``-th step (about 52 MB).
+TRACE_ROWS = 200_000
+#: Bytes of one trace row: t, y, v, X, Xhat, X_r, u, u_applied, d, lhat (31 doubles), status, step_ns.
+TRACE_ROW_BYTES = 31 * 8 + 4 + 8
+#: Bytes per step of the chunk buffers: signals and C outputs, with numpy's temporaries.
+CHUNK_STEP_BYTES = 3 * 2 * (4 + 4) * 8 + 2 * 8 + 10 * 8 * 2 + 12 + 2 * 4 * 8
+#: Bytes per disturbance-grid row of a chunk: the grid, the sum and a term's temporaries.
+DIST_ROW_BYTES = 4 * 2 * 8
+#: Bytes per trace row that the figures add (errors, envelopes), and matplotlib itself.
+FIGURE_ROW_BYTES = 6 * 4 * 8
+FIGURE_BASE_BYTES = 150 << 20
+#: Fixed working memory of a run besides traces and chunks (histogram, npz writer buffers).
+FIXED_BYTES = 64 << 20
+#: Largest number of steps of a run (step indices stay exact in double).
+MAX_STEPS = 2 ** 53
+#: Largest substeps (the C loop's int).
+MAX_SUBSTEPS = 2 ** 31 - 1
 
 ProgressFn = Callable[[int, int], None]
 
 
 @dataclass
 class SilRun:
-    """Traces and timing of one SIL run.
+    """Traces, metrics and timing of one SIL run.
+
+    The trace arrays hold every ``trace_every``-th step (k = 0, N, 2N, ...; all steps
+    when ``trace_every`` is 1, the default up to :data:`TRACE_ROWS` steps); ``online``
+    holds the metrics of all steps, accumulated while the run went.
 
     Attributes
     ----------
     scenario : Scenario
-    t : ndarray, (n,)
-        Sample times t_k.
-    y : ndarray, (n, 2)
+    t : ndarray, (rows,)
+        Sample times t_k of the kept steps.
+    y : ndarray, (rows, 2)
         Measurement fed to the step (with noise, faults and quantization).
-    X, Xhat, Xr : ndarray, (n, 4)
+    X, Xhat, Xr : ndarray, (rows, 4)
         Plant state, estimate (before the step) and reference at t_k.
-    v : ndarray, (n, 4)
+    v : ndarray, (rows, 4)
         Reference rate passed to the step.
-    u, u_applied : ndarray, (n, 4)
+    u, u_applied : ndarray, (rows, 4)
         Command u_k and the input the plant saw over [t_k, t_k + h).
-    d : ndarray, (n, 2)
+    d : ndarray, (rows, 2)
         Disturbance at t_k.
-    lhat : ndarray, (n, 2)
+    lhat : ndarray, (rows, 2)
         DOB estimate at t_k (before the step).
-    status : ndarray, (n,) uint32
-    step_ns : ndarray, (n,) int64
+    status : ndarray, (rows,) uint32
+    step_ns : ndarray, (rows,) int64
         Time of each tsg_step call.
     h, time_scale : float
     precision : str
     time_split : dict
-        Seconds spent in the step, the plant, the C loop's bookkeeping, and in
-        Python (signal preparation, calls), and the closed-loop throughput.
+        Seconds spent in the step, the plant, the C loop's bookkeeping, the signals,
+        the metrics and traces, and in Python (setup, calls), and the throughput.
     notes : list of str
         Things a user should know (header of another design, faults past the end).
+    trace_every : int
+        Decimation of the traces.
+    total_steps : int or None
+        Steps of the run (None: as many as trace rows).
+    online : dict or None
+        :meth:`tsgyro_rt.metrics.OnlineMetrics.result` of the run.
     """
 
     scenario: Scenario
@@ -83,16 +120,199 @@ class SilRun:
     precision: str
     time_split: dict[str, float] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    trace_every: int = 1
+    total_steps: int | None = None
+    online: dict[str, Any] | None = None
+
+    @property
+    def steps(self) -> int:
+        """Number of steps of the run (all of them, not the trace rows)."""
+        return len(self.t) if self.total_steps is None else self.total_steps
 
     @property
     def budget_ns(self) -> float:
         """Real-time budget of one step: h * time_scale (DESIGN.md section 8)."""
         return self.h * self.time_scale * 1e9
 
-    def save_npz(self, path: Path) -> None:
-        """Write the traces (t, X, Xhat, X_r, v, u, d, lhat, status, step_ns, u_applied, y)."""
-        np.savez_compressed(path, t=self.t, y=self.y, v=self.v, X=self.X, Xhat=self.Xhat, X_r=self.Xr, u=self.u, d=self.d,
-                            lhat=self.lhat, status=self.status, step_ns=self.step_ns, u_applied=self.u_applied)
+    def save_npz(self, path: Path | IO[bytes]) -> None:
+        """Write the traces (t, X, Xhat, X_r, v, u, d, lhat, status, step_ns, u_applied, y) and trace_every.
+
+        Parameters
+        ----------
+        path : Path or binary file
+            A file object is written as it is (``np.savez_compressed`` would add ``.npz``
+            to a path without it).
+        """
+        np.savez_compressed(path, t=self.t, y=self.y, v=self.v, X=self.X, Xhat=self.Xhat, X_r=self.Xr, u=self.u,
+                            d=self.d, lhat=self.lhat, status=self.status, step_ns=self.step_ns,
+                            u_applied=self.u_applied, trace_every=np.int64(self.trace_every))
+
+
+def default_trace_every(steps: int) -> int:
+    """Decimation of the traces of a run of ``steps`` steps: at most :data:`TRACE_ROWS` rows.
+
+    Full resolution up to TRACE_ROWS steps (the default run, 1e5 steps, included), so that
+    traces.npz stays below about 100 MB (``TRACE_ROWS * TRACE_ROW_BYTES`` uncompressed).
+    """
+    return max(1, -(-steps // TRACE_ROWS))
+
+
+def _read_int(path: Path) -> int | None:
+    try:
+        text = path.read_text(encoding="ascii").strip()
+    except (OSError, UnicodeDecodeError):
+        return None
+    if text == "max":
+        return None
+    try:
+        return int(text)
+    except ValueError:
+        return None
+
+
+def available_memory(meminfo: Path = Path("/proc/meminfo"), cgroup_fs: Path = Path("/sys/fs/cgroup"),
+                     proc_cgroup: Path = Path("/proc/self/cgroup")) -> tuple[int | None, str]:
+    """Bytes of memory this process may still use, and where the figure comes from.
+
+    The smaller of MemAvailable (``/proc/meminfo``) and the headroom of every memory
+    cgroup the process is in, up to the root: limit less usage, from cgroup v2
+    (``memory.max``, ``"max"`` = none; ``memory.current``) or v1
+    (``memory/memory.limit_in_bytes``, a huge value = none; ``memory.usage_in_bytes``).
+
+    Parameters
+    ----------
+    meminfo, cgroup_fs, proc_cgroup : Path
+        Where to read (tests point them at fake files).
+
+    Returns
+    -------
+    bytes : int or None
+        None when nothing could be read.
+    source : str
+        ``"MemAvailable"`` or the limit file, for messages.
+    """
+    best: tuple[int | None, str] = (None, "")
+
+    def offer(value: int, source: str) -> None:
+        nonlocal best
+        if best[0] is None or value < best[0]:
+            best = (max(0, value), source)
+
+    try:
+        for line in meminfo.read_text(encoding="ascii").splitlines():
+            if line.startswith("MemAvailable:"):
+                offer(int(line.split()[1]) * 1024, "MemAvailable")
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        lines = proc_cgroup.read_text(encoding="ascii").splitlines()
+    except OSError:
+        lines = []
+    for line in lines:
+        parts = line.split(":", 2)
+        if len(parts) != 3:
+            continue
+        ident, ctrls, rel = parts
+        if ident == "0" and ctrls == "":
+            base, limit_f, usage_f, none_above = cgroup_fs, "memory.max", "memory.current", None
+        elif "memory" in ctrls.split(","):
+            base, limit_f, usage_f, none_above = cgroup_fs / "memory", "memory.limit_in_bytes", \
+                "memory.usage_in_bytes", 1 << 60
+        else:
+            continue
+        rel_parts = [p for p in rel.strip("/").split("/") if p]
+        for depth in range(len(rel_parts), -1, -1):  # the process's cgroup and its ancestors
+            folder = base.joinpath(*rel_parts[:depth])
+            limit = _read_int(folder / limit_f)
+            if limit is None or (none_above is not None and limit >= none_above):
+                continue
+            usage = _read_int(folder / usage_f)
+            offer(limit - (usage or 0), str(folder / limit_f))
+    return best
+
+
+def memory_needed(steps: int, substeps: int, trace_every: int, plots: bool = True) -> int:
+    """Estimated peak bytes of a run beyond what the process holds already.
+
+    Parameters
+    ----------
+    steps, substeps, trace_every : int
+    plots : bool
+        Whether figures are drawn from the traces.
+
+    Returns
+    -------
+    int
+        Traces kept, chunk buffers (signals, C outputs, the disturbance grid), the
+        metrics histogram and the npz writer, and the figures' arrays.
+    """
+    rows = -(-steps // trace_every)
+    m = chunk_steps(substeps, steps)
+    need = rows * TRACE_ROW_BYTES + m * CHUNK_STEP_BYTES + (2 * substeps * m + 1) * DIST_ROW_BYTES + FIXED_BYTES
+    if plots:
+        need += rows * FIGURE_ROW_BYTES + FIGURE_BASE_BYTES
+    return need
+
+
+def chunk_steps(substeps: int, steps: int) -> int:
+    """Steps per chunk: :data:`CHUNK`, fewer when the disturbance grid of a chunk would pass DIST_ROWS."""
+    return max(1, min(CHUNK, steps, (DIST_ROWS - 1) // (2 * substeps)))
+
+
+def check_memory(steps: int, substeps: int, trace_every: int, plots: bool = True,
+                 available: tuple[int | None, str] | None = None) -> None:
+    """Refuse a run that would not fit in memory (TsgError naming the fix).
+
+    Parameters
+    ----------
+    steps, substeps, trace_every : int
+    plots : bool
+    available : (int or None, str), optional
+        :func:`available_memory` (read now by default).
+
+    Raises
+    ------
+    TsgError
+        When :func:`memory_needed` is above the available memory.
+    """
+    avail, source = available_memory() if available is None else available
+    if avail is None:
+        return
+    need = memory_needed(steps, substeps, trace_every, plots)
+    if need <= avail:
+        return
+    mb = 1 << 20
+    fixed = memory_needed(steps, substeps, steps, plots) - TRACE_ROW_BYTES - (FIGURE_ROW_BYTES if plots else 0)
+    per_row = TRACE_ROW_BYTES + (FIGURE_ROW_BYTES if plots else 0)
+    if fixed >= avail:
+        raise TsgError(f"a run with substeps = {substeps} needs about {need / mb:,.0f} MB of buffers, more than the "
+                       f"{avail / mb:,.0f} MB available ({source}); use fewer substeps")
+    rows_fit = max(1, (avail - fixed) // per_row)
+    every = max(trace_every + 1, -(-steps // rows_fit))
+    raise TsgError(f"a run of {steps:,} steps keeping every {trace_every}-th in its traces needs about "
+                   f"{need / mb:,.0f} MB, more than the {avail / mb:,.0f} MB available ({source}); "
+                   f"use --trace-every {every} or more (or a shorter --duration)")
+
+
+def steps_of(duration: float, h: float) -> int:
+    """Number of steps of a run of ``duration`` model time at sample period ``h``.
+
+    Raises
+    ------
+    TsgError
+        A duration that is not a finite number, shorter than h, or of more than
+        :data:`MAX_STEPS` steps.
+    """
+    if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
+        raise TsgError(f"duration must be a finite number > 0, got {duration}")
+    if duration < h:
+        raise TsgError(f"duration {duration:g} is shorter than one sample period h = {h:g}: "
+                       "give a duration >= h")
+    ratio = duration / h
+    if not ratio < MAX_STEPS:
+        raise TsgError(f"duration {duration:g} is {ratio:.3g} sample periods of h = {h:g}, more than the "
+                       f"{MAX_STEPS:.3g} steps a run can have")
+    return int(round(ratio))
 
 
 def header_time_scale(header: Path) -> float | None:
@@ -124,7 +344,140 @@ def build_controller(sc: Scenario) -> tuple[Controller, Coefficients, float]:
     return ctl, coef, ts
 
 
-def run(sc: Scenario, duration: float | None = None, progress: ProgressFn | None = None) -> SilRun:
+class _Signals:
+    """The step inputs of a scenario, chunk after chunk (the same values as for the whole run at once).
+
+    Reference r_k and its rate v_k, the disturbance on the half-substep grid (a chunk of
+    m steps takes its 2 S m + 1 points, the first shared with the previous chunk), the
+    sensor noise (one stream of draws) with the NaN faults. Chunks must be taken in order.
+    """
+
+    def __init__(self, sc: Scenario, h: float, dtype: Any) -> None:
+        self.sc, self.h, self.dtype = sc, h, dtype
+        self.S = sc.substeps
+        self.stream = sc.disturbance_stream(h / (2 * sc.substeps))
+        self.rng = np.random.default_rng(sc.sensor_seed)
+        self.noisy = bool(np.any(sc.noise_rms > 0))
+        self.faults = np.array(sorted(set(sc.nan_steps)), dtype=np.int64)
+        self.last: np.ndarray | None = None
+        self.next_k = 0
+        self.seconds = 0.0
+
+    def take(self, k0: int, m: int) -> tuple[np.ndarray, ...]:
+        """Signals of steps k0 .. k0 + m - 1: Xr, V (double), dist, noise, and Xr, V in the core's precision."""
+        t0 = time.perf_counter()
+        if k0 != self.next_k:
+            raise ValueError(f"signal chunks must be taken in order: expected step {self.next_k}, got {k0}")
+        sc, h, S = self.sc, self.h, self.S
+        kk = np.arange(k0, k0 + m + 1)
+        R = sc.reference(kk * h)  # r_k0 .. r_{k0+m}: the discrete rate needs the next sample
+        Xr = R[:-1]
+        V = discrete_rate(R, h) if sc.rate == "discrete" else sc.reference_rate_analytic(kk[:-1] * h)
+        if self.last is None:
+            dist = self.stream.take(2 * S * m + 1)
+        else:  # the grid point at t_k0 ends the previous chunk
+            dist = np.concatenate([self.last, self.stream.take(2 * S * m)])
+        self.last = dist[-1:].copy()
+        noise = self.rng.standard_normal((m, 2)) * sc.noise_rms if self.noisy else np.zeros((m, 2))
+        lo, hi = np.searchsorted(self.faults, [k0, k0 + m])
+        noise[self.faults[lo:hi] - k0, :] = np.nan
+        out = (Xr, V, dist, np.ascontiguousarray(noise), np.ascontiguousarray(Xr, dtype=self.dtype),
+               np.ascontiguousarray(V, dtype=self.dtype))
+        self.next_k = k0 + m
+        self.seconds += time.perf_counter() - t0
+        return out
+
+
+@dataclass
+class SilSetup:
+    """A checked SIL run, ready to go: its controller, plant and sizes (:func:`prepare`).
+
+    Attributes
+    ----------
+    scenario : Scenario
+    ctl : Controller
+    coef : Coefficients
+        The plant's coefficients (with the scenario's uncertainty).
+    time_scale, h : float
+    steps, substeps, trace_every, chunk : int
+        Steps of the run, RK4 steps per period, trace decimation, steps per C call.
+    notes : list of str
+    setup_s : float
+        Seconds spent preparing (controller build or synthesis).
+    """
+
+    scenario: Scenario
+    ctl: Controller
+    coef: Coefficients
+    time_scale: float
+    h: float
+    steps: int
+    substeps: int
+    trace_every: int
+    chunk: int
+    notes: list[str]
+    setup_s: float
+
+
+def prepare(sc: Scenario, duration: float | None = None, trace_every: int | None = None, plots: bool = False,
+            available: tuple[int | None, str] | None = None) -> SilSetup:
+    """Build the controller of a scenario and check the run before anything runs or is written.
+
+    Parameters
+    ----------
+    sc : Scenario
+    duration : float, optional
+        Overrides the scenario's duration (model time).
+    trace_every : int, optional
+        Keep every N-th step in the traces (default: the scenario's ``trace_every``, else
+        :func:`default_trace_every`).
+    plots : bool
+        Whether figures will be drawn (counted in the memory estimate).
+    available : (int or None, str), optional
+        Memory available (default :func:`available_memory`).
+
+    Returns
+    -------
+    SilSetup
+
+    Raises
+    ------
+    TsgError
+        A controller that cannot be built, a duration below h or of too many steps,
+        too many substeps, ``trace_every < 1``, or a run that would not fit in memory.
+    """
+    t_start = time.perf_counter()
+    ctl, coef, time_scale = build_controller(sc)
+    h = float(ctl.params.h)
+    steps = steps_of(sc.duration if duration is None else duration, h)
+    S = sc.substeps
+    if not 1 <= S <= MAX_SUBSTEPS:
+        raise TsgError(f"{sc.source}: substeps must be in [1, {MAX_SUBSTEPS}], got {S}")
+    every = trace_every if trace_every is not None else sc.trace_every
+    if every is None:
+        every = default_trace_every(steps)
+    if every < 1:
+        raise TsgError(f"trace_every must be >= 1, got {every}")
+    check_memory(steps, S, every, plots, available)
+    notes: list[str] = []
+    for k in sc.nan_steps:
+        if k >= steps:
+            notes.append(f"nan_steps: step {k} is past the end of the run ({steps} steps); ignored")
+    if sc.header is not None:
+        import re
+
+        banner = re.search(r"sha256 ([0-9a-f]{64})", sc.header.read_text(encoding="utf-8"))
+        dsha = load_design(sc.design).sha256
+        if banner is None or banner.group(1) != dsha:
+            notes.append(f"{sc.header.name} was not generated from {sc.design.name} (design sha256 {dsha[:12]}...): "
+                         "the controller is the header's, the plant the design's")
+    return SilSetup(scenario=sc, ctl=ctl, coef=coef, time_scale=time_scale, h=h, steps=steps, substeps=S,
+                    trace_every=int(every), chunk=chunk_steps(S, steps), notes=notes,
+                    setup_s=time.perf_counter() - t_start)
+
+
+def run(sc: Scenario, duration: float | None = None, progress: ProgressFn | None = None,
+        trace_every: int | None = None, inputs: IO[str] | None = None) -> SilRun:
     """Run a scenario in the loop.
 
     Parameters
@@ -134,6 +487,10 @@ def run(sc: Scenario, duration: float | None = None, progress: ProgressFn | None
         Overrides the scenario's duration (model time).
     progress : callable, optional
         ``progress(done, total)`` after each chunk of steps.
+    trace_every : int, optional
+        Keep every N-th step in the traces (see :func:`prepare`).
+    inputs : text file, optional
+        Receives the step inputs of every step as a replay CSV (y, r, v), chunk by chunk.
 
     Returns
     -------
@@ -142,39 +499,32 @@ def run(sc: Scenario, duration: float | None = None, progress: ProgressFn | None
     Raises
     ------
     TsgError
-        On a controller that cannot be built or a loop argument error.
+        See :func:`prepare`.
     """
+    return execute(prepare(sc, duration, trace_every), progress, inputs)
+
+
+def execute(setup: SilSetup, progress: ProgressFn | None = None, inputs: IO[str] | None = None) -> SilRun:
+    """Run a prepared scenario: signals, C loop, online metrics and decimated traces, chunk by chunk.
+
+    Parameters
+    ----------
+    setup : SilSetup
+        From :func:`prepare`.
+    progress : callable, optional
+        ``progress(done, total)`` after each chunk of steps.
+    inputs : text file, optional
+        Receives the step inputs of every step as a replay CSV (y, r, v).
+
+    Returns
+    -------
+    SilRun
+    """
+    from .metrics import OnlineMetrics
+
     t_start = time.perf_counter()
-    ctl, coef, time_scale = build_controller(sc)
-    h = ctl.params.h
-    T = sc.duration if duration is None else duration
-    if not T > 0:
-        raise TsgError(f"duration must be > 0, got {T}")
-    n = max(1, int(round(T / h)))
-    S = sc.substeps
-    t = np.arange(n) * h
-    R_all = sc.reference(np.arange(n + 1) * h)
-    Xr = R_all[:-1]
-    V = discrete_rate(R_all, h) if sc.rate == "discrete" else sc.reference_rate_analytic(t)
-    grid = np.arange(2 * S * n + 1) * (h / (2 * S))
-    dist = np.ascontiguousarray(sc.disturbance(grid))
-    rng = np.random.default_rng(sc.sensor_seed)
-    noise = rng.standard_normal((n, 2)) * sc.noise_rms if np.any(sc.noise_rms > 0) else np.zeros((n, 2))
-    notes: list[str] = []
-    for k in sc.nan_steps:
-        if k < n:
-            noise[k, :] = np.nan
-        else:
-            notes.append(f"nan_steps: step {k} is past the end of the run ({n} steps); ignored")
-    if sc.header is not None:
-        import re
-
-        banner = re.search(r"sha256 ([0-9a-f]{64})", sc.header.read_text(encoding="utf-8"))
-        dsha = load_design(sc.design).sha256
-        if banner is None or banner.group(1) != dsha:
-            notes.append(f"{sc.header.name} was not generated from {sc.design.name} (design sha256 {dsha[:12]}...): "
-                         "the controller is the header's, the plant the design's")
-
+    sc, ctl, h, n, S, N = setup.scenario, setup.ctl, setup.h, setup.steps, setup.substeps, setup.trace_every
+    coef = setup.coef
     ctl.reset(sc.xhat0)
     mod, ffi = ctl._mod, ctl._ffi  # the same compiled module as the controller
     cfg = ffi.new("tsg_sil_config_t *")
@@ -191,49 +541,92 @@ def run(sc: Scenario, duration: float | None = None, progress: ProgressFn | None
     for j in range(4):
         st.X[j] = float(sc.x0[j])
 
-    dt = ctl._dtype
-    Rc: np.ndarray = np.ascontiguousarray(Xr, dtype=dt)
-    Vc: np.ndarray = np.ascontiguousarray(V, dtype=dt)
-    Ym = np.empty((n, 2))
-    X = np.empty((n, 4))
-    XH = np.empty((n, 4))
-    LH = np.empty((n, 2))
-    U = np.empty((n, 4))
-    UA = np.empty((n, 4))
-    ST = np.empty(n, dtype=np.uint32)
-    NS = np.empty(n, dtype=np.int64)
-    real_p, dbl_p = "tsg_real_t *", "double *"
+    budget = h * setup.time_scale * 1e9
+    acc = OnlineMetrics(n, h, np.full(4, sc.s_band), sc.true_band_rel * sc.reference_amplitudes(), budget,
+                        module=mod)
+    signals = _Signals(sc, h, ctl._dtype)
 
-    def ptr(a: np.ndarray, kind: str, off: int) -> Any:
-        return ffi.cast(kind, ffi.from_buffer(a)) + off
+    C = setup.chunk
+    Ym = np.empty((C, 2))
+    X = np.empty((C, 4))
+    XH = np.empty((C, 4))
+    LH = np.empty((C, 2))
+    U = np.empty((C, 4))
+    UA = np.empty((C, 4))
+    ST = np.empty(C, dtype=np.uint32)
+    NS = np.empty(C, dtype=np.int64)
+    rows = -(-n // N)
+    tr = {"y": np.empty((rows, 2)), "X": np.empty((rows, 4)), "Xhat": np.empty((rows, 4)),
+          "Xr": np.empty((rows, 4)), "v": np.empty((rows, 4)), "u": np.empty((rows, 4)),
+          "u_applied": np.empty((rows, 4)), "d": np.empty((rows, 2)), "lhat": np.empty((rows, 2)),
+          "status": np.empty(rows, dtype=np.uint32), "step_ns": np.empty(rows, dtype=np.int64)}
+    if inputs is not None:
+        from .replay import INPUT_COLUMNS, input_rows_text
 
+        inputs.write(",".join(INPUT_COLUMNS) + "\n")
+
+    def ptr(a: np.ndarray, kind: str) -> Any:
+        return ffi.cast(kind, a.ctypes.data)
+
+    p_y, p_x, p_xh, p_lh = ptr(Ym, "double *"), ptr(X, "double *"), ptr(XH, "double *"), ptr(LH, "double *")
+    p_u, p_ua, p_st, p_ns = ptr(U, "double *"), ptr(UA, "double *"), ptr(ST, "uint32_t *"), ptr(NS, "int64_t *")
+    t_wait = t_metrics = 0.0
+    c_ns0 = st.loop_ns_sum
+    starts = list(range(0, n, C))
     t_loop = time.perf_counter()
-    for k0 in range(0, n, CHUNK):
-        m = min(CHUNK, n - k0)
-        rc = mod.lib.tsg_sil_run(
-            ctl._inst, cfg, st, m, ptr(Rc, real_p, 4 * k0), ptr(Vc, real_p, 4 * k0), ptr(noise, dbl_p, 2 * k0),
-            ptr(dist, dbl_p, 2 * (2 * S * k0)), ptr(Ym, dbl_p, 2 * k0), ptr(X, dbl_p, 4 * k0), ptr(XH, dbl_p, 4 * k0),
-            ptr(LH, dbl_p, 2 * k0), ptr(U, dbl_p, 4 * k0), ptr(UA, dbl_p, 4 * k0),
-            ffi.cast("uint32_t *", ffi.from_buffer(ST)) + k0, ffi.cast("int64_t *", ffi.from_buffer(NS)) + k0)
-        if rc != 0:
-            raise TsgError("SIL loop rejected its arguments (substeps < 1 or h <= 0)")
-        if progress is not None:
-            progress(k0 + m, n)
+    # The signals of the next chunk are prepared in a second thread while the C loop runs
+    # this one (cffi and numpy release the GIL): in order, one chunk ahead.
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        ahead = pool.submit(signals.take, starts[0], min(C, n))
+        for i, k0 in enumerate(starts):
+            m = min(C, n - k0)
+            t0 = time.perf_counter()
+            Xr, V, dist, noise, Rc, Vc = ahead.result()
+            if i + 1 < len(starts):
+                ahead = pool.submit(signals.take, starts[i + 1], min(C, n - starts[i + 1]))
+            t1 = time.perf_counter()
+            rc = mod.lib.tsg_sil_run(ctl._inst, cfg, st, m, ptr(Rc, "tsg_real_t *"), ptr(Vc, "tsg_real_t *"),
+                                     ptr(noise, "double *"), ptr(dist, "double *"), p_y, p_x, p_xh, p_lh, p_u,
+                                     p_ua, p_st, p_ns)
+            if rc != 0:
+                raise TsgError("SIL loop rejected its arguments (substeps < 1 or h <= 0)")
+            t2 = time.perf_counter()
+            d_k = dist[:-1:2 * S]
+            acc.update(Xr, X[:m], XH[:m], d_k, LH[:m], U[:m], ST[:m], NS[:m])
+            first = (-k0) % N
+            if first < m:
+                r0 = (k0 + first) // N
+                sel = slice(first, m, N)
+                dst = slice(r0, r0 + len(range(first, m, N)))
+                for key, src in (("y", Ym), ("X", X), ("Xhat", XH), ("Xr", Xr), ("v", V), ("u", U),
+                                 ("u_applied", UA), ("d", d_k), ("lhat", LH), ("status", ST), ("step_ns", NS)):
+                    tr[key][dst] = src[sel]
+            if inputs is not None:
+                inputs.write(input_rows_text(Ym[:m], Xr, V))
+            t3 = time.perf_counter()
+            t_wait += t1 - t0
+            t_metrics += t3 - t2
+            if progress is not None:
+                progress(k0 + m, n)
     t_end = time.perf_counter()
     wall_loop = t_end - t_loop
+    c_loop_s = (st.loop_ns_sum - c_ns0) * 1e-9
     split = {
         "step_s": st.step_ns_sum * 1e-9,
         "plant_s": st.plant_ns_sum * 1e-9,
         "c_bookkeeping_s": (st.loop_ns_sum - st.step_ns_sum - st.plant_ns_sum) * 1e-9,
-        "binding_s": wall_loop - st.loop_ns_sum * 1e-9,
-        "python_setup_s": t_loop - t_start,
+        "signals_s": signals.seconds,
+        "signals_wait_s": t_wait,
+        "metrics_s": t_metrics,
+        "binding_s": wall_loop - t_wait - t_metrics - c_loop_s,
+        "python_setup_s": setup.setup_s + (t_loop - t_start),
         "loop_wall_s": wall_loop,
         "steps_per_s": n / wall_loop if wall_loop > 0 else math.inf,
     }
-    d = dist[:: 2 * S][:n]
-    return SilRun(scenario=sc, t=t, y=Ym, X=X, Xhat=XH, Xr=Xr, v=np.asarray(V, dtype=float), u=U, u_applied=UA, d=d, lhat=LH, status=ST,
-                  step_ns=NS, h=h, time_scale=time_scale, precision=sc.precision, time_split=split,
-                  notes=notes)
+    return SilRun(scenario=sc, t=np.arange(0, n, N) * h, y=tr["y"], X=tr["X"], Xhat=tr["Xhat"], Xr=tr["Xr"],
+                  v=tr["v"], u=tr["u"], u_applied=tr["u_applied"], d=tr["d"], lhat=tr["lhat"], status=tr["status"],
+                  step_ns=tr["step_ns"], h=h, time_scale=setup.time_scale, precision=sc.precision,
+                  time_split=split, notes=list(setup.notes), trace_every=N, total_steps=n, online=acc.result())
 
 
 def progress_printer(stream: Any = None, min_seconds: float = 2.0) -> ProgressFn:
