@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 from . import __version__
 from .errors import TsgError
@@ -154,7 +154,6 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _cmd_sil(args: argparse.Namespace) -> int:
-    import json
     import re
 
     from . import metrics, sil
@@ -173,37 +172,63 @@ def _cmd_sil(args: argparse.Namespace) -> int:
         return 0
     import math
 
-    from .export import check_output_dir
+    from .export import StagedFiles, check_output_dir
 
     sc = load_scenario(args.scenario)
     if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
         raise TsgError(f"--duration must be a finite number > 0, got {args.duration}")
+    if args.trace_every is not None and args.trace_every < 1:
+        raise TsgError(f"--trace-every must be >= 1, got {args.trace_every}")
     out = Path(args.out) if args.out else Path("out") / "sil" / sc.name
     check_output_dir(out)
+    setup = sil.prepare(sc, duration=args.duration, trace_every=args.trace_every, plots=not args.no_plots)
     print(f"sil {sc.name}: design {sc.design.name}" + (f", header {sc.header.name}" if sc.header else "")
-          + f", {sc.precision}, {args.duration or sc.duration:g} model time")
-    run = sil.run(sc, duration=args.duration, progress=sil.progress_printer())
-    for note in run.notes:
+          + f", {sc.precision}, {setup.steps * setup.h:g} model time ({setup.steps:,} steps"
+          + (f", traces keep every {setup.trace_every}-th" if setup.trace_every > 1 else "") + ")")
+    for note in setup.notes:
         print(f"tsgyro-rt: warning: {note}", file=sys.stderr)
-    m = metrics.compute(run)
-    out.mkdir(parents=True, exist_ok=True)
-    run.save_npz(out / "traces.npz")
-    (out / "metrics.json").write_text(json.dumps(m, indent=1) + "\n", encoding="utf-8")
+    # every output goes to a temporary name and is renamed into place at the end: all or nothing
+    with StagedFiles() as stage:
+        try:
+            m, written = _sil_outputs(args, setup, out, stage)
+        except OSError as exc:  # e.g. a full disk: the staged files are deleted
+            raise TsgError(f"cannot write the outputs in {out}: {exc.strerror or exc}; nothing written") from None
+        stage.commit()
     print(metrics.comparison_table(m, sc.paper))
     for line in metrics.summary_lines(m):
         print(line)
+    print(f"wrote {out}/: {', '.join(written)}")
+    return 0
+
+
+def _sil_outputs(args: argparse.Namespace, setup: Any, out: Path, stage: Any) -> tuple[dict[str, Any], list[str]]:
+    """Run a prepared SIL run and write its outputs to the temporary files of ``stage``."""
+    import json
+
+    from . import metrics, sil
+
     written = ["traces.npz", "metrics.json"]
     if args.save_inputs:
-        from .replay import write_inputs
-
-        write_inputs(out / "inputs.csv", run.y, run.Xr, run.v)
+        with stage.path(out / "inputs.csv").open("w", encoding="utf-8", newline="\n") as fh:
+            run = sil.execute(setup, progress=sil.progress_printer(), inputs=fh)
         written.append("inputs.csv")
+    else:
+        run = sil.execute(setup, progress=sil.progress_printer())
+    m = metrics.compute(run)
+    with stage.path(out / "traces.npz").open("wb") as fh:
+        run.save_npz(fh)
+    stage.path(out / "metrics.json").write_text(json.dumps(m, indent=1) + "\n", encoding="utf-8")
     if not args.no_plots:
         from .plots import write_figures
 
-        written += [p.name for p in write_figures(run, out)]
-    print(f"wrote {out}/: {', '.join(written)}")
-    return 0
+        try:
+            written += [p.name for p in write_figures(run, out, stage=stage)]
+        except (TsgError, OSError, MemoryError):
+            raise
+        except Exception as exc:  # a plotting library failure: one line, nothing written
+            raise TsgError(f"cannot draw the figures ({type(exc).__name__}: {exc}); nothing written "
+                           "(--no-plots skips them)") from None
+    return m, written
 
 
 def _step_beside(header: Path) -> Path:
@@ -394,6 +419,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--save-inputs", action="store_true",
                    help="also write the step inputs as a replay CSV (inputs.csv: y, r, v), e.g. for "
                         "`tsgyro-rt replay` or `tsgyro-rt bench --trace`")
+    p.add_argument("--trace-every", type=int, metavar="N",
+                   help="keep every N-th step in traces.npz and the figures (default: the scenario's "
+                        "trace_every, else 1 up to 200,000 steps and as many as keep 200,000 rows beyond; the "
+                        "metrics always cover every step)")
     p.set_defaults(func=_cmd_sil)
     p = sub.add_parser("bench", help="time one C step against the real-time budget (DESIGN.md section 8)",
                        description="Time the compiled C step over a recorded input trace (default: the case-1 "

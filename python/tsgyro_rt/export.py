@@ -301,8 +301,100 @@ def check_output_dir(path: Path) -> None:
     check_output_path(path / "x", "output folder")
 
 
-def write_files(files: dict[Path, str]) -> None:
-    """Write several text files so that either all appear or none is touched.
+class StagedFiles:
+    """Output files written under temporary names and renamed into place together: all or nothing.
+
+    :meth:`path` hands out a temporary file beside each target (``.NAME.XXXX.part`` in the
+    target's folder, so that the final rename stays on one file system); write it by any
+    means (text, ``np.savez``, ``savefig``, a stream). :meth:`commit` renames them all
+    into place; leaving the ``with`` block without a commit (an exception, a full disk,
+    Ctrl-C) deletes every temporary file and the folders it created, so nothing new is
+    left behind. Files get the usual permissions (0666 less the umask).
+
+    Examples
+    --------
+    >>> with StagedFiles() as st:                                        # doctest: +SKIP
+    ...     st.path(out / "a.txt").write_text("...")
+    ...     st.commit()
+    """
+
+    def __init__(self) -> None:
+        self._tmps: list[tuple[Path, Path]] = []
+        self._made: list[Path] = []
+
+    def __enter__(self) -> StagedFiles:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.discard()
+
+    def path(self, target: Path) -> Path:
+        """A new temporary file for ``target`` (checked, its folder created).
+
+        Raises
+        ------
+        InputError
+            If the target cannot be written.
+        """
+        from .errors import InputError
+
+        check_output_path(target)
+        missing = [p for p in (target.parent, *target.parent.parents) if not p.exists()]
+        try:
+            for folder in reversed(missing):
+                folder.mkdir()
+                self._made.append(folder)
+            fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=target.parent)
+        except OSError as exc:
+            raise InputError(f"cannot write {exc.filename or target}: {exc.strerror}") from None
+        os.close(fd)
+        self._tmps.append((Path(tmp), target))
+        return Path(tmp)
+
+    def commit(self) -> list[Path]:
+        """Rename every temporary file into place; returns the targets.
+
+        Raises
+        ------
+        InputError
+            If a rename fails (the files not yet renamed are deleted then).
+        """
+        from .errors import InputError
+
+        umask = os.umask(0)
+        os.umask(umask)
+        done = []
+        try:
+            for tmp, target in self._tmps:
+                os.chmod(tmp, 0o666 & ~umask)
+            for tmp, target in self._tmps:
+                os.replace(tmp, target)
+                done.append(target)
+        except OSError as exc:
+            raise InputError(f"cannot write {exc.filename or 'output'}: {exc.strerror}") from None
+        finally:
+            self._tmps = self._tmps[len(done):]
+        self._made = []
+        return done
+
+    def discard(self) -> None:
+        """Delete the temporary files not committed and the folders created for them (if empty)."""
+        for tmp, _ in self._tmps:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+        self._tmps = []
+        for folder in reversed(self._made):
+            try:
+                folder.rmdir()
+            except OSError:
+                pass
+        self._made = []
+
+
+def write_files(files: dict[Path, str | bytes]) -> None:
+    """Write several files so that either all appear or none is touched (see :class:`StagedFiles`).
 
     Every target is checked first (not a folder, parent creatable); each file then
     goes to a temporary file in its target folder, and only when all are written are
@@ -311,7 +403,7 @@ def write_files(files: dict[Path, str]) -> None:
     Parameters
     ----------
     files : dict
-        Target path -> text.
+        Target path -> text (written as UTF-8 with ``\\n`` line ends) or bytes.
 
     Raises
     ------
@@ -322,28 +414,18 @@ def write_files(files: dict[Path, str]) -> None:
 
     for path in files:
         check_output_path(path)
-    umask = os.umask(0)
-    os.umask(umask)
-    tmps: list[tuple[str, Path]] = []
-    try:
-        for path, text in files.items():
-            path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-            tmps.append((tmp, path))
-            with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-                fh.write(text)
-            os.chmod(tmp, 0o666 & ~umask)
-        for tmp, path in tmps:
-            os.replace(tmp, path)
-        tmps = []
-    except OSError as exc:
-        raise InputError(f"cannot write {exc.filename or 'output'}: {exc.strerror}") from None
-    finally:
-        for tmp, _ in tmps:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
+    with StagedFiles() as st:
+        try:
+            for path, data in files.items():
+                tmp = st.path(path)
+                if isinstance(data, bytes):
+                    tmp.write_bytes(data)
+                else:
+                    with tmp.open("w", encoding="utf-8", newline="\n") as fh:
+                        fh.write(data)
+        except OSError as exc:
+            raise InputError(f"cannot write {exc.filename or 'output'}: {exc.strerror}") from None
+        st.commit()
 
 
 def report_json(result: SynthesisResult) -> str:

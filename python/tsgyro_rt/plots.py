@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .sil import SilRun
+
+if TYPE_CHECKING:
+    from .export import StagedFiles
 
 STATE_NAMES = ("x", "y", "x dot", "y dot")
 #: Points per line above which a trace is reduced (block max of |e| for log plots, stride otherwise).
@@ -26,19 +30,25 @@ def _envelope(t: np.ndarray, a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t[:m:k], np.abs(a[:m]).reshape(-1, k).max(axis=1)
 
 
-def write_figures(run: SilRun, out: Path) -> list[Path]:
+def write_figures(run: SilRun, out: Path, stage: StagedFiles | None = None) -> list[Path]:
     """Write the PNG figures of a run into ``out``.
+
+    The figures are drawn from the run's traces, decimated ones included (every
+    ``run.trace_every``-th step).
 
     Parameters
     ----------
     run : SilRun
     out : Path
-        Folder (must exist).
+        Folder (must exist unless ``stage`` is given).
+    stage : StagedFiles, optional
+        Write each figure to a temporary file of ``stage`` (renamed into ``out`` at its
+        commit) instead of into ``out`` directly.
 
     Returns
     -------
     list of Path
-        The files written: states, errors (linear and log), disturbance, control.
+        The files (their final names): states, errors (linear and log), disturbance, control.
     """
     import matplotlib
 
@@ -53,7 +63,7 @@ def write_figures(run: SilRun, out: Path) -> list[Path]:
     def save(fig, fname: str) -> None:  # type: ignore[no-untyped-def]
         p = out / fname
         fig.tight_layout()
-        fig.savefig(p, dpi=110)
+        fig.savefig(p if stage is None else stage.path(p), dpi=110, format="png")
         plt.close(fig)
         files.append(p)
 

@@ -1,0 +1,141 @@
+"""`tsgyro-rt sil` through the CLI: one-line errors with nothing written, all-or-nothing outputs."""
+
+from __future__ import annotations
+
+import errno
+import json
+
+import numpy as np
+import pytest
+
+from tsgyro_rt import sil
+from tsgyro_rt.cli import main
+
+from conftest import GAINS
+
+
+def one_line_error(capsys) -> str:
+    cap = capsys.readouterr()
+    lines = cap.err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("tsgyro-rt: error: "), cap.err
+    return lines[0]
+
+
+def scenario(tmp_path, extra: str = "", name: str = "s.toml"):
+    f = tmp_path / name
+    f.write_text(f'design = "{GAINS / "paper_case1.toml"}"\nheader = "{GAINS / "paper_case1.h"}"\n' + extra)
+    return f
+
+
+@pytest.mark.parametrize("args,pattern", [
+    (["--duration", "5e-6"], r"duration 5e-06 is shorter than one sample period h = 1e-05"),
+    (["--duration", "1e300"], r"duration 1e\+300 is .* sample periods .* more than the"),
+    (["--duration", "inf"], r"--duration must be a finite number"),
+    (["--trace-every", "0"], r"--trace-every must be >= 1, got 0"),
+])
+def test_bad_durations_are_one_line_and_write_nothing(tmp_path, capsys, args, pattern):
+    out = tmp_path / "o"
+    assert main(["sil", "paper_case1", "--out", str(out), "--no-plots", *args]) == 2
+    import re
+
+    assert re.search(pattern, one_line_error(capsys))
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("extra,pattern", [
+    ("substeps = 10000000000000\n", r"substeps must be in \[1, 2147483647\], got 10000000000000"),
+    ("substeps = 1000000000\nduration = 1e-5\n", r"substeps = 1000000000 needs about .* MB of buffers.*fewer substeps"),
+    ("duration = inf\n", r"s.toml: duration: must be finite, got inf"),
+    ("duration = 1e-7\n", r"duration 1e-07 is shorter than one sample period h = 1e-05"),
+])
+def test_huge_substeps_and_bad_scenario_durations_are_one_line(tmp_path, capsys, extra, pattern):
+    import re
+
+    out = tmp_path / "o"
+    assert main(["sil", str(scenario(tmp_path, extra)), "--out", str(out), "--no-plots"]) == 2
+    assert re.search(pattern, one_line_error(capsys))
+    assert not out.exists()
+
+
+def test_a_run_that_would_not_fit_in_memory_is_refused_up_front(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(sil, "available_memory", lambda *a, **k: (200 << 20, "/sys/fs/cgroup/memory.max"))
+    out = tmp_path / "o"
+    assert main(["sil", "paper_case1", "--duration", "100", "--trace-every", "1", "--out", str(out),
+                 "--no-plots"]) == 2
+    err = one_line_error(capsys)
+    assert "10,000,000 steps" in err and "/sys/fs/cgroup/memory.max" in err and "use --trace-every" in err
+    assert not out.exists()
+
+
+def test_full_disk_leaves_nothing_and_keeps_the_previous_outputs(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "traces.npz").write_bytes(b"previous run")
+
+    def full_disk(self, path):  # writes a part, then the disk is full
+        path.write(b"PK\x03\x04partial")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(sil.SilRun, "save_npz", full_disk)
+    assert main(["sil", "paper_case1", "--duration", "0.01", "--out", str(out), "--no-plots", "--save-inputs"]) == 2
+    assert "No space left on device" in one_line_error(capsys)
+    assert sorted(p.name for p in out.iterdir()) == ["traces.npz"]
+    assert (out / "traces.npz").read_bytes() == b"previous run"
+
+
+def test_a_plotting_failure_leaves_nothing(tmp_path, capsys, monkeypatch):
+    import tsgyro_rt.plots as plots
+
+    real = plots.write_figures
+
+    def failing(run, out, **kw):
+        real(run, out, **kw)  # every figure drawn, then the library fails
+        raise RuntimeError("font cache is broken")
+
+    monkeypatch.setattr(plots, "write_figures", failing)
+    out = tmp_path / "new" / "o"
+    assert main(["sil", "paper_case1", "--duration", "0.01", "--out", str(out), "--save-inputs"]) == 2
+    assert "font cache is broken" in one_line_error(capsys)
+    assert not (tmp_path / "new").exists()  # not even the folders it created
+
+
+def test_outputs_appear_together_and_no_temporary_is_left(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["sil", "paper_case1", "--duration", "0.01", "--out", str(out), "--save-inputs"]) == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert names == sorted(["traces.npz", "metrics.json", "inputs.csv", "states.png", "errors.png",
+                            "errors_log.png", "disturbance.png", "control.png"])
+    assert json.loads((out / "metrics.json").read_text())["steps"] == 1000
+    assert np.load(out / "traces.npz")["X"].shape == (1000, 4)
+
+
+def test_long_run_traces_are_decimated_by_default(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["sil", "paper_case1", "--duration", "2.5", "--out", str(out), "--no-plots"]) == 0
+    tr = np.load(out / "traces.npz")
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["steps"] == 250_000 and int(tr["trace_every"]) == 2 and tr["X"].shape == (125_000, 4)
+    assert np.array_equal(tr["t"], np.arange(0, 250_000, 2) * 1e-5)
+    assert "traces keep every 2-th" in capsys.readouterr().out
+    assert main(["sil", "paper_case1", "--duration", "0.05", "--trace-every", "10", "--out", str(out),
+                 "--no-plots"]) == 0
+    assert np.load(out / "traces.npz")["X"].shape == (500, 4)
+
+
+def test_saved_inputs_are_every_step_even_in_chunks(tmp_path, monkeypatch):
+    """inputs.csv is streamed chunk by chunk and replays the run exactly, with decimated traces too."""
+    from tsgyro_rt.controller import Controller
+    from tsgyro_rt.replay import read_inputs
+
+    monkeypatch.setattr(sil, "CHUNK", 333)
+    monkeypatch.setattr(sil, "DIST_ROWS", 8 * 333 + 1)
+    out = tmp_path / "o"
+    assert main(["sil", "paper_case1", "--duration", "0.02", "--out", str(out), "--no-plots", "--save-inputs",
+                 "--trace-every", "3"]) == 0
+    tr = np.load(out / "traces.npz")
+    Y, R, V = read_inputs(out / "inputs.csv")
+    assert len(Y) == 2000
+    ctl = Controller.from_header(GAINS / "paper_case1.h")
+    ctl.reset(tr["Xhat"][0])
+    res = ctl.run(Y, R, V)
+    assert np.array_equal(res.u[::3], tr["u"]) and np.array_equal(res.xhat[2::3], tr["Xhat"][1:])
