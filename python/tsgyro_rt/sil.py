@@ -137,22 +137,25 @@ class SilRun:
     def save_npz(self, path: Path | IO[bytes]) -> None:
         """Write the traces (t, X, Xhat, X_r, v, u, d, lhat, status, step_ns, u_applied, y) and trace_every.
 
+        Uncompressed (``np.savez``): deflate gains ~16 % on these doubles and takes ~15x
+        longer (1.7 s against 0.12 s for 200,000 rows).
+
         Parameters
         ----------
         path : Path or binary file
-            A file object is written as it is (``np.savez_compressed`` would add ``.npz``
-            to a path without it).
+            A file object is written as it is (``np.savez`` would add ``.npz`` to a path
+            without it).
         """
-        np.savez_compressed(path, t=self.t, y=self.y, v=self.v, X=self.X, Xhat=self.Xhat, X_r=self.Xr, u=self.u,
-                            d=self.d, lhat=self.lhat, status=self.status, step_ns=self.step_ns,
-                            u_applied=self.u_applied, trace_every=np.int64(self.trace_every))
+        np.savez(path, t=self.t, y=self.y, v=self.v, X=self.X, Xhat=self.Xhat, X_r=self.Xr, u=self.u, d=self.d,
+                 lhat=self.lhat, status=self.status, step_ns=self.step_ns, u_applied=self.u_applied,
+                 trace_every=np.int64(self.trace_every))
 
 
 def default_trace_every(steps: int) -> int:
     """Decimation of the traces of a run of ``steps`` steps: at most :data:`TRACE_ROWS` rows.
 
     Full resolution up to TRACE_ROWS steps (the default run, 1e5 steps, included), so that
-    traces.npz stays below about 100 MB (``TRACE_ROWS * TRACE_ROW_BYTES`` uncompressed).
+    traces.npz stays at about 52 MB at most (``TRACE_ROWS * TRACE_ROW_BYTES``; 26 MB for 1e5 steps).
     """
     return max(1, -(-steps // TRACE_ROWS))
 
