@@ -9,10 +9,14 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import TYPE_CHECKING, Any, Callable, Sequence
 
 from . import __version__
 from .errors import TsgError
+
+if TYPE_CHECKING:
+    from .export import StagedFiles
+    from .sil import SilSetup
 
 #: The committed designs of the source tree (defaults that work from any folder).
 _GAINS = Path(__file__).resolve().parents[2] / "gains"
@@ -201,7 +205,8 @@ def _cmd_sil(args: argparse.Namespace) -> int:
     return 0
 
 
-def _sil_outputs(args: argparse.Namespace, setup: Any, out: Path, stage: Any) -> tuple[dict[str, Any], list[str]]:
+def _sil_outputs(args: argparse.Namespace, setup: SilSetup, out: Path,
+                 stage: StagedFiles) -> tuple[dict[str, Any], list[str]]:
     """Run a prepared SIL run and write its outputs to the temporary files of ``stage``."""
     import json
 
