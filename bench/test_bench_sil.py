@@ -15,7 +15,8 @@ def test_sil_closed_loop_throughput(benchmark):
     n = len(result.t)
     benchmark.extra_info.update({
         "steps": n,
-        "steps_per_s_c_loop": ts["steps_per_s"],
+        "steps_per_s_c_loop": ts["c_loop_steps_per_s"],
+        "steps_per_s_loop": ts["steps_per_s"],
         "step_ns_per_step": ts["step_s"] / n * 1e9,
         "plant_ns_per_step": ts["plant_s"] / n * 1e9,
         "c_bookkeeping_ns_per_step": ts["c_bookkeeping_s"] / n * 1e9,

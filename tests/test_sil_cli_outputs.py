@@ -139,3 +139,39 @@ def test_saved_inputs_are_every_step_even_in_chunks(tmp_path, monkeypatch):
     ctl.reset(tr["Xhat"][0])
     res = ctl.run(Y, R, V)
     assert np.array_equal(res.u[::3], tr["u"]) and np.array_equal(res.xhat[2::3], tr["Xhat"][1:])
+
+
+def test_an_interrupted_run_leaves_nothing(tmp_path, capsys, monkeypatch):
+    def interrupting(*a, **k):
+        def cb(done, total):
+            raise KeyboardInterrupt
+
+        return cb
+
+    monkeypatch.setattr(sil, "progress_printer", interrupting)
+    out = tmp_path / "o"
+    assert main(["sil", "paper_case1", "--duration", "0.5", "--out", str(out), "--save-inputs"]) == 130
+    assert "interrupted" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_staged_files_are_all_or_nothing_text_and_bytes(tmp_path):
+    from tsgyro_rt.errors import InputError
+    from tsgyro_rt.export import StagedFiles, write_files
+
+    a, b = tmp_path / "new" / "a.txt", tmp_path / "new" / "sub" / "b.bin"
+    write_files({a: "x\n", b: b"\x00\x01"})
+    assert a.read_text() == "x\n" and b.read_bytes() == b"\x00\x01"
+    (tmp_path / "dir").mkdir()
+    with pytest.raises(InputError, match="is a folder"):
+        write_files({tmp_path / "n2" / "c.txt": "c", tmp_path / "dir": b"d"})
+    assert not (tmp_path / "n2").exists()
+    with StagedFiles() as st:
+        st.path(tmp_path / "deep" / "er" / "f.png").write_bytes(b"png")
+        assert (tmp_path / "deep" / "er").is_dir() and not (tmp_path / "deep" / "er" / "f.png").exists()
+    assert not (tmp_path / "deep").exists()  # no commit: temporaries and created folders removed
+    with StagedFiles() as st:
+        st.path(tmp_path / "g.txt").write_text("g")
+        assert st.commit() == [tmp_path / "g.txt"]
+    assert (tmp_path / "g.txt").read_text() == "g" and sorted(p.name for p in tmp_path.iterdir()) == [
+        "dir", "g.txt", "new"]

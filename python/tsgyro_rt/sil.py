@@ -90,8 +90,11 @@ class SilRun:
     h, time_scale : float
     precision : str
     time_split : dict
-        Seconds spent in the step, the plant, the C loop's bookkeeping, the signals,
-        the metrics and traces, and in Python (setup, calls), and the throughput.
+        Seconds spent in the step, the plant, the C loop's bookkeeping (``c_loop_s`` in
+        all), the signals (``signals_s``, in a second thread; ``signals_wait_s`` the
+        loop waited for them), the metrics and traces, and in Python (setup, calls);
+        ``steps_per_s`` is the throughput of the whole loop, ``c_loop_steps_per_s``
+        that of the C loop alone.
     notes : list of str
         Things a user should know (header of another design, faults past the end).
     trace_every : int
@@ -622,6 +625,8 @@ def execute(setup: SilSetup, progress: ProgressFn | None = None, inputs: IO[str]
         "signals_wait_s": t_wait,
         "metrics_s": t_metrics,
         "binding_s": wall_loop - t_wait - t_metrics - c_loop_s,
+        "c_loop_s": c_loop_s,
+        "c_loop_steps_per_s": n / c_loop_s if c_loop_s > 0 else math.inf,
         "python_setup_s": setup.setup_s + (t_loop - t_start),
         "loop_wall_s": wall_loop,
         "steps_per_s": n / wall_loop if wall_loop > 0 else math.inf,
