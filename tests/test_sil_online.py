@@ -149,6 +149,12 @@ def test_online_metrics_equal_the_offline_ones_with_noise_faults_and_steps(monke
     assert on == off and on["status_counts"]["ERR_INPUT"] == 4
 
 
+@pytest.mark.parametrize("change,duration", [({}, 1e-5), ({"precision": "float", "delay": True}, 0.03)])
+def test_online_metrics_equal_the_offline_ones_for_one_step_and_float(case1_sc, change, duration):
+    run = sil.run(dataclasses.replace(case1_sc, **change), duration=duration)
+    assert metrics.compute(run) == metrics.compute_offline(run)
+
+
 def synthetic_run(case1_sc, n: int, seed: int) -> sil.SilRun:
     """Traces that exercise every branch: NaN, never settled, settled from the start, zero first error."""
     rng = np.random.default_rng(seed)
