@@ -436,19 +436,115 @@ def check_output_dir(path: Path) -> None:
     check_output_path(path / "x", "output folder")
 
 
-def write_files(files: dict[Path, str]) -> None:
-    """Write several text files so that either all appear or none is touched.
+class StagedFiles:
+    """Output files written under temporary names and renamed into place together: all or nothing.
+
+    :meth:`path` hands out a temporary file beside each target (``.NAME.XXXX.part`` in the
+    target's folder, so that the final rename stays on one file system); write it by any
+    means (text, ``np.savez``, ``savefig``, a stream). :meth:`commit` renames them all
+    into place; leaving the ``with`` block without a commit (an exception, a full disk,
+    Ctrl-C) deletes every temporary file and the folders it created, so nothing new is
+    left behind. Files get the usual permissions (0666 less the umask).
+
+    Examples
+    --------
+    >>> with StagedFiles() as st:                                        # doctest: +SKIP
+    ...     st.path(out / "a.txt").write_text("...")
+    ...     st.commit()
+    """
+
+    def __init__(self) -> None:
+        self._tmps: list[tuple[Path, Path]] = []
+        self._made: list[Path] = []
+
+    def __enter__(self) -> StagedFiles:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.discard()
+
+    def path(self, target: Path) -> Path:
+        """A new temporary file for ``target`` (checked, its folder created).
+
+        Raises
+        ------
+        InputError
+            If the target cannot be written.
+        """
+        from .errors import InputError
+
+        check_output_path(target)
+        for _, other in self._tmps:
+            if _same_file(other, target):
+                raise InputError(f"{other} and {target} are the same file; give each output its own file")
+        target = _write_target(target)  # a symbolic link is written through and stays a link
+        missing = [p for p in (target.parent, *target.parent.parents) if not p.exists()]
+        try:
+            for folder in reversed(missing):
+                folder.mkdir()
+                self._made.append(folder)
+            fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=target.parent)
+        except OSError as exc:
+            raise InputError(f"cannot write {exc.filename or target}: {exc.strerror}") from None
+        os.close(fd)
+        self._tmps.append((Path(tmp), target))
+        return Path(tmp)
+
+    def commit(self) -> list[Path]:
+        """Rename every temporary file into place; returns the targets.
+
+        Raises
+        ------
+        InputError
+            If a rename fails (the files not yet renamed are deleted then).
+        """
+        from .errors import InputError
+
+        umask = os.umask(0)
+        os.umask(umask)
+        done = []
+        try:
+            for tmp, target in self._tmps:
+                os.chmod(tmp, 0o666 & ~umask)
+            for tmp, target in self._tmps:
+                os.replace(tmp, target)
+                done.append(target)
+        except OSError as exc:
+            raise InputError(f"cannot write {exc.filename or 'output'}: {exc.strerror}") from None
+        finally:
+            self._tmps = self._tmps[len(done):]
+        self._made = []
+        return done
+
+    def discard(self) -> None:
+        """Delete the temporary files not committed and the folders created for them (if empty)."""
+        for tmp, _ in self._tmps:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+        self._tmps = []
+        for folder in reversed(self._made):
+            try:
+                folder.rmdir()
+            except OSError:
+                pass
+        self._made = []
+
+
+def write_files(files: dict[Path, str | bytes]) -> None:
+    """Write several files so that either all appear or none is touched (see :class:`StagedFiles`).
 
     Every target is checked first (a regular file or a new one, not a folder, FIFO or
     device, no two the same file, parent creatable); each file then goes to a temporary
     file in its target folder (a symbolic link to a regular file is written through and
-    stays a link), and only when all are written are
-    they renamed into place. Files get the usual permissions (0666 less the umask).
+    stays a link), and only when all are written are they renamed into place. Files get
+    the usual permissions (0666 less the umask).
 
     Parameters
     ----------
     files : dict
-        Target path -> text.
+        Target path -> text (written as UTF-8 with ``\\n`` line ends) or bytes.
 
     Raises
     ------
@@ -457,36 +553,24 @@ def write_files(files: dict[Path, str]) -> None:
     """
     from .errors import InputError
 
-    for path in files:
-        check_output_path(path)
     paths = list(files)
-    for i, a in enumerate(paths):
-        for b in paths[i + 1:]:
-            if _same_file(a, b):
-                raise InputError(f"{a} and {b} are the same file; give each output its own file")
-    umask = os.umask(0)
-    os.umask(umask)
-    tmps: list[tuple[str, Path]] = []
-    try:
-        for target, text in files.items():
-            path = _write_target(target)  # a symbolic link is written through and stays a link
-            path.parent.mkdir(parents=True, exist_ok=True)
-            fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-            tmps.append((tmp, path))
-            with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-                fh.write(text)
-            os.chmod(tmp, 0o666 & ~umask)
-        for tmp, path in tmps:
-            os.replace(tmp, path)
-        tmps = []
-    except OSError as exc:
-        raise InputError(f"cannot write {exc.filename or 'output'}: {exc.strerror}") from None
-    finally:
-        for tmp, _ in tmps:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
+    for i, path in enumerate(paths):
+        check_output_path(path)
+        for other in paths[:i]:
+            if _same_file(other, path):
+                raise InputError(f"{other} and {path} are the same file; give each output its own file")
+    with StagedFiles() as st:
+        try:
+            for path, data in files.items():
+                tmp = st.path(path)
+                if isinstance(data, bytes):
+                    tmp.write_bytes(data)
+                else:
+                    with tmp.open("w", encoding="utf-8", newline="\n") as fh:
+                        fh.write(data)
+        except OSError as exc:
+            raise InputError(f"cannot write {exc.filename or 'output'}: {exc.strerror}") from None
+        st.commit()
 
 
 def report_json(result: SynthesisResult) -> str:
