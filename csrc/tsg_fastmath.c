@@ -39,6 +39,11 @@
  *  low bits of x + MAGIC hold that integer. */
 #define TSG_FM_MAGIC 12582912.0f
 #define TSG_FM_MAGIC_BITS 0x4B400000
+/** 2^22: (x + MAGIC) - MAGIC rounds x to an integer, and the low bits of x + MAGIC hold it,
+ *  for |x| below this. */
+#define TSG_FM_SPLIT_LIMIT 4194304.0f
+/** The bits of 2^14 = 16384.0f: an exponent of smaller magnitude keeps tsg_fm_exp2() in range. */
+#define TSG_FM_P_SMALL_BITS 0x46800000u
 /** Keeps the sign, the exponent and the 14 leading stored mantissa bits of an exponent p. */
 #define TSG_FM_SPLIT_MASK 0xFFFFFE00u
 
@@ -62,29 +67,13 @@ static float tsg_fm_float(uint32_t u)
     return x;
 }
 
-/** @brief 2^(p (k + l)) without cancellation in p k.
- *
- *  p = ph + pl, ph the 15 leading significant bits: ph k and pl k are exact
- *  (|k| < 256); ph k = nh + (ph k - nh) with nh its nearest integer (exact);
- *  r = (ph k - nh) + (pl k + p l), |r| < 1.6; r = nr + f, |f| <= 1/2;
- *  result 2^f 2^(nh + nr), the power of two built in the exponent bits.
- *
- *  @param[in] p  exponent
- *  @param[in] kf k, the binary exponent of the argument (|k| <= 149), as a float
- *  @param[in] l  log2 of the reduced mantissa, |l| <= 1/2
- *  @return 2^(p (k + l)), +inf on overflow, subnormal or 0 on underflow */
-static float tsg_fm_exp2(float p, float kf, float l)
+/** @brief 2^f 2^n, f in [-1/2, 1/2]: the exp2 polynomial and the exponent build.
+ *  @param[in] f fraction
+ *  @param[in] n0 integer part n, |n| < 2^23
+ *  @return 2^(n + f), +inf on overflow, subnormal or 0 on underflow */
+static inline float tsg_fm_scale(float f, int32_t n0) /* NOLINT(bugprone-easily-swappable-parameters) */
 {
-    float ph = tsg_fm_float(tsg_fm_bits(p) & TSG_FM_SPLIT_MASK);
-    float pl = p - ph;
-    float yh = ph * kf;
-    float kh = yh + TSG_FM_MAGIC;
-    float nh = kh - TSG_FM_MAGIC;
-    float r = (yh - nh) + ((pl * kf) + (p * l));
-    float kr = r + TSG_FM_MAGIC;
-    float f = r - (kr - TSG_FM_MAGIC);
-    /* kh and kr lie in [2^23, 2^24): their bits are below 2^31, the casts are exact */
-    int32_t n = ((int32_t)tsg_fm_bits(kh) - TSG_FM_MAGIC_BITS) + ((int32_t)tsg_fm_bits(kr) - TSG_FM_MAGIC_BITS);
+    int32_t n = n0;
     float q = TSG_FM_E4 + (f * TSG_FM_E5);
     q = TSG_FM_E3 + (f * q);
     q = TSG_FM_E2 + (f * q);
@@ -107,6 +96,82 @@ static float tsg_fm_exp2(float p, float kf, float l)
         int32_t e = n + 253;
         return (q * tsg_fm_float((uint32_t)e << 23)) * 0x1p-126f; /* q 2^(n+126) 2^-126, rounded once */
     }
+}
+
+/** @brief 2^(p (k + l)) for |p| >= 2^14 or a non-finite p.
+ *
+ *  With k != 0, |p (k + l)| >= |p| (|k| - 1/2) >= 2^13: the result is +inf or 0 by the sign
+ *  of p (k + l), as tsg_fm_exp2()'s clamps give it where its rounding trick is valid (p up to
+ *  ~28000). With k = 0 the exponent is r = p l: 2^r as tsg_fm_exp2() computes it
+ *  (there ph k = 0 and r = p l exactly) while |r| < 2^22, else +inf or 0. A NaN p (k + l)
+ *  (a NaN p, or p = inf with |a| = 1) gives 1.
+ *
+ *  @param[in] p  exponent, |p| >= 2^14 or not finite
+ *  @param[in] kf k, the binary exponent of the argument, as a float
+ *  @param[in] l  log2 of the reduced mantissa
+ *  @return 2^(p (k + l)) */
+static float tsg_fm_exp2_large(float p, float kf, float l)
+{
+    float y = p * (kf + l);
+    if (kf == 0.0f) {
+        float r = p * l;
+        if ((r < TSG_FM_SPLIT_LIMIT) && (r > -TSG_FM_SPLIT_LIMIT)) {
+            float kr = r + TSG_FM_MAGIC;
+            float f = r - (kr - TSG_FM_MAGIC);
+            return tsg_fm_scale(f, (int32_t)tsg_fm_bits(kr) - TSG_FM_MAGIC_BITS); /* kr in [2^23, 2^24) */
+        }
+    }
+    if (y > 0.0f) {
+        return tsg_fm_float(0x7F800000u); /* +inf */
+    }
+    if (y < 0.0f) {
+        return 0.0f;
+    }
+    return 1.0f;
+}
+
+/** @brief 2^(p (k + l)) without cancellation in p k.
+ *
+ *  p = ph + pl, ph the 15 leading significant bits: ph k and pl k are exact
+ *  (|k| < 256); ph k = nh + (ph k - nh) with nh its nearest integer (exact);
+ *  r = (ph k - nh) + (pl k + p l), |r| < 1.6; r = nr + f, |f| <= 1/2;
+ *  result 2^f 2^(nh + nr), the power of two built in the exponent bits.
+ *
+ *  The rounding trick (and the integer arithmetic on the bits) needs |ph k| < 2^22 and
+ *  |r| < 2^22, which |p| < 2^14 guarantees (|ph k| < 2^14 149, |r| < 0.5 + 149 + 2^13):
+ *  one integer compare on the bits of p; a larger or non-finite p goes to
+ *  tsg_fm_exp2_large().
+ *
+ *  @param[in] p  exponent
+ *  @param[in] kf k, the binary exponent of the argument (|k| <= 149), as a float
+ *  @param[in] l  log2 of the reduced mantissa, |l| <= 1/2
+ *  @return 2^(p (k + l)), +inf on overflow, subnormal or 0 on underflow */
+static float tsg_fm_exp2(float p, float kf, float l)
+{
+    uint32_t pbits = tsg_fm_bits(p);
+    float ph;
+    float pl;
+    float yh;
+    float kh;
+    float nh;
+    float r;
+    float kr;
+    float f;
+    int32_t n;
+    if ((pbits & 0x7FFFFFFFu) >= TSG_FM_P_SMALL_BITS) {
+        return tsg_fm_exp2_large(p, kf, l);
+    }
+    ph = tsg_fm_float(pbits & TSG_FM_SPLIT_MASK);
+    pl = p - ph;
+    yh = ph * kf;
+    kh = yh + TSG_FM_MAGIC;
+    nh = kh - TSG_FM_MAGIC;
+    r = (yh - nh) + ((pl * kf) + (p * l));
+    kr = r + TSG_FM_MAGIC;
+    f = r - (kr - TSG_FM_MAGIC);
+    /* kh and kr lie in [2^23, 2^24): their bits are below 2^31, the casts are exact */
+    n = ((int32_t)tsg_fm_bits(kh) - TSG_FM_MAGIC_BITS) + ((int32_t)tsg_fm_bits(kr) - TSG_FM_MAGIC_BITS);
+    return tsg_fm_scale(f, n);
 }
 
 /* alpha and beta are the two exponents of one state, documented in tsg_fastmath.h */

@@ -36,9 +36,16 @@ extern "C" {
  * FLT_MAX is +inf (e.g. a = 1e30, beta = 1.5); a result below FLT_MIN is the
  * subnormal (or 0) nearest to the approximation, rounded once.
  *
+ * Exponents: the behaviour is defined for every float exponent. The error bound is
+ * documented for 0 < p <= 2; beyond, the log2 error enters multiplied by p (measured:
+ * relative error <= 8e-8 p up to p = 1000, <= 5e-5 beyond, where only |a| near 1 has a
+ * finite non-zero result). |p| >= 2^14 takes a separate path (one integer compare on the
+ * hot path): the result is +inf or 0 once |p log2|a|| >= 2^13; a non-finite p gives
+ * 0, 1 or +inf (tsg_init() rejects it anyway).
+ *
  * @param[in]  a     argument (any float; its sign is ignored)
- * @param[in]  alpha first exponent; error bound documented for 0 < alpha <= 2
- * @param[in]  beta  second exponent; error bound documented for 0 < beta <= 2
+ * @param[in]  alpha first exponent (any float; error bound documented for 0 < alpha <= 2)
+ * @param[in]  beta  second exponent (any float; error bound documented for 0 < beta <= 2)
  * @param[out] pa    |a|^alpha
  * @param[out] pb    |a|^beta
  */

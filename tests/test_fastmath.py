@@ -239,3 +239,85 @@ def test_closed_loop_unchanged_within_the_bound(precision, floor):
     assert np.all(np.abs(c.s_final_fast - c.s_final_exact) <= tol)
     # the settled states stay at the discrete law's chattering level (float: the float resolution)
     assert c.s_final_fast[0] < floor and c.s_final_fast[2] < floor
+
+
+# --------------------------------------------------------------------------------------
+# large exponents: defined behaviour for every float exponent, saturation, emulation
+# --------------------------------------------------------------------------------------
+
+LARGE_P = np.array([16384.0, 28000.0, 28150.0, 3e4, 1e5, 3e6, 1e7, 1e30, F32.max, np.inf, np.nan, -1e5, -1e30],
+                   dtype=np.float32)
+
+
+def _large_exponent_arguments() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(11)
+    a = np.concatenate([rng.integers(0, 2 ** 32, 4000, dtype=np.uint64).astype(np.uint32).view(np.float32),
+                        (1 + rng.uniform(-1e-3, 1e-3, 2000)).astype(np.float32),
+                        np.array([1.0, -1.0, 1 + 2 ** -23, 1 - 2 ** -24, 2.0, 0.5, 0.0, F32.smallest_subnormal],
+                                 np.float32)])
+    A, P = np.meshgrid(a, LARGE_P, indexing="ij")
+    return A.ravel(), np.full(A.size, np.float32(0.75)), P.ravel()
+
+
+@pytest.mark.parametrize("precision", ["float", "double"])
+def test_large_exponents_c_and_emulation_bit_identical(precision):
+    """Exponents from 2^14 to FLT_MAX, inf and NaN: the C code and both emulations agree bit for bit."""
+    a, al, be = _large_exponent_arguments()
+    ca, cb = c_pow2f(a, be, al, precision)  # the large exponent as alpha ...
+    pa, pb = fm.fast_pow2f(a, be, al)
+    assert np.array_equal(_bits(ca), _bits(pa)) and np.array_equal(_bits(cb), _bits(pb))
+    ca, cb = c_pow2f(a, al, be, precision)  # ... and as beta
+    pa, pb = fm.fast_pow2f(a, al, be)
+    bad = np.flatnonzero(_bits(cb) != _bits(pb))
+    assert bad.size == 0, [(a[i], be[i], cb[i], pb[i]) for i in bad[:5]]
+    sc = [fm.fast_pow2f_scalar(a[i], al[i], be[i])[1] for i in range(0, a.size, 13)]
+    assert np.array_equal(_bits(sc), _bits(pb[::13]))
+
+
+def test_huge_exponents_saturate():
+    """|a|^p for p >= 1e30 is 0 or +inf (1 for |a| = 1); an exponent past the split range is not garbage."""
+    a, al, be = _large_exponent_arguments()
+    pb = fm.fast_pow2f(a, al, be)[1]
+    keep = (be >= 1e30) & np.isfinite(a) & (a != 0)
+    got, aa = pb[keep], np.abs(a[keep])
+    assert np.all(np.where(aa > 1, np.isposinf(got), np.where(aa < 1, got == 0, got == 1))), got
+    # negative huge exponents: the reciprocal saturation
+    keep = (be <= -1e30) & np.isfinite(a) & (a != 0)
+    got, aa = pb[keep], np.abs(a[keep])
+    assert np.all(np.where(aa > 1, got == 0, np.where(aa < 1, np.isposinf(got), got == 1)))
+    # p = 1e5 (UBSan reported signed overflow here): right where the result is finite, 0 or inf beyond
+    st = fm.measure_error(a[(be == 1e5) & np.isfinite(a)], np.float32(1e5), "beta")
+    assert st.count > 100 and st.max_rel < 5e-5, st
+
+
+@pytest.mark.parametrize("p,bound", [(4.0, 4e-7), (10.0, 1e-6), (100.0, 1e-5), (1e3, 8e-5), (1e5, 8e-5)])
+def test_error_beyond_the_documented_exponent_range(p, bound):
+    """For p > 2 the error grows: measured <= ~8e-8 p up to p = 1000, <= 5e-5 beyond (csrc/README.md)."""
+    rng = np.random.default_rng(12)
+    a = np.concatenate([(2.0 ** rng.uniform(-149, 128, 100_000)).astype(np.float32),
+                        (1 + rng.uniform(-1e-3, 1e-3, 100_000)).astype(np.float32),
+                        fm.mantissa_sweep((-1, 0), step=256)])
+    st = fm.measure_error(a, np.float32(p), "beta")
+    assert st.count > 10_000 and st.max_rel <= bound, st
+
+
+@pytest.mark.parametrize("cc", ["clang", "gcc"])
+@pytest.mark.parametrize("precision", ["float", "double"])
+def test_large_exponents_are_defined_behaviour_under_ubsan(tmp_path, cc, precision):
+    """-fsanitize=undefined: tsg_fast_pow2f with exponents up to FLT_MAX and the TSG_FAST_POW step with
+    beta = 1e5, 1e30 (and 1e300 in double) run without a report (signed overflow before the fix)."""
+    import shutil
+    import subprocess
+
+    from conftest import GAINS, ROOT
+
+    if shutil.which(cc) is None:
+        pytest.fail(f"{cc} is not installed; `make test` installs it")
+    exe = tmp_path / "ub"
+    flags = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-g", "-O1", "-ffp-contract=off", "-fsanitize=undefined",
+             "-fno-sanitize-recover=all", "-DTSG_FAST_POW", *(["-DTSG_USE_FLOAT"] if precision == "float" else [])]
+    subprocess.run([cc, *flags, f"-I{CSRC}", f"-I{GAINS}", str(ROOT / "tests" / "c" / "tsg_fastpow_ub.c"),
+                    str(CSRC / "tsg_ctrl.c"), str(CSRC / "tsg_fastmath.c"), "-lm", "-o", str(exe)], check=True)
+    p = subprocess.run([str(exe)], capture_output=True, text=True)
+    assert p.returncode == 0 and "runtime error" not in p.stderr, p.stdout + p.stderr
+    assert re.fullmatch(r"\d+ passed, 0 failed", p.stdout.strip().splitlines()[-1]), p.stdout

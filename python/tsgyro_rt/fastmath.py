@@ -20,6 +20,13 @@ path shares one log2 of ``|s|`` between both powers and does two exp2:
    with ``Q`` of degree 4 (5 coefficients), minimax for the relative error; the
    result is ``2^f 2^(nh + nr)``, built in the exponent bits, with one extra scaling
    for a subnormal result (rounded once) or an overflow (+inf).
+4. **Large exponents.** The rounding trick (and the integer arithmetic on the bits) needs
+   ``|ph k| < 2^22`` and ``|r| < 2^22``, which ``|p| < 2^14`` guarantees (one integer
+   compare on the bits of ``p``). For a larger or non-finite ``p``: with ``k != 0``,
+   ``|p (k + l)| >= 2^13`` and the result is +inf or 0 by the sign of ``p (k + l)`` (what
+   the clamps of step 3 give wherever the trick is valid); with ``k = 0`` the exponent is
+   ``r = p l``, computed as in step 3 while ``|r| < 2^22``, else +inf or 0; a NaN
+   ``p (k + l)`` gives 1. Defined behaviour for every float ``p``.
 
 All arithmetic is IEEE single precision in a fixed operation order, no FMA:
 :func:`fast_pow2f` below replays it with numpy float32 and is bit-identical to the C
@@ -79,6 +86,9 @@ _LN2 = math.log(2.0)
 _SQRT2 = math.sqrt(2.0)
 _MAGIC = np.float32(12582912.0)  # 1.5 * 2^23: (x + MAGIC) - MAGIC rounds x to an integer, |x| < 2^22
 _MAGIC_BITS = 0x4B400000
+_SPLIT_LIMIT = np.float32(2.0 ** 22)  # the magic rounding is valid (bits in range) for |x| below
+_P_SMALL_BITS = 0x46800000  # bits of 2^14: a smaller |p| keeps tsg_fm_exp2() in range
+_INF32 = np.float32(np.inf)
 _F32 = np.float32
 
 
@@ -192,17 +202,8 @@ def _u(x: np.ndarray) -> np.ndarray:
     return np.asarray(x, dtype=np.float32).view(np.uint32)
 
 
-def _exp2_split(p: np.ndarray, kf: np.ndarray, lg: np.ndarray, ec: Sequence[np.float32]) -> np.ndarray:
-    """``2^(p (k + l))`` as tsg_fm_exp2() computes it (arrays of float32)."""
-    ph = _f(_u(p) & np.uint32(0xFFFFFE00))
-    pl = p - ph
-    yh = ph * kf
-    kh = yh + _MAGIC
-    nh = kh - _MAGIC
-    r = (yh - nh) + (pl * kf + p * lg)
-    kr = r + _MAGIC
-    f = r - (kr - _MAGIC)
-    n = (_u(kh).astype(np.int64) - _MAGIC_BITS) + (_u(kr).astype(np.int64) - _MAGIC_BITS)
+def _scale(f: np.ndarray, n: np.ndarray, ec: Sequence[np.float32]) -> np.ndarray:
+    """``2^f 2^n`` as tsg_fm_scale() computes it (arrays; n as int64)."""
     q = ec[-1]
     for c in ec[-2::-1]:
         q = c + f * q
@@ -217,6 +218,32 @@ def _exp2_split(p: np.ndarray, kf: np.ndarray, lg: np.ndarray, ec: Sequence[np.f
     out_hi = (q * _f(e_hi.astype(np.uint32) << np.uint32(23))) * _F32(2.0 ** 127)
     out_lo = (q * _f(e_lo.astype(np.uint32) << np.uint32(23))) * _F32(2.0 ** -126)
     return np.where(normal, out_norm, np.where(n >= 128, out_hi, out_lo))
+
+
+def _exp2_split(p: np.ndarray, kf: np.ndarray, lg: np.ndarray, ec: Sequence[np.float32]) -> np.ndarray:
+    """``2^(p (k + l))`` as tsg_fm_exp2() (and tsg_fm_exp2_large()) compute it (arrays of float32)."""
+    pbits = _u(p)
+    ph = _f(pbits & np.uint32(0xFFFFFE00))
+    pl = p - ph
+    yh = ph * kf
+    kh = yh + _MAGIC
+    nh = kh - _MAGIC
+    r = (yh - nh) + (pl * kf + p * lg)
+    kr = r + _MAGIC
+    f = r - (kr - _MAGIC)
+    n = (_u(kh).astype(np.int64) - _MAGIC_BITS) + (_u(kr).astype(np.int64) - _MAGIC_BITS)
+    small = (pbits & np.uint32(0x7FFFFFFF)) < np.uint32(_P_SMALL_BITS)
+    out = _scale(f, n, ec)
+    # tsg_fm_exp2_large(): |p| >= 2^14 or not finite
+    y = p * (kf + lg)
+    r0 = p * lg
+    k0 = (kf == _F32(0.0)) & (r0 < _SPLIT_LIMIT) & (r0 > -_SPLIT_LIMIT)
+    kr0 = r0 + _MAGIC
+    f0 = r0 - (kr0 - _MAGIC)
+    n0 = _u(kr0).astype(np.int64) - _MAGIC_BITS
+    sat = np.where(y > _F32(0.0), _INF32, np.where(y < _F32(0.0), _F32(0.0), _F32(1.0)))
+    large = np.where(k0, _scale(f0, n0, ec), sat)
+    return np.where(small, out, large)
 
 
 def fast_pow2f(a: np.ndarray | float, alpha: np.ndarray | float, beta: np.ndarray | float,
@@ -277,16 +304,7 @@ def _flt(u: int) -> np.float32:
     return np.float32(_PACK_F.unpack(_PACK_I.pack(u & 0xFFFFFFFF))[0])
 
 
-def _exp2_split_scalar(p: np.float32, kf: np.float32, lg: np.float32) -> np.float32:
-    ph = _flt(_bits(p) & 0xFFFFFE00)
-    pl = p - ph
-    yh = ph * kf
-    kh = yh + _MAGIC
-    nh = kh - _MAGIC
-    r = (yh - nh) + (pl * kf + p * lg)
-    kr = r + _MAGIC
-    f = r - (kr - _MAGIC)
-    n = (_bits(kh) - _MAGIC_BITS) + (_bits(kr) - _MAGIC_BITS)
+def _scale_scalar(f: np.float32, n: int) -> np.float32:
     e1, e2, e3, e4, e5 = _EC
     q = e4 + f * e5
     q = e3 + f * q
@@ -299,6 +317,34 @@ def _exp2_split_scalar(p: np.float32, kf: np.float32, lg: np.float32) -> np.floa
         if n >= 128:
             return (q * _flt(min(n, 254) << 23)) * _F32(2.0 ** 127)
         return (q * _flt((max(n, -252) + 253) << 23)) * _F32(2.0 ** -126)
+
+
+def _exp2_large_scalar(p: np.float32, kf: np.float32, lg: np.float32) -> np.float32:
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        y = p * (kf + lg)
+        if kf == _F32(0.0):
+            r = p * lg
+            if -_SPLIT_LIMIT < r < _SPLIT_LIMIT:
+                kr = r + _MAGIC
+                return _scale_scalar(r - (kr - _MAGIC), _bits(kr) - _MAGIC_BITS)
+    if y > _F32(0.0):
+        return _INF32
+    return _F32(0.0) if y < _F32(0.0) else _F32(1.0)
+
+
+def _exp2_split_scalar(p: np.float32, kf: np.float32, lg: np.float32) -> np.float32:
+    pbits = _bits(p)
+    if (pbits & 0x7FFFFFFF) >= _P_SMALL_BITS:
+        return _exp2_large_scalar(p, kf, lg)
+    ph = _flt(pbits & 0xFFFFFE00)
+    pl = p - ph
+    yh = ph * kf
+    kh = yh + _MAGIC
+    nh = kh - _MAGIC
+    r = (yh - nh) + (pl * kf + p * lg)
+    kr = r + _MAGIC
+    f = r - (kr - _MAGIC)
+    return _scale_scalar(f, (_bits(kh) - _MAGIC_BITS) + (_bits(kr) - _MAGIC_BITS))
 
 
 def fast_pow2f_scalar(a: float, alpha: float, beta: float) -> tuple[np.float32, np.float32]:
