@@ -84,9 +84,9 @@ const tsg_params_t *tsg_specialized_params(void)
       .chi = {TSG_R(5.0), TSG_R(2.0), TSG_R(15.0), TSG_R(20.0)},
       .alpha = {TSG_R(0.75), TSG_R(0.8), TSG_R(0.75), TSG_R(0.875)},
       .beta = {TSG_R(1.75), TSG_R(1.4), TSG_R(1.25), TSG_R(1.5)},
-      .ad = TSG_R(0.36787944117144233),
-      .bd = TSG_R(632120.5588285576),
-      .h = TSG_R(1e-05),
+      .ad = TSG_R(0.9048374180359596),
+      .bd = TSG_R(95162.58196404042),
+      .h = TSG_R(1e-06),
       .u_max = {TSG_R(0.0), TSG_R(0.0), TSG_R(0.0), TSG_R(0.0)},
     };
     return &design;
@@ -310,12 +310,12 @@ tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[TSG_NY], const ts
     u1 = (v[1] - f1) + g1;
     u2 = (v[2] - f2) + g2;
     u3 = (v[3] - f3) + g3;
-    xn0 = xh0 + (TSG_R(1e-05) * (f0 + u0));
-    xn1 = xh1 + (TSG_R(1e-05) * (f1 + u1));
-    xn2 = xh2 + (TSG_R(1e-05) * (f2 + u2));
-    xn3 = xh3 + (TSG_R(1e-05) * (f3 + u3));
-    ln0 = (TSG_R(0.36787944117144233) * lh0) + (TSG_R(632120.5588285576) * ey0);
-    ln1 = (TSG_R(0.36787944117144233) * lh1) + (TSG_R(632120.5588285576) * ey1);
+    xn0 = xh0 + (TSG_R(1e-06) * (f0 + u0));
+    xn1 = xh1 + (TSG_R(1e-06) * (f1 + u1));
+    xn2 = xh2 + (TSG_R(1e-06) * (f2 + u2));
+    xn3 = xh3 + (TSG_R(1e-06) * (f3 + u3));
+    ln0 = (TSG_R(0.9048374180359596) * lh0) + (TSG_R(95162.58196404042) * ey0);
+    ln1 = (TSG_R(0.9048374180359596) * lh1) + (TSG_R(95162.58196404042) * ey1);
 
     /* finite results */
     z = (((((((((u0 - u0) + (u1 - u1)) + (u2 - u2)) + (u3 - u3)) + (xn0 - xn0)) + (xn1 - xn1)) +

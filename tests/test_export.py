@@ -108,4 +108,5 @@ def test_committed_gains_are_current(stem):
     cj = json.loads((GAINS / f"{stem}.json").read_text())
     fj = report_dict(result)
     assert cj["design_sha256"] == design.sha256
+    assert set(cj) == set(fj), "the JSON report's keys changed: run `make gains`"
     np.testing.assert_allclose(cj["L"], fj["L"], rtol=1e-9, atol=1e-12)

@@ -109,6 +109,10 @@ class Design:
         Sample period, model time.
     time_scale : float
         Seconds of wall time per model time unit.
+    discrete_margin : float
+        Required contraction of the sampled estimation error per unit of model time:
+        its spectral radius per step must be below ``(1 - discrete_margin)^h``
+        (DESIGN.md section 6.1).
     source : str
         File name the design was read from (for banners and messages).
     sha256 : str
@@ -126,6 +130,7 @@ class Design:
     time_scale: float = 1.0
     source: str = "<memory>"
     sha256: str = field(default="", repr=False)
+    discrete_margin: float = 1e-3
 
 
 class TableReader:
@@ -282,6 +287,11 @@ def parse_design(text: str, source: str = "<memory>") -> Design:
     r.check_keys("[fuzzy].", t, ("xmax", "ymax"))
     xmax = r.number(t, "fuzzy", "xmax", positive=True)
     ymax = r.number(t, "fuzzy", "ymax", positive=True)
+    from .model import model_problem  # model imports this module
+
+    bad = model_problem(plant, xmax, ymax)
+    if bad is not None:
+        raise r.fail(*bad)
 
     t = r.table("observer")
     r.check_keys("[observer].", t, ("method", "regions", "objective", "L", "max_radius",
@@ -348,13 +358,37 @@ def parse_design(text: str, source: str = "<memory>") -> Design:
     smc = SmcSpec(u_max=u_max, **arr)
 
     t = r.table("timing")
-    r.check_keys("[timing].", t, ("h", "time_scale"))
+    r.check_keys("[timing].", t, ("h", "time_scale", "discrete_margin"))
     h = r.number(t, "timing", "h", positive=True)
     time_scale = r.number(t, "timing", "time_scale", default=1.0, positive=True)
+    discrete_margin = r.number(t, "timing", "discrete_margin", default=1e-3)
+    if not 0.0 < discrete_margin < 1.0:
+        raise r.fail("[timing].discrete_margin", f"must be in (0, 1), got {discrete_margin!r}")
+    _check_dob_constants(r, dob, h)
 
     return Design(name=name, plant=plant, xmax=xmax, ymax=ymax, observer=observer, dob=dob,
                   smc=smc, h=h, time_scale=time_scale, source=source,
-                  sha256=_sha256(text.encode("utf-8")))
+                  sha256=_sha256(text.encode("utf-8")), discrete_margin=discrete_margin)
+
+
+def _check_dob_constants(r: TableReader, dob: DobSpec, h: float) -> None:
+    """The DOB numbers derived from [dob] and h must be finite (the step and the synthesis use them).
+
+    ``delta eps / T`` and ``zeta / T`` enter the continuous 6x6 error matrix, ``ad`` and ``bd``
+    the step; each key can be finite while a product overflows.
+    """
+    from .params import dob_coefficients  # params imports the synthesis, which imports this module
+
+    for what, val, keys in (("delta eps", dob.delta * dob.eps, "[dob].delta, [dob].eps"),
+                            ("delta eps / T", dob.delta * dob.eps / dob.T, "[dob].delta, [dob].eps, [dob].T"),
+                            ("zeta / T", dob.zeta / dob.T, "[dob].zeta, [dob].T")):
+        if not math.isfinite(val):
+            raise r.fail(keys, f"{what} overflows ({val!r}): the DOB filter gain and pole must be finite numbers")
+    ad, bd = dob_coefficients(h, dob.T, dob.zeta, dob.delta, dob.eps)
+    if not (math.isfinite(ad) and math.isfinite(bd)):
+        raise r.fail("[dob].delta, [dob].eps, [dob].zeta, [timing].h",
+                     f"the discrete DOB coefficients ad = {ad!r}, bd = {bd!r} (DESIGN.md section 6) are not "
+                     "finite numbers")
 
 
 def load_design(path: str | Path) -> Design:

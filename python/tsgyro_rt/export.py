@@ -11,6 +11,7 @@ same bytes.
 from __future__ import annotations
 
 import json
+import math
 import os
 import tempfile
 from pathlib import Path
@@ -20,7 +21,7 @@ import numpy as np
 
 from . import __version__
 from .params import FIELDS, StepParams, from_synthesis
-from .synth import SynthesisResult
+from .synth import SynthesisResult, format_radius
 
 #: Version of the header layout; bump when tsg_params_t changes.
 HEADER_FORMAT = 1
@@ -209,6 +210,30 @@ def report_dict(result: SynthesisResult) -> dict[str, Any]:
         "eta": sp.eta.tolist(),
         "chi": sp.chi.tolist(),
         "u_max": sp.u_max.tolist(),
+        "discrete_spectral_radius": _discrete_dict(result),
+        "float_build_ok": not result.float_problems,
+        "float_build_problems": list(result.float_problems),
+    }
+
+
+def _discrete_dict(result: SynthesisResult) -> dict[str, Any] | None:
+    """The discrete stability check (DESIGN.md section 6.1) as JSON-ready data."""
+    dc = result.discrete
+    if dc is None:
+        return None
+    return {
+        "model": "forward Euler of plant and observer, exact (ZOH) DOB filter, frozen T-S weights",
+        "states": dc.states,
+        "rules": dc.rules.tolist(),
+        "blends_max": dc.blends_max,
+        "blend_samples": dc.blend_samples,
+        "decay_rate": {"rules": dc.rule_rates.tolist(), "blends_min": dc.blends_rate},
+        "margin": dc.margin,
+        "threshold": dc.threshold,
+        "common_lyapunov": dc.common_lyapunov,
+        "contraction": dc.contraction,
+        "contraction_rate": dc.contraction_rate,
+        "lyapunov_note": dc.lyapunov_note,
     }
 
 
@@ -241,6 +266,25 @@ def report_text(result: SynthesisResult) -> str:
     out.append("  fixed-time bounds T_max,i: " + ", ".join(f"{t:.4g}" for t in result.t_max) + " (model time)")
     sp: StepParams = from_synthesis(result)
     out.append(f"  discrete: h = {sp.h:g}, ad = {sp.ad:.17g}, bd = {sp.bd:.17g}")
+    dc = result.discrete
+    if dc is not None:
+        rad = ", ".join(format_radius(r, k, dc.h) for r, k in zip(dc.rules, dc.rule_rates))
+        out.append(f"  discrete stability (forward Euler, {dc.states} error states): spectral radius per rule {rad}; "
+                   f"blends max {format_radius(dc.blends_max, dc.blends_rate, dc.h)} ({dc.blend_samples} samples); "
+                   f"decay rate >= {dc.blends_rate:.4g} per model time (margin {dc.margin:g}: needs "
+                   f"< {format_radius(dc.threshold, -math.log1p(-dc.margin), dc.h)})")
+        if dc.common_lyapunov and dc.contraction is not None and dc.contraction_rate is not None:
+            out.append(f"  discrete common Lyapunov P (Stein): yes, every weight sequence contracts the P-norm by a factor <= "
+                       f"{format_radius(dc.contraction, dc.contraction_rate, dc.h)} per step "
+                       f"(rate {dc.contraction_rate:.4g}; {dc.lyapunov_note})")
+        else:
+            out.append(f"  discrete common Lyapunov P (Stein): none ({dc.lyapunov_note}): the frozen blends are stable, "
+                       "time-varying weights are not certified")
+    if result.float_problems:
+        out.append("  WARNING: a float build's tsg_init would reject these constants (the double build is fine): "
+                   + "; ".join(result.float_problems))
+    else:
+        out.append("  float build: every constant fits tsg_init's checks in float")
     return "\n".join(out)
 
 

@@ -6,6 +6,7 @@ T-S premises are the measured outputs ``y = C X = [x, y]``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -61,8 +62,42 @@ class Coefficients:
         return Coefficients(**{n: getattr(self, n) * (1.0 + rel.get(n, 0.0)) for n in sorted(names)})
 
 
+#: Each coefficient's formula and the ``[plant]`` keys it is computed from (for messages).
+COEFFICIENT_FORMULAS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "a1": ("dxx/(m w0)", ("dxx", "m", "w0")),
+    "a2": ("dyy/(m w0)", ("dyy", "m", "w0")),
+    "b1": ("(dxy - 2 m omega_z)/(m w0)", ("dxy", "m", "omega_z", "w0")),
+    "b2": ("(dxy + 2 m omega_z)/(m w0)", ("dxy", "m", "omega_z", "w0")),
+    "c1": ("(kxx - m omega_z^2)/(m w0^2)", ("kxx", "m", "omega_z", "w0")),
+    "c2": ("(kyy - m omega_z^2)/(m w0^2)", ("kyy", "m", "omega_z", "w0")),
+    "d1": ("kxy/(m w0^2)", ("kxy", "m", "w0")),
+    "d2": ("kxy/(m w0^2)", ("kxy", "m", "w0")),
+    "e1": ("kx3 q0^2/(m w0^2)", ("kx3", "q0", "m", "w0")),
+    "e2": ("ky3 q0^2/(m w0^2)", ("ky3", "q0", "m", "w0")),
+}
+
+
+def _sq(x: float) -> float:
+    """``x ** 2`` (the same double), inf where Python's float power raises OverflowError."""
+    try:
+        return x ** 2
+    except OverflowError:
+        return math.inf
+
+
+def _div(a: float, b: float) -> float:
+    """``a / b``, NaN where Python raises ZeroDivisionError (a non-finite result is caught by the caller)."""
+    try:
+        return a / b
+    except ZeroDivisionError:
+        return math.nan
+
+
 def coefficients(p: PlantParams) -> Coefficients:
     """Nondimensional coefficients from the physical parameters (DESIGN.md section 1).
+
+    Never raises on extreme inputs: an overflow gives inf, a division by an underflowed
+    zero NaN; :func:`model_problem` names the key (``load_design`` rejects such a design).
 
     Parameters
     ----------
@@ -74,19 +109,72 @@ def coefficients(p: PlantParams) -> Coefficients:
     Coefficients
     """
     mw = p.m * p.w0
-    mw2 = p.m * p.w0 ** 2
+    mw2 = p.m * _sq(p.w0)
     return Coefficients(
-        a1=p.dxx / mw,
-        a2=p.dyy / mw,
-        b1=(p.dxy - 2.0 * p.m * p.omega_z) / mw,
-        b2=(p.dxy + 2.0 * p.m * p.omega_z) / mw,
-        c1=(p.kxx - p.m * p.omega_z ** 2) / mw2,
-        c2=(p.kyy - p.m * p.omega_z ** 2) / mw2,
-        d1=p.kxy / mw2,
-        d2=p.kxy / mw2,
-        e1=p.kx3 * p.q0 ** 2 / mw2,
-        e2=p.ky3 * p.q0 ** 2 / mw2,
+        a1=_div(p.dxx, mw),
+        a2=_div(p.dyy, mw),
+        b1=_div(p.dxy - 2.0 * p.m * p.omega_z, mw),
+        b2=_div(p.dxy + 2.0 * p.m * p.omega_z, mw),
+        c1=_div(p.kxx - p.m * _sq(p.omega_z), mw2),
+        c2=_div(p.kyy - p.m * _sq(p.omega_z), mw2),
+        d1=_div(p.kxy, mw2),
+        d2=_div(p.kxy, mw2),
+        e1=_div(p.kx3 * _sq(p.q0), mw2),
+        e2=_div(p.ky3 * _sq(p.q0), mw2),
     )
+
+
+def model_problem(p: PlantParams, xmax: float, ymax: float) -> tuple[str, str] | None:
+    """The first derived quantity of the model that is not a usable finite number.
+
+    Checks ``m w0`` and ``m w0^2`` (finite, not underflowed to 0), every coefficient of
+    :func:`coefficients`, ``xmax^2`` and ``1/xmax^2`` (finite, > 0; the same for y), and the
+    entries of :func:`rule_matrices`. The design file's keys enter these through products
+    and squares, so each key can be in range while a derived number overflows.
+
+    Parameters
+    ----------
+    p : PlantParams
+    xmax, ymax : float
+        Sector bounds.
+
+    Returns
+    -------
+    (key, message) or None
+        ``key`` names the design keys (``[plant].m, [plant].w0``), ``message`` says which
+        quantity and what to change; None when everything is finite.
+    """
+    def keys(*names: str, sect: str = "plant") -> str:
+        return ", ".join(f"[{sect}].{n}" for n in names)
+
+    for name, val in (("m w0", p.m * p.w0), ("m w0^2", p.m * _sq(p.w0))):
+        if not math.isfinite(val) or val == 0.0:
+            how = "underflows to 0" if val == 0.0 else f"overflows ({val!r})"
+            return keys("m", "w0"), (f"{name} {how} (m = {p.m!r}, w0 = {p.w0!r}): every coefficient is divided "
+                                     "by it; give m and w0 in SI units of a sensible size")
+    k = coefficients(p)
+    for name, (formula, names) in COEFFICIENT_FORMULAS.items():
+        v = getattr(k, name)
+        if not math.isfinite(v):
+            return keys(*names), (f"derived coefficient {name} = {formula} is not a finite number ({v!r}); "
+                                  "bring these parameters to a common scale")
+    for ax, bound, e in (("x", xmax, k.e1), ("y", ymax, k.e2)):
+        key = keys(f"{ax}max", sect="fuzzy")
+        sq = _sq(bound)
+        inv = _div(1.0, sq)
+        if not (math.isfinite(sq) and sq > 0.0 and math.isfinite(inv) and inv > 0.0):
+            how = "underflows to 0" if sq == 0.0 else ("overflows" if not math.isfinite(sq) else f"is {sq!r}")
+            return key, (f"{bound!r} squared {how} (1/{ax}max^2 = {inv!r}): the step uses 1/{ax}max^2, which must "
+                         "be a finite number > 0")
+        if not math.isfinite(e * sq):
+            return key + ", " + keys(f"k{ax}3"), (f"e{1 if ax == 'x' else 2} {ax}max^2 = {e!r} * {sq!r} overflows: "
+                                                   "the cubic stiffness at the sector bound is not a finite number")
+    A = rule_matrices(k, xmax, ymax)
+    if not np.all(np.isfinite(A)):
+        i, r, c = (int(v[0]) for v in np.nonzero(~np.isfinite(A)))
+        return keys("kxx", "kyy", "kx3", "ky3") + ", " + keys("xmax", "ymax", sect="fuzzy"), (
+            f"rule matrix A_{i + 1}[{r + 1},{c + 1}] = {A[i, r, c]!r} is not finite (-c - e xmax^2 overflows)")
+    return None
 
 
 def linear_matrix(k: Coefficients, gx: float = 0.0, gy: float = 0.0) -> np.ndarray:
@@ -123,7 +211,7 @@ def rule_matrices(k: Coefficients, xmax: float, ymax: float) -> np.ndarray:
     -------
     ndarray, shape (4, 4, 4)
     """
-    return np.stack([linear_matrix(k, cx * xmax ** 2, cy * ymax ** 2) for cx, cy in RULE_CORNERS])
+    return np.stack([linear_matrix(k, cx * _sq(xmax), cy * _sq(ymax)) for cx, cy in RULE_CORNERS])
 
 
 def sector_fractions(y: np.ndarray, inv_xmax2: float, inv_ymax2: float) -> tuple[float, float, bool, bool]:

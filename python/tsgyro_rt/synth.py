@@ -12,18 +12,29 @@ gains that will be exported are then verified in the original coordinates.
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import importlib.metadata
+import io
 import itertools
 import math
+import os
+import sys
+import tempfile
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Iterator
 
 import numpy as np
 import scipy.linalg
 
 from .design import Design
-from .errors import SynthesisError, VerificationError
-from .model import C, E, coefficients, error_dob_matrix, fixed_time_bound, rule_matrices, weights_from_fractions
+from .errors import DesignError, SynthesisError, VerificationError
+from .model import (C, E, coefficients, error_dob_matrix, fixed_time_bound, model_problem, rule_matrices,
+                    weights_from_fractions)
+
+if TYPE_CHECKING:  # params imports this module
+    from .params import StepParams
 
 #: Absolute slack of the LMIs in balanced coordinates (with P >= I).
 STRICT = 1e-6
@@ -35,6 +46,13 @@ SOLVER_OPTIONS: dict[str, dict[str, float]] = {
 DAMPING_MARGIN = 1e-3
 #: Grid points per premise fraction for the blend check (sx, sy in [0, 1]).
 BLEND_GRID = 21
+#: Largest magnitude of the balanced LMI data (rule matrices, region bounds) handed to the
+#: solvers (the paper's is ~130). Beyond, the data span more than 12 orders of magnitude
+#: against the slack STRICT, and the solvers' answers are not to be trusted (SCS raised
+#: allocation errors, Clarabel reported infeasibility).
+SOLVER_RANGE = 1e6
+#: Bound on the condition number of the common Stein P sought by the discrete check.
+STEIN_COND = 1e6
 
 
 @dataclass(frozen=True)
@@ -68,6 +86,57 @@ class Region:
             if self.min_damping is not None and not -z.real / abs(z) >= self.min_damping:
                 out.append(f"damping = {-z.real / abs(z):.6g} is not >= {self.min_damping:g}")
         return out
+
+
+@dataclass(frozen=True)
+class DiscreteCheck:
+    """Stability of the sampled estimation error of observer and DOB (DESIGN.md section 6.1).
+
+    Model: plant and observer advanced by forward Euler at the design's h, the DOB by its
+    exact (ZOH) coefficients ``ad``, ``bd``, frozen T-S weights; the error
+    ``z = (x - xhat, d - lhat)`` obeys ``z+ = M z`` with ``M = I + h F``.
+
+    Attributes
+    ----------
+    h, margin : float
+        Sample period and ``[timing].discrete_margin``.
+    threshold : float
+        ``(1 - margin)^h``: the spectral radius per step must be below it.
+    rules : ndarray, shape (4,)
+        Spectral radius of ``M_i`` per rule.
+    rule_rates : ndarray, shape (4,)
+        Decay rates ``-ln(rho_i) / h`` (1/model time; negative: growth).
+    blends_max : float
+        Largest spectral radius over the sampled blends ``sum_i w_i M_i``.
+    blends_rate : float
+        Smallest decay rate over the blends.
+    blend_samples : int
+    states : int
+        6 (error and DOB error), or 4 when ``bd = 0`` (the DOB is not driven).
+    common_lyapunov : bool
+        Whether one ``P > 0`` with ``M_i^T P M_i - P < 0`` for every rule was found and
+        verified: then every sequence of blends contracts the P-norm of z.
+    contraction : float or None
+        ``max_i ||P^(1/2) M_i P^(-1/2)||_2`` of that P (< 1), None without one.
+    contraction_rate : float or None
+        ``-ln(contraction) / h``: the decay rate the common P guarantees under varying weights.
+    lyapunov_note : str
+        Solver used, or why no common P was found.
+    """
+
+    h: float
+    margin: float
+    threshold: float
+    rules: np.ndarray
+    rule_rates: np.ndarray
+    blends_max: float
+    blends_rate: float
+    blend_samples: int
+    states: int
+    common_lyapunov: bool
+    contraction: float | None
+    contraction_rate: float | None
+    lyapunov_note: str
 
 
 @dataclass(frozen=True)
@@ -109,6 +178,10 @@ class SynthesisResult:
         Seconds spent in the solver(s).
     method : str
     notes : list of str
+    discrete : DiscreteCheck or None
+        Stability of the sampled error at the design's h (None only for results built by hand).
+    float_problems : tuple of str
+        Why a float build's tsg_init() would reject the exported constants (empty: it accepts them).
     """
 
     design: Design
@@ -129,6 +202,8 @@ class SynthesisResult:
     solve_time: float
     method: str
     notes: list[str] = field(default_factory=list)
+    discrete: DiscreteCheck | None = None
+    float_problems: tuple[str, ...] = ()
 
 
 def design_regions(design: Design) -> list[Region]:
@@ -193,25 +268,72 @@ _CONSTRAINT_NAMES = {
 }
 
 
+@contextlib.contextmanager
+def quiet_solver() -> Iterator[None]:
+    """Keep solver chatter off the terminal: fds 1 and 2 (C code) and sys.stdout/stderr go to a sink.
+
+    The solvers' C libraries print through their own stdio buffers (e.g. SCS: "KKT matrix has
+    < n positive eigenvalues"); these are flushed into the sink before the descriptors are
+    restored, so nothing appears later either. What was printed is discarded: a failure is
+    reported by status or exception, as one error line.
+    """
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    try:
+        libc = ctypes.CDLL(None)
+    except OSError:  # pragma: no cover - no C library handle on this platform
+        libc = None
+    with tempfile.TemporaryFile() as sink:
+        try:
+            saved = [os.dup(1), os.dup(2)]
+        except OSError:  # pragma: no cover - no descriptor 1 or 2 to protect
+            with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+                yield
+            return
+        try:
+            os.dup2(sink.fileno(), 1)
+            os.dup2(sink.fileno(), 2)
+            with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+                yield
+        finally:
+            if libc is not None:
+                libc.fflush(None)
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            os.close(saved[0])
+            os.close(saved[1])
+
+
+#: What a solver may raise on numbers it cannot handle (besides cvxpy's SolverError), e.g.
+#: SCS's "ScsWork allocation error!" (ValueError) for a KKT matrix that is not quasi-definite.
+_SOLVER_EXCEPTIONS = (ValueError, ArithmeticError, MemoryError, np.linalg.LinAlgError)
+
+
 def _solve(cp, prob, solvers: tuple[str, ...]) -> tuple[str, float, str]:  # type: ignore[no-untyped-def]
     """Solve with the first solver that reaches an optimal status; return (solver, time, status).
 
     ``optimal_inaccurate`` counts as a candidate only when no solver reaches
-    ``optimal``; the a-posteriori verification then decides whether it is exported.
+    ``optimal``; the a-posteriori verification then decides whether it is exported. A solver
+    that raises (cvxpy's SolverError, or ValueError, ArithmeticError, MemoryError from its
+    library) counts as failed with status ``solver error: ...``; solver output is silenced.
     """
     import warnings
+
+    def run(name: str) -> None:
+        with quiet_solver(), warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # "solution may be inaccurate": we verify
+            prob.solve(solver=name, **SOLVER_OPTIONS.get(name, {}))
 
     t0 = time.perf_counter()
     status = "not run"
     best: tuple[str, str] | None = None
     for s in solvers:
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", UserWarning)  # "solution may be inaccurate": we verify
-                prob.solve(solver=s, **SOLVER_OPTIONS.get(s, {}))
+            run(s)
             status = prob.status
-        except cp.error.SolverError as exc:
-            status = f"solver error: {exc}"
+        except (cp.error.SolverError, *_SOLVER_EXCEPTIONS) as exc:
+            status = f"solver error: {type(exc).__name__}: {str(exc).strip().splitlines()[0] if str(exc).strip() else ''}"
             continue
         if status == cp.OPTIMAL:
             return s, time.perf_counter() - t0, status
@@ -221,7 +343,10 @@ def _solve(cp, prob, solvers: tuple[str, ...]) -> tuple[str, float, str]:  # typ
                 continue
     if best is not None:
         if best[0] != solvers[-1]:  # re-solve with the inaccurate-but-usable solver to restore its values
-            prob.solve(solver=best[0], **SOLVER_OPTIONS.get(best[0], {}))
+            try:
+                run(best[0])
+            except (cp.error.SolverError, *_SOLVER_EXCEPTIONS) as exc:  # pragma: no cover - it worked once
+                return best[0], time.perf_counter() - t0, f"solver error: {type(exc).__name__}"
         return best[0], time.perf_counter() - t0, best[1]
     return solvers[-1], time.perf_counter() - t0, status
 
@@ -366,7 +491,254 @@ def dob_dc_residual(A: np.ndarray, L: np.ndarray, zeta: float, delta: float, eps
     if zeta == 0.0:
         return 0.0
     G0 = C @ np.linalg.solve(L @ C - A, E)
-    return float(np.linalg.norm(np.linalg.inv(np.eye(2) + (delta * eps / zeta) * G0), 2))
+    k = delta * eps / zeta
+    if math.isfinite(k):
+        return float(np.linalg.norm(np.linalg.inv(np.eye(2) + k * G0), 2))
+    c = zeta / (delta * eps)  # K overflows: (I + K G0)^-1 = c (c I + G0)^-1 with c = 1/K
+    return float(np.linalg.norm(c * np.linalg.inv(c * np.eye(2) + G0), 2))
+
+
+def _check_scaled_problem(design: Design, s: np.ndarray, As: np.ndarray, regions: list[Region],
+                          Ls: np.ndarray | None) -> None:
+    """The balanced LMI data must be finite and within :data:`SOLVER_RANGE` (else a one-line error)."""
+    src = design.source
+    if not (np.all(np.isfinite(s)) and np.all(s > 0) and np.all(np.isfinite(As))):
+        raise SynthesisError(f"{src}: [plant], [fuzzy]: the state scaling (balancing) of the rule matrices gives "
+                             "non-finite numbers; bring the plant parameters to a common scale")
+    big = float(np.abs(As).max())
+    if big > SOLVER_RANGE:
+        lam = max(float(np.abs(np.linalg.eigvals(a)).max()) for a in As)
+        raise SynthesisError(
+            f"{src}: [plant], [fuzzy]: after state balancing the rule matrices have entries up to {big:.3g} "
+            f"(eigenvalues up to |lambda| = {lam:.3g} per model time), beyond the {SOLVER_RANGE:g} that the LMI "
+            "solvers resolve: rescale the model (the time unit is 1/w0) or the plant parameters")
+    for i, reg in enumerate(regions):
+        if reg.b > SOLVER_RANGE:
+            raise SynthesisError(f"{src}: [observer].regions[{i}]: b = {reg.b:g} is beyond the {SOLVER_RANGE:g} "
+                                 "that the LMI solvers resolve; give a finite strip such as b <= 1e5")
+    if design.observer.max_radius is not None and design.observer.max_radius > SOLVER_RANGE:
+        raise SynthesisError(f"{src}: [observer].max_radius: {design.observer.max_radius:g} is beyond the "
+                             f"{SOLVER_RANGE:g} that the LMI solvers resolve; leave it out for no disk")
+    if Ls is not None:
+        acl = np.stack([a - l @ (C @ np.diag(s)) for a, l in zip(As, Ls)])
+        big = float(np.abs(acl).max()) if np.all(np.isfinite(acl)) else math.inf
+        if big > SOLVER_RANGE:
+            raise SynthesisError(f"{src}: [observer].L: after state balancing A_i - L_i C has entries up to "
+                                 f"{big:.3g}, beyond the {SOLVER_RANGE:g} that the LMI solvers resolve")
+
+
+def _radius_and_rate(nu: np.ndarray, h: float) -> tuple[float, float]:
+    """Spectral radius of ``I + h F`` and its decay rate ``-ln(rho)/h`` from the eigenvalues ``nu`` of F.
+
+    ``|1 + h nu|^2 = 1 + q`` with ``q = 2 h Re(nu) + h^2 |nu|^2``; ``ln rho = log1p(q)/2`` keeps
+    the digits that ``1 + h nu`` loses for a small h (1 - 1e-9 is resolved, not rounded to 1).
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        t = h * nu
+        q = 2.0 * t.real + (t.real * t.real + t.imag * t.imag)
+    q = np.where(np.isnan(q), math.inf, q)
+    log_rho = 0.5 * float(np.log1p(np.maximum(q, -1.0)).max())
+    return math.exp(log_rho), -log_rho / h
+
+
+def _error_matrices(A: np.ndarray, L: np.ndarray, sp: "StepParams") -> np.ndarray:
+    """``F_i = (M_i - I)/h`` of the sampled error per rule (DESIGN.md section 6.1), shape (4, n, n).
+
+    n = 6 for (x - xhat, d - lhat); n = 4 when ``bd = 0``: then lhat is never driven (it stays
+    at its initial 0) and only the estimation error has dynamics.
+    """
+    acl = A - L @ C
+    if sp.bd == 0.0:
+        return acl
+    low = np.hstack([-(sp.bd / sp.h) * C, ((sp.ad - 1.0) / sp.h) * np.eye(2)])
+    return np.stack([np.vstack([np.hstack([a, E]), low]) for a in acl])
+
+
+def _blend_weights() -> tuple[np.ndarray, list[tuple[float, float]]]:
+    g = np.linspace(0.0, 1.0, BLEND_GRID)
+    pts = [(float(sx), float(sy)) for sx in g for sy in g]
+    return np.array([weights_from_fractions(sx, sy) for sx, sy in pts]), pts
+
+
+def _common_stein(F: np.ndarray, h: float, solvers: tuple[str, ...]) -> tuple[float | None, str]:
+    """Seek one P > 0 with M_i^T P M_i - P < 0 (M_i = I + h F_i) for every rule; verify it.
+
+    Solved in balanced coordinates (power-of-two similarity T, exact) and divided by h nu
+    (nu = the largest balanced |F| entry): with G_i = T^-1 F_i T / nu the Stein inequality is
+    ``He(P G_i) + h nu G_i^T P G_i < 0``, well scaled for every h (for h -> 0 it becomes the
+    continuous Lyapunov inequality). ``I <= P <= kappa I`` (:data:`STEIN_COND`) and
+    ``He(P G_i) + h nu G_i^T P G_i <= -gamma I``, maximizing gamma: a common P exists (with
+    that conditioning) iff the optimum is > 0, and the verified P's contraction is reported.
+
+    Returns
+    -------
+    contraction, note : float or None, str
+        ``max_i ||P^(1/2) M_i P^(-1/2)||_2`` (< 1) of the verified P, or None and why not.
+    """
+    import cvxpy as cp
+
+    _, (scale, _) = scipy.linalg.matrix_balance(F.mean(axis=0), permute=False, separate=True)
+    T = np.asarray(scale, dtype=float)
+    Fs = np.stack([(f * T[None, :]) / T[:, None] for f in F])
+    nu = float(np.abs(Fs).max()) if np.all(np.isfinite(Fs)) else math.inf
+    if not (math.isfinite(nu) and nu > 0.0 and h * nu <= SOLVER_RANGE):
+        return None, "not sought: the scaled Stein problem is outside the solvers' range"
+    G = Fs / nu
+    n = F.shape[1]
+    Pv = cp.Variable((n, n), symmetric=True)
+    gamma = cp.Variable()
+    eye = np.eye(n)
+    cons = [Pv >> eye, Pv << STEIN_COND * eye]
+    for g in G:
+        cons.append(Pv @ g + g.T @ Pv + (h * nu) * (g.T @ Pv @ g) << -gamma * eye)
+    prob = cp.Problem(cp.Maximize(gamma), cons)
+    solver, _, status = _solve(cp, prob, solvers)
+    if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or Pv.value is None or gamma.value is None:
+        return None, f"no common P found ({solver}: {status})"
+    if not float(gamma.value) > STRICT:
+        return None, (f"no common P with cond(P) <= {STEIN_COND:g}: the best slack is {float(gamma.value):.3g} "
+                      f"({solver})")
+    P = 0.5 * (np.asarray(Pv.value) + np.asarray(Pv.value).T)
+    w, V = np.linalg.eigh(P)
+    if not w.min() > 0:
+        return None, f"the solver's P is not positive definite ({solver})"
+    Pih = V @ np.diag(w ** -0.5) @ V.T
+    worst = -math.inf
+    for f in Fs:  # M^T P M - P = h (He(P F) + h F^T P F), without the cancellation of M^T P M - P
+        D = h * ((P @ f + f.T @ P) + h * (f.T @ P @ f))
+        worst = max(worst, float(np.linalg.eigvalsh(Pih @ D @ Pih).max()))
+    if not worst < 0:
+        return None, f"the solver's P does not verify (max eigenvalue of P^-1/2 (M^T P M - P) P^-1/2: {worst:.3g})"
+    return math.exp(0.5 * math.log1p(worst)), f"{solver}, cond(P) = {w.max() / w.min():.3g}"
+
+
+def discrete_check(design: Design, A: np.ndarray, L: np.ndarray,
+                   solvers: tuple[str, ...] = ("CLARABEL", "SCS")) -> DiscreteCheck:
+    """Spectral radius of the sampled error per rule and over the blends, and a common Stein P.
+
+    Parameters
+    ----------
+    design : Design
+    A : ndarray, shape (4, 4, 4)
+    L : ndarray, shape (4, 4, 2)
+    solvers : tuple of str
+
+    Returns
+    -------
+    DiscreteCheck
+
+    Raises
+    ------
+    VerificationError
+        A rule or a sampled blend has a spectral radius not below ``(1 - margin)^h``: the
+        message names h, the rule or blend, and the radius.
+    """
+    from .params import step_params
+
+    sp = step_params(design, L, A)
+    h, m = sp.h, design.discrete_margin
+    need = -math.log1p(-m)  # the decay rate per model time that rho < (1 - m)^h means
+    thr = math.exp(-need * h)
+    F = _error_matrices(A, L, sp)
+    src = design.source
+
+    def fail(where: str, rho: float, rate: float) -> VerificationError:
+        what = "grows" if rho > 1.0 else "decays too slowly"
+        return VerificationError(
+            f"{src}: [timing].h = {h!r}: the sampled estimation error (forward-Euler observer, DESIGN.md "
+            f"section 6.1) {what} for {where}: spectral radius {format_radius(rho, rate, h)} per step "
+            f"(decay rate {rate:.4g} per model time) is not below (1 - discrete_margin)^h = {format_radius(thr, need, h)} "
+            f"(discrete_margin = {m:g}); reduce h")
+
+    radii = np.empty(len(F))
+    rates = np.empty(len(F))
+    for i, f in enumerate(F):
+        radii[i], rates[i] = _radius_and_rate(np.linalg.eigvals(f), h)
+        if not rates[i] > need:
+            raise fail(f"rule {i + 1}", radii[i], rates[i])
+    W, pts = _blend_weights()
+    nus = np.linalg.eigvals(np.tensordot(W, F, axes=1))
+    bmax, brate = -math.inf, math.inf
+    for (sx, sy), nu in zip(pts, nus):
+        rho, rate = _radius_and_rate(nu, h)
+        if not rate > need:
+            raise fail(f"the blend at sx = {sx:.3g}, sy = {sy:.3g}", rho, rate)
+        bmax, brate = max(bmax, rho), min(brate, rate)
+    kappa, note = _common_stein(F, h, solvers)
+    return DiscreteCheck(h=h, margin=m, threshold=thr, rules=radii, rule_rates=rates, blends_max=bmax,
+                         blends_rate=brate, blend_samples=len(pts), states=F.shape[1],
+                         common_lyapunov=kappa is not None, contraction=kappa,
+                         contraction_rate=None if kappa is None else -math.log(kappa) / h, lyapunov_note=note)
+
+
+def format_radius(rho: float, rate: float, h: float) -> str:
+    """A spectral radius for messages: near 1 as ``1 - 8.645e-05``, from the decay rate.
+
+    Parameters
+    ----------
+    rho : float
+        Spectral radius per step.
+    rate : float
+        Its decay rate ``-ln(rho)/h`` (which keeps the digits of 1 - rho for a tiny h).
+    h : float
+        Sample period.
+
+    Returns
+    -------
+    str
+    """
+    if not math.isfinite(rho) or abs(rho - 1.0) > 1e-3:
+        return f"{rho:.6g}"
+    d = -math.expm1(-rate * h)  # 1 - rho
+    return f"1 - {d:.4g}" if d >= 0 else f"1 + {-d:.4g}"
+
+
+def float_build_problems(sp: "StepParams") -> tuple[str, ...]:
+    """Why a float build's tsg_init() would reject these constants (empty: it accepts them).
+
+    Rounds every field of the exported step constants to float32 and applies tsg_init()'s
+    checks (csrc/tsg_ctrl.c): every entry finite, h > 0, 0 <= ad <= 1, 1/xmax^2 > 0,
+    1/ymax^2 > 0, alpha in (0, 1), beta > 1, u_max >= 0.
+
+    Parameters
+    ----------
+    sp : StepParams
+
+    Returns
+    -------
+    tuple of str
+        One reason per failed check, naming the field and the value.
+    """
+    from .params import FIELDS
+
+    out: list[str] = []
+    f32: dict[str, np.ndarray] = {}
+    with np.errstate(over="ignore", under="ignore"):
+        for name in FIELDS:
+            v = np.asarray(getattr(sp, name), dtype=float)
+            f32[name] = v.astype(np.float32)
+            bad = np.atleast_1d(~np.isfinite(f32[name]) & np.isfinite(v))
+            if np.any(bad):
+                idx = tuple(int(i[0]) for i in np.nonzero(bad.reshape(v.shape))) if v.ndim else ()
+                where = name + "".join(f"[{i}]" for i in idx)
+                out.append(f"{where} = {float(v[idx]):.6g} overflows to inf in float")
+    scalar = {k: float(f32[k]) for k in ("h", "ad", "inv_xmax2", "inv_ymax2")}
+    if not scalar["h"] > 0:
+        out.append(f"h = {sp.h!r} rounds to {scalar['h']:g} in float (tsg_init needs h > 0)")
+    if not 0.0 <= scalar["ad"] <= 1.0:
+        out.append(f"ad = {sp.ad!r} is {scalar['ad']!r} in float, not in [0, 1]")
+    for k, v in (("inv_xmax2", sp.inv_xmax2), ("inv_ymax2", sp.inv_ymax2)):
+        if not scalar[k] > 0:
+            out.append(f"{k} = 1/{k[4]}max^2 = {v!r} rounds to {scalar[k]:g} in float (tsg_init needs > 0)")
+    for j, (a, b) in enumerate(zip(f32["alpha"], f32["beta"])):
+        if not 0.0 < float(a) < 1.0:
+            out.append(f"alpha[{j}] = {float(sp.alpha[j])!r} rounds to {float(a)!r} in float, not in (0, 1)")
+        if not float(b) > 1.0:
+            out.append(f"beta[{j}] = {float(sp.beta[j])!r} rounds to {float(b)!r} in float, not > 1")
+    for j, u in enumerate(f32["u_max"]):
+        if float(u) < 0:  # pragma: no cover - the design check already requires u_max >= 0
+            out.append(f"u_max[{j}] = {float(u)!r} < 0")
+    return tuple(out)
 
 
 def synthesize(design: Design, solvers: tuple[str, ...] = ("CLARABEL", "SCS")) -> SynthesisResult:
@@ -389,8 +761,15 @@ def synthesize(design: Design, solvers: tuple[str, ...] = ("CLARABEL", "SCS")) -
         constraint) or no solver reached an optimal status.
     VerificationError
         The gains place an eigenvalue of a rule or of a blend outside its region,
-        or no common-P certificate exists for given gains.
+        no common-P certificate exists for given gains, or the sampled error at the
+        design's h is not stable with the margin ``[timing].discrete_margin``
+        (:func:`discrete_check`).
+    DesignError
+        A derived number of the design is not finite (normally caught by :func:`load_design`).
     """
+    bad = model_problem(design.plant, design.xmax, design.ymax)  # load_design checks it; a Design built in code
+    if bad is not None:
+        raise DesignError(f"{design.source}: {bad[0]}: {bad[1]}")
     k = coefficients(design.plant)
     A = rule_matrices(k, design.xmax, design.ymax)
     regions = design_regions(design)
@@ -400,6 +779,9 @@ def synthesize(design: Design, solvers: tuple[str, ...] = ("CLARABEL", "SCS")) -
     S, Si = np.diag(s), np.diag(1.0 / s)
     As = np.stack([Si @ Ai @ S for Ai in A])
     Cs = C @ S
+    _check_scaled_problem(design, s, As, regions,
+                          None if design.observer.method == "lmi" else
+                          np.stack([Si @ Li for Li in np.array(design.observer.L, dtype=float)]))
     margin = design.observer.margin
     rules = tuple(range(len(regions)))
     notes: list[str] = []
@@ -458,10 +840,17 @@ def synthesize(design: Design, solvers: tuple[str, ...] = ("CLARABEL", "SCS")) -
     dob_eig = np.stack([np.sort_complex(np.linalg.eigvals(error_dob_matrix(A[i], L[i], d.T, d.zeta, d.delta, d.eps)))
                         for i in rules])
     dc = np.array([dob_dc_residual(A[i], L[i], d.zeta, d.delta, d.eps) for i in rules])
+    discrete = discrete_check(design, A, L, solvers)
+    if not discrete.common_lyapunov:
+        notes.append(f"discrete: no common Stein P at h = {design.h:g} ({discrete.lyapunov_note}); each rule and "
+                     "every sampled blend is stable, but time-varying weights are not certified")
+    from .params import step_params
+
+    float_problems = float_build_problems(step_params(design, L, A))
     sm = design.smc
     return SynthesisResult(
         design=design, A=A, L=L, P=P, regions=regions, certificate=certificate, margins=margins,
         eigenvalues=eig, blend_re=(lo, hi), blend_samples=nblend,
         dob_eigenvalues=dob_eig, dob_dc_residual=dc, t_max=fixed_time_bound(sm.eta, sm.chi, sm.alpha, sm.beta),
         solver=solver, solver_version=_solver_version(solver), solve_time=dt,
-        method=design.observer.method, notes=notes)
+        method=design.observer.method, notes=notes, discrete=discrete, float_problems=float_problems)
