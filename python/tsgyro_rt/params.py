@@ -7,13 +7,12 @@ what the numpy reference step reads, so that all three use the same numbers.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .design import Design
+from .design import Design, dob_coefficients  # dob_coefficients: re-exported here, where it always was
 
 if TYPE_CHECKING:  # a type only: params (layer 1) does not import synth (layer 2)
     from .synth import SynthesisResult
@@ -128,28 +127,6 @@ class StepParams:
         from dataclasses import replace
 
         return replace(self, **changes)  # type: ignore[arg-type]
-
-
-def dob_coefficients(h: float, T: float, zeta: float, delta: float, eps: float) -> tuple[float, float]:
-    """Exact (ZOH) discretization of lhat = delta*eps/(T s + zeta) e.
-
-    Parameters
-    ----------
-    h : float
-        Sample period.
-    T, zeta, delta, eps : float
-        Filter parameters.
-
-    Returns
-    -------
-    ad, bd : float
-        ``lhat_{k+1} = ad lhat_k + bd e_k``; ``ad = exp(-zeta h/T)``,
-        ``bd = (1 - ad) delta eps / zeta`` (``h delta eps / T`` for zeta = 0).
-    """
-    if zeta == 0.0:
-        return 1.0, h * delta * eps / T
-    x = zeta * h / T
-    return math.exp(-x), -math.expm1(-x) * delta * eps / zeta
 
 
 def step_params(design: Design, L: np.ndarray, A: np.ndarray) -> StepParams:
