@@ -110,3 +110,41 @@ def test_committed_gains_are_current(stem):
     assert cj["design_sha256"] == design.sha256
     assert set(cj) == set(fj), "the JSON report's keys changed: run `make gains`"
     np.testing.assert_allclose(cj["L"], fj["L"], rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("stem", ["paper_case1", "paper_case2", "paper_printed"])
+def test_read_header_gives_back_what_the_compiler_reads(stem):
+    """The one reader of a gains header: its constants equal the ones the C compiler takes from it, bit for bit."""
+    from tsgyro_rt.controller import Controller
+    from tsgyro_rt.export import read_header
+
+    info = read_header(GAINS / f"{stem}.h")
+    compiled = Controller.from_header(GAINS / f"{stem}.h").params
+    for f in FIELDS:
+        a, b = np.asarray(getattr(info.params, f)), np.asarray(getattr(compiled, f))
+        assert a.shape == b.shape and np.array_equal(a, b), f
+    design = load_design(GAINS / f"{stem}.toml")
+    assert info.name == stem.upper() and info.h == design.h and info.time_scale == design.time_scale
+    assert info.design_sha256 == design.sha256 and info.header_format == 1
+
+
+def test_read_header_refuses_what_is_not_a_gains_header(tmp_path, case1_params):
+    from tsgyro_rt.errors import InputError
+    from tsgyro_rt.export import header_for_params, read_header
+
+    made = tmp_path / "made.h"
+    made.write_text(header_for_params(case1_params.with_(h=2e-5), "made", time_scale=3.0))
+    info = read_header(made)
+    assert (info.name, info.h, info.time_scale, info.design_sha256) == ("MADE", 2e-5, 3.0, None)
+    text = made.read_text()
+    cases = {"not_gains.h": "#define X 1\n", "bin.h": b"\xff\xfe",
+             "short.h": re.sub(r"\.eta = \{[^}]*\}", ".eta = {TSG_R(1.0)}", text),
+             "extra.h": text.replace(".h = ", ".hh = TSG_R(1.0),\n  .h = "),
+             "missing.h": re.sub(r"  \.u_max = [^\n]*\n", "", text)}
+    for name, body in cases.items():
+        f = tmp_path / name
+        f.write_bytes(body) if isinstance(body, bytes) else f.write_text(body)
+        with pytest.raises(InputError, match=re.escape(str(f))):
+            read_header(f)
+    with pytest.raises(InputError, match="cannot read header"):
+        read_header(tmp_path / "nope.h")

@@ -309,7 +309,7 @@ def test_make_builds_the_specialized_library(tmp_path):
 def test_budget_from_header_and_clock(build, emu):
     from tsgyro_rt.target import header_timing, summarize
 
-    h, ts = header_timing(HEADER)
+    h, ts = header_timing(HEADER)  # target.header_timing: read_header with both macros required
     assert (h, ts) == (1e-5, 1.0)
     rep = summarize(build, emu, None, 168.0, 1.0 / (h * ts), h, ts)
     assert rep["budget_cycles"] == pytest.approx(1680.0)

@@ -150,7 +150,6 @@ int64_t tsg_bench_loop(tsg_instance_t *inst, const tsg_real_t xhat0[4], size_t n
 """
 
 _HEADER_CDEF = "const tsg_params_t *tsg_header_params(void);"
-_GUARD_RE = re.compile(r"^#define\s+TSG_([A-Z0-9_]+)_PARAMS_INIT\b", re.MULTILINE)
 
 
 #: File name of the copy of a gains header in a run-time build folder: the generated
@@ -212,16 +211,19 @@ def make_ffi(precision: str, module_name: str, header: Path | None = None,
     base = csrc if relative_to is None else Path(os.path.relpath(csrc, relative_to))
     include_dirs = [str(base)]
     if header is not None:
-        text = header.read_text(encoding="utf-8")
-        m = _GUARD_RE.search(text)
-        if m is None:
-            raise ValueError(f"{header}: no TSG_<NAME>_PARAMS_INIT macro; is it a tsgyro-rt gains header?")
+        from .errors import TsgError
+        from .export import read_header
+
+        try:
+            macro_name = read_header(header).name
+        except TsgError as exc:
+            raise ValueError(str(exc)) from None
         included = header if header_copy is None else header_copy
         if not _INCLUDE_NAME_RE.match(included.name):
             raise ValueError(f"{included}: a file name that #include cannot spell; build from a copy under a "
                              f"plain name (letters, digits, _.+-)")
         src += (f'#include "{included.name}"\n'
-                f"static const tsg_params_t tsg_header_params_obj = TSG_{m.group(1)}_PARAMS_INIT;\n"
+                f"static const tsg_params_t tsg_header_params_obj = TSG_{macro_name}_PARAMS_INIT;\n"
                 "const tsg_params_t *tsg_header_params(void) { return &tsg_header_params_obj; }\n")
         include_dirs.append(str(included.resolve().parent))
     ffi.set_source(

@@ -225,16 +225,14 @@ def runner_command(header: Path, exe: Path, precision: str = "double", cc: str =
     code is the code that the other figures time; with ``step``, the design-specialized
     step file is compiled in (``-DTSG_SPECIALIZED_STEP``).
     """
-    from ._build import _GUARD_RE
+    from .export import read_header
 
-    m = _GUARD_RE.search(header.read_text(encoding="utf-8"))
-    if m is None:
-        raise BuildError(f"{header}: no TSG_<NAME>_PARAMS_INIT macro; is it a tsgyro-rt gains header?")
+    name = read_header(header).name  # a tsgyro-rt gains header, or an InputError saying why not
     csrc = csrc_dir()
     return [cc, *CFLAGS, *(["-DTSG_USE_FLOAT"] if precision == "float" else []),
             *(["-DTSG_FAST_POW"] if fast_pow else []), *(["-DTSG_SPECIALIZED_STEP"] if step else []),
             f"-I{csrc}", f"-I{header.resolve().parent}", f'-DTSG_BENCH_HEADER="{header.name}"',
-            f"-DTSG_BENCH_PARAMS=TSG_{m.group(1)}_PARAMS_INIT",
+            f"-DTSG_BENCH_PARAMS=TSG_{name}_PARAMS_INIT",
             str(csrc / "tsg_ctrl.c"), str(csrc / "tsg_fastmath.c"), *([str(Path(step).resolve())] if step else []),
             str(csrc / "host" / "tsg_bench_main.c"), "-lm", "-o", str(exe)]
 

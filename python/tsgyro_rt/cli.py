@@ -314,11 +314,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from .bench import Budget, Trace, case1_trace, report_text, run_bench, write_json
     from .controller import Controller
     from .design import load_design
-    from .export import header_text
+    from .export import header_text, read_header
     from .params import from_synthesis
     from .replay import read_inputs
     from .resources import gains_dir
-    from .sil import header_time_scale
     from .synth import synthesize
 
     if args.steps is not None and not 1 <= args.steps <= 100_000_000:
@@ -345,7 +344,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
             ctl = Controller.from_header(header, precision=args.precision, fast_pow=args.fast_pow,
                                          step=_step_beside(header) if args.specialized else None)
             plant_design = load_design(gains_dir() / "paper_case1.toml")
-            time_scale = header_time_scale(header)
+            time_scale = read_header(header).time_scale
             name = header.name
         else:
             args.design = _design_or_default(args.design)

@@ -13,7 +13,9 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -337,30 +339,102 @@ def report_text(result: SynthesisResult) -> str:
     return "\n".join(out)
 
 
-_MACRO_RE = r"^#define\s+TSG_\w+_{}\s+TSG_R\(([^)]+)\)"
+@dataclass(frozen=True)
+class HeaderInfo:
+    """What a gains header says (:func:`read_header`).
+
+    Attributes
+    ----------
+    name : str
+        The NAME of its ``TSG_<NAME>_...`` macros (upper case, as the macros spell it).
+    params : StepParams
+        The constants of its ``TSG_<NAME>_PARAMS_INIT`` initializer, read back exactly
+        (every number is a shortest round-trip decimal).
+    h, time_scale : float or None
+        ``TSG_<NAME>_SAMPLE_PERIOD`` and ``TSG_<NAME>_TIME_SCALE`` (None where missing).
+    design_sha256 : str or None
+        The SHA-256 of the design file in the banner (None for headers not made by ``synth``).
+    header_format : int or None
+        ``TSG_<NAME>_HEADER_FORMAT``.
+    """
+
+    name: str
+    params: StepParams
+    h: float | None
+    time_scale: float | None
+    design_sha256: str | None
+    header_format: int | None
 
 
-def header_timing(header: str | Path) -> tuple[float | None, float | None]:
-    """Sample period and time scale written in a gains header (the reverse of :func:`header_text`).
+_INIT_RE = re.compile(r"^#define\s+TSG_([A-Z0-9_]+)_PARAMS_INIT\b", re.MULTILINE)
+_NUMBER_RE = re.compile(r"TSG_R\(([^)]*)\)")
+
+
+def read_header(path: str | Path) -> HeaderInfo:
+    """Read a gains header written by :func:`header_text` or :func:`header_for_params` (the one reader).
 
     Parameters
     ----------
-    header : str or Path
-        A header written by ``tsgyro-rt synth --header``.
+    path : str or Path
 
     Returns
     -------
-    h, time_scale : float or None
-        From ``TSG_<NAME>_SAMPLE_PERIOD`` and ``TSG_<NAME>_TIME_SCALE``; None where a macro is missing.
-    """
-    import re
+    HeaderInfo
 
-    text = Path(header).read_text(encoding="utf-8")
-    out = []
-    for macro in ("SAMPLE_PERIOD", "TIME_SCALE"):
-        m = re.search(_MACRO_RE.format(macro), text, re.MULTILINE)
-        out.append(float(m.group(1)) if m else None)
-    return out[0], out[1]
+    Raises
+    ------
+    InputError
+        If the file cannot be read, is not UTF-8, or is not a tsgyro-rt gains header
+        (no ``TSG_<NAME>_PARAMS_INIT``, or an initializer that does not fill
+        ``tsg_params_t`` field by field).
+    """
+    from .errors import InputError
+    from .params import SHAPES
+
+    p = Path(path)
+    try:
+        text = p.read_bytes().decode("utf-8")
+    except OSError as exc:
+        raise InputError(f"{p}: cannot read header: {exc.strerror}") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{p}: not UTF-8 text; is it a tsgyro-rt gains header?") from None
+    m = _INIT_RE.search(text)
+    if m is None:
+        raise InputError(f"{p}: no TSG_<NAME>_PARAMS_INIT macro; is it a tsgyro-rt gains header?")
+    name = m.group(1)
+    init = text[m.end():].split("\n\n", 1)[0]  # the macro runs to the blank line before #endif
+    values: dict[str, object] = {}
+    fields = re.split(r"\.\s*(\w+)\s*=", init)[1:]
+    for key, body in zip(fields[::2], fields[1::2]):
+        if key not in SHAPES:
+            raise InputError(f"{p}: TSG_{name}_PARAMS_INIT sets .{key}, which tsg_params_t does not have")
+        try:
+            nums = [float(x) for x in _NUMBER_RE.findall(body)]
+        except ValueError:
+            raise InputError(f"{p}: .{key}: a number that is not a decimal literal") from None
+        shape = SHAPES[key]
+        if len(nums) != int(np.prod(shape)):
+            raise InputError(f"{p}: .{key}: {len(nums)} numbers, tsg_params_t wants {int(np.prod(shape))}")
+        values[key] = np.array(nums).reshape(shape) if shape else nums[0]
+    missing = [f for f in FIELDS if f not in values]
+    if missing:
+        raise InputError(f"{p}: TSG_{name}_PARAMS_INIT does not set {', '.join('.' + f for f in missing)}")
+
+    def macro(suffix: str) -> str | None:
+        mm = re.search(rf"^#define\s+TSG_{name}_{suffix}\s+(\S+)", text, re.MULTILINE)
+        return mm.group(1) if mm else None
+
+    def real(suffix: str) -> float | None:
+        v = macro(suffix)
+        mm = _NUMBER_RE.fullmatch(v) if v else None
+        return float(mm.group(1)) if mm else None
+
+    fmt = macro("HEADER_FORMAT")
+    sha = re.search(r"sha256 ([0-9a-f]{64})", text)
+    return HeaderInfo(name=name, params=StepParams(**values),  # type: ignore[arg-type]
+                      h=real("SAMPLE_PERIOD"), time_scale=real("TIME_SCALE"),
+                      design_sha256=sha.group(1) if sha else None,
+                      header_format=int(fmt) if fmt and fmt.isdigit() else None)
 
 
 def check_output_path(path: Path, what: str = "output file") -> None:

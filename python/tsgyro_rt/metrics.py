@@ -38,8 +38,6 @@ import numpy as np
 from .controller import STATUS_NAMES
 
 if TYPE_CHECKING:
-    from types import ModuleType
-
     from .sil import SilRun
 
 
@@ -151,12 +149,14 @@ class OnlineMetrics:
         Real-time budget of one step (deadline misses are steps slower than it).
     cap_ns : int
         Bins of the step-time histogram.
-    module : module, optional
-        A compiled core module (any precision; default the install-time double one).
+    module : module or Binding, optional
+        Anything with the ``ffi`` and ``lib`` of a compiled core: a core module (any
+        precision) or a :attr:`Controller.binding <tsgyro_rt.controller.Controller.binding>`;
+        default the install-time double module.
     """
 
     def __init__(self, steps: int, h: float, s_bands: Any, true_bands: Any, budget_ns: float,
-                 cap_ns: int = STEP_NS_CAP, module: ModuleType | None = None) -> None:
+                 cap_ns: int = STEP_NS_CAP, module: Any = None) -> None:
         if steps < 1:
             raise ValueError(f"steps must be >= 1, got {steps}")
         if module is None:

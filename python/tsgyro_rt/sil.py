@@ -29,6 +29,7 @@ import numpy as np
 from .controller import Controller
 from .design import load_design
 from .errors import TsgError
+from .export import read_header
 from .model import Coefficients, coefficients
 from .params import StepParams, from_synthesis
 from .scenario import Scenario, discrete_rate
@@ -321,13 +322,6 @@ def steps_of(duration: float, h: float) -> int:
     return int(round(ratio))
 
 
-def header_time_scale(header: Path) -> float | None:
-    """time_scale of a generated header (its ``TSG_<NAME>_TIME_SCALE`` macro), or None."""
-    from .export import header_timing
-
-    return header_timing(header)[1]
-
-
 def build_controller(sc: Scenario) -> tuple[Controller, Coefficients, float]:
     """The controller, the plant's coefficients and the time scale of a scenario.
 
@@ -338,7 +332,7 @@ def build_controller(sc: Scenario) -> tuple[Controller, Coefficients, float]:
     coef = coefficients(design.plant).scaled(sc.plant_uncertainty)
     if sc.header is not None:
         ctl = Controller.from_header(sc.header, precision=sc.precision, fast_pow=sc.fast_pow)
-        ts = header_time_scale(sc.header) or design.time_scale
+        ts = read_header(sc.header).time_scale or design.time_scale
         if not sc.dob:
             ctl = Controller(ctl.params.with_(bd=0.0), precision=sc.precision, fast_pow=sc.fast_pow)
     else:
@@ -470,11 +464,8 @@ def prepare(sc: Scenario, duration: float | None = None, trace_every: int | None
         if k >= steps:
             notes.append(f"nan_steps: step {k} is past the end of the run ({steps} steps); ignored")
     if sc.header is not None:
-        import re
-
-        banner = re.search(r"sha256 ([0-9a-f]{64})", sc.header.read_text(encoding="utf-8"))
         dsha = load_design(sc.design).sha256
-        if banner is None or banner.group(1) != dsha:
+        if read_header(sc.header).design_sha256 != dsha:
             notes.append(f"{sc.header.name} was not generated from {sc.design.name} (design sha256 {dsha[:12]}...): "
                          "the controller is the header's, the plant the design's")
     return SilSetup(scenario=sc, ctl=ctl, coef=coef, time_scale=time_scale, h=h, steps=steps, substeps=S,
@@ -532,7 +523,8 @@ def execute(setup: SilSetup, progress: ProgressFn | None = None, inputs: IO[str]
     sc, ctl, h, n, S, N = setup.scenario, setup.ctl, setup.h, setup.steps, setup.substeps, setup.trace_every
     coef = setup.coef
     ctl.reset(sc.xhat0)
-    mod, ffi = ctl._mod, ctl._ffi  # the same compiled module as the controller
+    core = ctl.binding  # the same compiled module as the controller
+    ffi = core.ffi
     cfg = ffi.new("tsg_sil_config_t *")
     for name in ("a1", "a2", "b1", "b2", "c1", "c2", "d1", "d2", "e1", "e2"):
         setattr(cfg.coef, name, getattr(coef, name))
@@ -549,8 +541,8 @@ def execute(setup: SilSetup, progress: ProgressFn | None = None, inputs: IO[str]
 
     budget = h * setup.time_scale * 1e9
     acc = OnlineMetrics(n, h, np.full(4, sc.s_band), sc.true_band_rel * sc.reference_amplitudes(), budget,
-                        module=mod)
-    signals = _Signals(sc, h, ctl._dtype)
+                        module=core)
+    signals = _Signals(sc, h, core.dtype)
 
     C = setup.chunk
     Ym = np.empty((C, 2))
@@ -591,7 +583,7 @@ def execute(setup: SilSetup, progress: ProgressFn | None = None, inputs: IO[str]
             if i + 1 < len(starts):
                 ahead = pool.submit(signals.take, starts[i + 1], min(C, n - starts[i + 1]))
             t1 = time.perf_counter()
-            rc = mod.lib.tsg_sil_run(ctl._inst, cfg, st, m, ptr(Rc, "tsg_real_t *"), ptr(Vc, "tsg_real_t *"),
+            rc = core.lib.tsg_sil_run(core.instance, cfg, st, m, ptr(Rc, "tsg_real_t *"), ptr(Vc, "tsg_real_t *"),
                                      ptr(noise, "double *"), ptr(dist, "double *"), p_y, p_x, p_xh, p_lh, p_u,
                                      p_ua, p_st, p_ns)
             if rc != 0:

@@ -738,10 +738,15 @@ def compare_host(emu: EmulationResult, header: str | Path, Y: np.ndarray, R: np.
 # --------------------------------------------------------------------------------------
 
 def header_timing(header: str | Path) -> tuple[float, float]:
-    """Sample period h and time_scale written in a gains header (``TSG_<NAME>_SAMPLE_PERIOD`` ...)."""
-    from .export import header_timing as read_timing
+    """Sample period h and time_scale of a gains header (:func:`tsgyro_rt.export.read_header`), both required."""
+    from .errors import TsgError
+    from .export import read_header
 
-    h, ts = read_timing(header)
+    try:
+        info = read_header(header)
+    except TsgError as exc:
+        raise TargetError(str(exc)) from None
+    h, ts = info.h, info.time_scale
     if h is None or ts is None:
         raise TargetError(f"{header}: no SAMPLE_PERIOD/TIME_SCALE macros; is it a tsgyro-rt gains header?")
     return h, ts
