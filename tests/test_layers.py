@@ -123,3 +123,20 @@ def test_the_public_api_is_lazy_and_complete():
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         tsgyro_rt.nope  # noqa: B018
     assert set(tsgyro_rt.__all__) <= set(dir(tsgyro_rt))
+def test_every_public_module_declares_all():
+    missing = []
+    for path in sorted(PKG.glob("*.py")):
+        if path.stem.startswith("_"):
+            continue
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        names = [t.id for n in tree.body if isinstance(n, (ast.Assign, ast.AnnAssign))
+                 for t in (n.targets if isinstance(n, ast.Assign) else [n.target]) if isinstance(t, ast.Name)]
+        if "__all__" not in names:
+            missing.append(path.name)
+            continue
+        import importlib
+
+        mod = importlib.import_module(f"tsgyro_rt.{path.stem}")
+        for name in mod.__all__:
+            assert hasattr(mod, name), f"{path.name}: __all__ names {name!r}, which it does not define"
+    assert not missing, f"modules without __all__: {missing}"

@@ -548,5 +548,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
 
 
+__all__ = ["EPILOG", "build_parser", "main"]
+
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

@@ -478,3 +478,8 @@ def load_design(path: str | Path) -> Design:
     d = parse_design(text, source=str(p))
     # hash of the exact bytes, so banners match `sha256sum FILE`
     return replace(d, sha256=_sha256(raw))
+
+
+__all__ = ["PLANT_KEYS", "METHODS", "OBJECTIVES", "NAME_RE", "PlantParams", "ObserverSpec", "DobSpec", "SmcSpec",
+           "Design", "TableReader", "dob_coefficients", "parse_design", "MAX_TOML_BYTES", "read_toml_text",
+           "load_design"]

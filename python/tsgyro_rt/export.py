@@ -694,3 +694,9 @@ def write_files(files: dict[Path, str | bytes]) -> None:
 def report_json(result: SynthesisResult) -> str:
     """The JSON report as text (sorted keys, stable)."""
     return json.dumps(report_dict(result), indent=1, sort_keys=True) + "\n"
+
+
+__all__ = ["HEADER_FORMAT", "c_number", "synth_command", "header_text", "header_for_params", "params_initializer",
+           "HEADER_MACROS", "header_guard", "report_dict", "report_text", "HeaderInfo", "read_header",
+           "check_output_path", "check_outputs", "child_path", "check_output_dir", "StagedFiles", "write_files",
+           "report_json"]

@@ -479,5 +479,11 @@ def main() -> None:  # pragma: no cover - report printer
     print("closed loop with the fast powers: python -m tsgyro_rt.fastpow_loop")
 
 
+__all__ = ["FastMathError", "LOG2_TERMS", "EXP2_TERMS", "LOG2_COEFS", "EXP2_COEFS", "REL_ERROR_BOUND", "ULP_BOUND",
+           "FastPowCoefficients", "derive_coefficients", "c_literal", "fast_pow2f", "fast_pow2f_scalar",
+           "ErrorStats", "measure_error", "mantissa_sweep", "SWEEP_EXPONENTS", "SWEEP_ALPHAS", "SWEEP_BETAS",
+           "main"]
+
+
 if __name__ == "__main__":  # pragma: no cover
     main()

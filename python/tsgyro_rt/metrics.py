@@ -480,3 +480,7 @@ def summary_lines(m: dict[str, Any]) -> list[str]:
         f"setup {ts['python_setup_s']:.2f} s)",
     ]
     return lines
+
+
+__all__ = ["settling", "overshoot", "FINAL_FRACTION", "STEP_NS_CAP", "P99", "quantile_from_order", "OnlineMetrics",
+           "compute", "compute_offline", "comparison_table", "summary_lines"]

@@ -326,3 +326,8 @@ def fixed_time_bound(eta: np.ndarray, chi: np.ndarray, alpha: np.ndarray, beta: 
     ndarray, shape (4,)
     """
     return 1.0 / (eta * (1.0 - alpha)) + 1.0 / (chi * (beta - 1.0))
+
+
+__all__ = ["NX", "NY", "NU", "NR", "C", "E", "RULE_CORNERS", "Coefficients", "COEFFICIENT_FORMULAS",
+           "coefficients", "model_problem", "linear_matrix", "rule_matrices", "sector_fractions", "ts_weights",
+           "weights_from_fractions", "nonlinear_rhs", "error_dob_matrix", "fixed_time_bound"]

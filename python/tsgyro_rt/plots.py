@@ -135,3 +135,6 @@ def write_figures(run: SilRun, out: Path, stage: StagedFiles | None = None) -> l
     fig.suptitle(f"{name}: control inputs (paper Figs. 8-9)")
     save(fig, "control.png")
     return files
+
+
+__all__ = ["STATE_NAMES", "MAX_POINTS", "write_figures"]

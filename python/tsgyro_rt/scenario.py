@@ -558,3 +558,8 @@ def load_scenario(name_or_path: str) -> Scenario:
         raise DesignError(f"{name_or_path}: neither a built-in scenario ({', '.join(BUILTIN)}) nor a file")
     _, text = read_toml_text(p, "scenario file")
     return parse_scenario(text, str(p), base=p.resolve().parent)
+
+
+__all__ = ["paper_reference", "SineDisturbance", "CASE1_DISTURBANCE", "CASE1_X0", "discrete_rate",
+           "reference_closed_loop", "SCENARIO_NAME_RE", "RATES", "DIST_KINDS", "UNCERTAIN", "DisturbanceTerm",
+           "NoiseStream", "DisturbanceStream", "Scenario", "parse_scenario", "BUILTIN", "load_scenario"]

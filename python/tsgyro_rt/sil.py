@@ -648,3 +648,9 @@ def progress_printer(stream: Any = None, min_seconds: float = 2.0) -> ProgressFn
         out.flush()
 
     return cb
+
+
+__all__ = ["CHUNK", "DIST_ROWS", "TRACE_ROWS", "TRACE_ROW_BYTES", "CHUNK_STEP_BYTES", "DIST_ROW_BYTES",
+           "FIGURE_ROW_BYTES", "FIGURE_BASE_BYTES", "FIXED_BYTES", "MAX_STEPS", "MAX_SUBSTEPS", "SilRun",
+           "default_trace_every", "available_memory", "memory_needed", "chunk_steps", "check_memory", "steps_of",
+           "build_controller", "SilSetup", "prepare", "run", "execute", "progress_printer"]

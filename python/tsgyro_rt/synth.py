@@ -854,3 +854,8 @@ def synthesize(design: Design, solvers: tuple[str, ...] = ("CLARABEL", "SCS")) -
         dob_eigenvalues=dob_eig, dob_dc_residual=dc, t_max=fixed_time_bound(sm.eta, sm.chi, sm.alpha, sm.beta),
         solver=solver, solver_version=_solver_version(solver), solve_time=dt,
         method=design.observer.method, notes=notes, discrete=discrete, float_problems=float_problems)
+
+
+__all__ = ["STRICT", "SOLVER_OPTIONS", "DAMPING_MARGIN", "BLEND_GRID", "SOLVER_RANGE", "STEIN_COND", "Region",
+           "DiscreteCheck", "SynthesisResult", "design_regions", "balancing", "quiet_solver", "dob_dc_residual",
+           "discrete_check", "format_radius", "float_build_problems", "synthesize"]
