@@ -319,3 +319,10 @@ def test_generated_names_cannot_meet_the_cores_macros():
         assert not m.startswith("TSG_GAINS_"), m
         assert not re.fullmatch(rf"TSG_[A-Z0-9]\w*_({'|'.join(HEADER_MACROS)})", m), m  # TSG_<NAME>_<SUFFIX>
     assert header_guard("ctrl") == "TSG_GAINS_CTRL_H"
+
+
+@pytest.mark.parametrize("section", ["reference", "plant_uncertainty", "sensor", "actuator", "metrics", "paper"])
+def test_a_scenario_section_that_is_not_a_table_is_named(section):
+    text = f'name = "x"\ndesign = "paper_case1.toml"\n{section} = 3\n'
+    with pytest.raises(DesignError, match=rf"s\.toml: \[{section}\]: must be a table"):
+        parse_scenario(text, "s.toml", base=GAINS)

@@ -385,10 +385,29 @@ def parse_scenario(text: str, source: str = "<memory>", base: Path | None = None
     except tomllib.TOMLDecodeError as exc:
         raise DesignError(f"{source}: TOML syntax error: {exc}") from None
     r = TableReader(source, data)
-    base = Path.cwd() if base is None else base
-    r.check_keys("", data, ("name", "design", "header", "precision", "fast_pow", "duration", "substeps", "rate", "x0",
-                            "xhat0", "dob", "trace_every", "reference", "disturbance", "plant_uncertainty", "sensor",
-                            "actuator", "metrics", "paper"))
+    r.check_keys("", data, _TOP_KEYS + _SECTIONS)
+    return Scenario(**_top_level(r, data, Path.cwd() if base is None else base), **_reference(r, data),
+                    **_disturbances(r, data), **_plant_uncertainty(r, data), **_sensor(r, data),
+                    **_actuator(r, data), **_metrics(r, data), **_paper(r, data), source=source)
+
+
+#: Top-level keys and sections of a scenario file.
+_TOP_KEYS = ("name", "design", "header", "precision", "fast_pow", "duration", "substeps", "rate", "x0", "xhat0", "dob",
+             "trace_every")
+_SECTIONS = ("reference", "disturbance", "plant_uncertainty", "sensor", "actuator", "metrics", "paper")
+
+
+def _section(r: TableReader, data: dict[str, Any], name: str, allowed: tuple[str, ...]) -> dict[str, Any]:
+    """An optional ``[name]`` table (empty when absent), its keys checked."""
+    t = data.get(name, {})
+    if not isinstance(t, dict):
+        raise r.fail(f"[{name}]", "must be a table")
+    r.check_keys(f"[{name}].", t, allowed)
+    return t
+
+
+def _top_level(r: TableReader, data: dict[str, Any], base: Path) -> dict[str, Any]:
+    """The top-level keys: name, controller (design, header, precision), run length, initial states."""
     name = r.string(data, "", "name", "scenario")
     if not SCENARIO_NAME_RE.fullmatch(name):
         raise r.fail("name", f"must be 1 to 100 letters, digits, '_', '-' or '.', not starting with '.' or '-' "
@@ -401,100 +420,114 @@ def parse_scenario(text: str, source: str = "<memory>", base: Path | None = None
         header = _resolve(base, r.string(data, "", "header", None))
         if not header.is_file():
             raise r.fail("header", f"header file not found: {header}")
-    precision = r.string(data, "", "precision", "double", ("double", "float"))
-    fast_pow = r.boolean(data, "", "fast_pow", False)
-    duration = r.number(data, "", "duration", default=1.0, positive=True)
-    substeps = r.integer(data, "", "substeps", 4, minimum=1)
-    rate = r.string(data, "", "rate", "discrete", RATES)
     x0 = r.array(data, "", "x0", (4,)) if "x0" in data else CASE1_X0.copy()
-    xhat0 = r.array(data, "", "xhat0", (4,)) if "xhat0" in data else x0.copy()
-    dob = r.boolean(data, "", "dob", True)
-    trace_every = r.integer(data, "", "trace_every", 1, minimum=1) if "trace_every" in data else None
+    return dict(name=name, design=design, header=header,
+                precision=r.string(data, "", "precision", "double", ("double", "float")),
+                fast_pow=r.boolean(data, "", "fast_pow", False),
+                duration=r.number(data, "", "duration", default=1.0, positive=True),
+                substeps=r.integer(data, "", "substeps", 4, minimum=1),
+                rate=r.string(data, "", "rate", "discrete", RATES),
+                x0=x0, xhat0=r.array(data, "", "xhat0", (4,)) if "xhat0" in data else x0.copy(),
+                dob=r.boolean(data, "", "dob", True),
+                trace_every=r.integer(data, "", "trace_every", 1, minimum=1) if "trace_every" in data else None)
 
-    ref = data.get("reference", {})
-    r.check_keys("[reference].", ref, ("amplitude", "frequency"))
-    amp = r.array(ref, "reference", "amplitude", (2,)) if "amplitude" in ref else np.array([1.0, 1.2])
-    freq = r.array(ref, "reference", "frequency", (2,)) if "frequency" in ref else np.array([4.17, 5.11])
 
-    terms = []
+def _reference(r: TableReader, data: dict[str, Any]) -> dict[str, Any]:
+    """``[reference]``: amplitudes and frequencies of the two sines."""
+    ref = _section(r, data, "reference", ("amplitude", "frequency"))
+    return dict(ref_amplitude=r.array(ref, "reference", "amplitude", (2,)) if "amplitude" in ref
+                else np.array([1.0, 1.2]),
+                ref_frequency=r.array(ref, "reference", "frequency", (2,)) if "frequency" in ref
+                else np.array([4.17, 5.11]))
+
+
+def _disturbance_term(r: TableReader, t: Any, i: int) -> DisturbanceTerm:
+    """One ``[[disturbance]]`` table."""
+    sect = f"disturbance[{i}]"
+    if not isinstance(t, dict):
+        raise r.fail(f"[{sect}]", "must be a table")
+    kind = r.string(t, sect, "kind", None, DIST_KINDS)
+    allowed = {"sine": ("kind", "amplitude", "frequency", "phase"), "step": ("kind", "amplitude", "time"),
+               "noise": ("kind", "rms", "bandwidth", "seed")}[kind]
+    r.check_keys(f"[{sect}].", t, allowed)
+    if kind == "sine":
+        return DisturbanceTerm(kind, amplitude=r.array(t, sect, "amplitude", (2,)),
+                               frequency=r.array(t, sect, "frequency", (2,)),
+                               phase=r.array(t, sect, "phase", (2,)) if "phase" in t else np.zeros(2))
+    if kind == "step":
+        return DisturbanceTerm(kind, amplitude=r.array(t, sect, "amplitude", (2,)),
+                               time=r.number(t, sect, "time", nonneg=True))
+    rms = r.array(t, sect, "rms", (2,))
+    if np.any(rms < 0):
+        raise r.fail(f"[{sect}].rms", "must be >= 0")
+    return DisturbanceTerm(kind, rms=rms, bandwidth=r.number(t, sect, "bandwidth", default=100.0, positive=True),
+                           seed=r.integer(t, sect, "seed", 0))
+
+
+def _disturbances(r: TableReader, data: dict[str, Any]) -> dict[str, Any]:
+    """``[[disturbance]]``: any number of terms (default: the paper's case-1 sines)."""
     dl = data.get("disturbance", None)
     if dl is None:
-        terms.append(DisturbanceTerm("sine", np.array([1.0, 1.5]), np.array([2 * np.pi, 2.75 * np.pi])))
-    else:
-        if not isinstance(dl, list):
-            raise r.fail("[[disturbance]]", "must be an array of tables ([[disturbance]])")
-        for i, t in enumerate(dl):
-            sect = f"disturbance[{i}]"
-            if not isinstance(t, dict):
-                raise r.fail(f"[{sect}]", "must be a table")
-            kind = r.string(t, sect, "kind", None, DIST_KINDS)
-            allowed = {"sine": ("kind", "amplitude", "frequency", "phase"), "step": ("kind", "amplitude", "time"),
-                       "noise": ("kind", "rms", "bandwidth", "seed")}[kind]
-            r.check_keys(f"[{sect}].", t, allowed)
-            kw: dict[str, Any] = {}
-            if kind == "sine":
-                kw = dict(amplitude=r.array(t, sect, "amplitude", (2,)), frequency=r.array(t, sect, "frequency", (2,)),
-                          phase=r.array(t, sect, "phase", (2,)) if "phase" in t else np.zeros(2))
-            elif kind == "step":
-                kw = dict(amplitude=r.array(t, sect, "amplitude", (2,)), time=r.number(t, sect, "time", nonneg=True))
-            else:
-                rms = r.array(t, sect, "rms", (2,))
-                if np.any(rms < 0):
-                    raise r.fail(f"[{sect}].rms", "must be >= 0")
-                kw = dict(rms=rms, bandwidth=r.number(t, sect, "bandwidth", default=100.0, positive=True),
-                          seed=r.integer(t, sect, "seed", 0))
-            terms.append(DisturbanceTerm(kind, **kw))
+        return dict(disturbances=(DisturbanceTerm("sine", np.array([1.0, 1.5]),
+                                                  np.array([2 * np.pi, 2.75 * np.pi])),))
+    if not isinstance(dl, list):
+        raise r.fail("[[disturbance]]", "must be an array of tables ([[disturbance]])")
+    return dict(disturbances=tuple(_disturbance_term(r, t, i) for i, t in enumerate(dl)))
 
-    pu = data.get("plant_uncertainty", {})
-    r.check_keys("[plant_uncertainty].", pu, UNCERTAIN)
+
+def _plant_uncertainty(r: TableReader, data: dict[str, Any]) -> dict[str, Any]:
+    """``[plant_uncertainty]``: relative deviations of the plant's coefficients, each > -1."""
+    pu = _section(r, data, "plant_uncertainty", UNCERTAIN)
     unc = {k: r.number(pu, "plant_uncertainty", k) for k in pu}
     for k, v in unc.items():
         if v <= -1.0:
             raise r.fail(f"[plant_uncertainty].{k}", f"relative deviation must be > -1, got {v:g}")
+    return dict(plant_uncertainty=unc)
 
-    sen = data.get("sensor", {})
-    r.check_keys("[sensor].", sen, ("noise_rms", "quantization", "delay", "seed", "nan_steps", "on_error"))
+
+def _sensor(r: TableReader, data: dict[str, Any]) -> dict[str, Any]:
+    """``[sensor]``: noise, quantization, delay, seed, injected NaN faults, fault path."""
+    sen = _section(r, data, "sensor", ("noise_rms", "quantization", "delay", "seed", "nan_steps", "on_error"))
     noise = r.array(sen, "sensor", "noise_rms", (2,)) if "noise_rms" in sen else np.zeros(2)
     if np.any(noise < 0):
         raise r.fail("[sensor].noise_rms", "must be >= 0")
-    quant = r.number(sen, "sensor", "quantization", default=0.0, nonneg=True)
-    delay = r.boolean(sen, "sensor", "delay", False)
-    seed = r.integer(sen, "sensor", "seed", 0)
     nan_steps = sen.get("nan_steps", [])
     if not isinstance(nan_steps, list) or not all(isinstance(k, int) and not isinstance(k, bool) and k >= 0
                                                   for k in nan_steps):
         raise r.fail("[sensor].nan_steps", f"must be a list of step indices >= 0, got {nan_steps!r}")
+    return dict(noise_rms=noise, quantization=r.number(sen, "sensor", "quantization", default=0.0, nonneg=True),
+                delay=r.boolean(sen, "sensor", "delay", False), sensor_seed=r.integer(sen, "sensor", "seed", 0),
+                nan_steps=tuple(nan_steps),
+                hold_on_error=r.string(sen, "sensor", "on_error", "hold", ("hold", "zero")) == "hold")
 
-    on_error = r.string(sen, "sensor", "on_error", "hold", ("hold", "zero"))
 
-    act = data.get("actuator", {})
-    r.check_keys("[actuator].", act, ("u_max",))
+def _actuator(r: TableReader, data: dict[str, Any]) -> dict[str, Any]:
+    """``[actuator]``: plant-side input limits (0 = none)."""
+    act = _section(r, data, "actuator", ("u_max",))
     act_max = r.array(act, "actuator", "u_max", (4,)) if "u_max" in act else np.zeros(4)
     if np.any(act_max < 0):
         raise r.fail("[actuator].u_max", "must be >= 0 (0 = no limit)")
+    return dict(act_max=act_max)
 
-    met = data.get("metrics", {})
-    r.check_keys("[metrics].", met, ("s_band", "true_band"))
-    s_band = r.number(met, "metrics", "s_band", default=1e-6, positive=True)
-    true_band = r.number(met, "metrics", "true_band", default=0.02, positive=True)
-    paper = data.get("paper")
-    if paper is not None:
-        if not isinstance(paper, dict):
-            raise r.fail("[paper]", "must be a table")
-        r.check_keys("[paper].", paper, ("settling_time", "band"))
-        if "settling_time" in paper and (not isinstance(paper["settling_time"], list)
-                                         or len(paper["settling_time"]) != 4):
-            raise r.fail("[paper].settling_time", "must be a list of 4 numbers or strings")
-        if "band" in paper:
-            r.array(paper, "paper", "band", (4, 2))
 
-    return Scenario(name=name, design=design, header=header, precision=precision, fast_pow=fast_pow,
-                    duration=duration,
-                    substeps=substeps, rate=rate, x0=x0, xhat0=xhat0, ref_amplitude=amp, ref_frequency=freq,
-                    disturbances=tuple(terms), plant_uncertainty=unc, noise_rms=noise, quantization=quant,
-                    delay=delay, sensor_seed=seed, act_max=act_max, nan_steps=tuple(nan_steps),
-                    hold_on_error=on_error == "hold", dob=dob,
-                    s_band=s_band, true_band_rel=true_band, paper=paper, source=source, trace_every=trace_every)
+def _metrics(r: TableReader, data: dict[str, Any]) -> dict[str, Any]:
+    """``[metrics]``: the settling bands of s and of the true error."""
+    met = _section(r, data, "metrics", ("s_band", "true_band"))
+    return dict(s_band=r.number(met, "metrics", "s_band", default=1e-6, positive=True),
+                true_band_rel=r.number(met, "metrics", "true_band", default=0.02, positive=True))
+
+
+def _paper(r: TableReader, data: dict[str, Any]) -> dict[str, Any]:
+    """``[paper]``: what the paper reports, for the comparison table (optional)."""
+    if "paper" not in data:
+        return dict(paper=None)
+    paper = _section(r, data, "paper", ("settling_time", "band"))
+    if "settling_time" in paper and (not isinstance(paper["settling_time"], list)
+                                     or len(paper["settling_time"]) != 4):
+        raise r.fail("[paper].settling_time", "must be a list of 4 numbers or strings")
+    if "band" in paper:
+        r.array(paper, "paper", "band", (4, 2))
+    return dict(paper=paper)
 
 
 #: Built-in scenarios of the paper (DESIGN.md section 7), as scenario-file text.
