@@ -130,7 +130,7 @@ static tsg_real_t tsg_switching(tsg_real_t s, const tsg_params_t *p, const tsg_p
     fac[4] = ((kind & 0x10u) != 0u) ? TSG_SQRT(fac[3]) : TSG_ONE;
 #ifdef TSG_FAST_POW
     /* exponents that are not products of roots: the fast float pair (one log2, two exp2,
-     * max relative error 4e-7, csrc/README.md "Fast sig^alpha (float)"); in a double build
+     * max relative error 4e-7, docs/verification.md "Fast sig^alpha (float)"); in a double build
      * (tests only) the arguments are rounded to float and the float results used as they are */
     if ((kind & 0x03u) != 0u) {
         float fa;

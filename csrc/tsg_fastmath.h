@@ -8,7 +8,7 @@
  * arithmetic only, no division, no table, no libm. About 95 instructions for
  * the pair on a Cortex-M4F at -O2 (against ~500 for two newlib powf calls).
  *
- * Accuracy (csrc/README.md, "Fast sig^alpha (float)"): for finite a != 0,
+ * Accuracy (docs/verification.md, "Fast sig^alpha (float)"): for finite a != 0,
  * 0 < p <= 2 and a normal exact result, |fast - |a|^p| <= 4e-7 |a|^p
  * (measured maximum 2.9e-7, 4 ulp of the correctly rounded float).
  *

@@ -41,7 +41,7 @@ def test_double_is_bit_identical_on_the_case1_closed_loop(case1_params, case1_tr
 
 
 def test_float_build_stays_close_to_the_double_reference(case1_params, case1_trace):
-    """Documented float figures (README): u within 1e-4, xhat within 1e-5 of the signal range."""
+    """Documented float figures (docs/verification.md): u within 1e-4, xhat within 1e-5 of the signal range."""
     Y, R, V = (a[:1000] for a in case1_trace)
     e = eq.float_error(case1_params, Y, R, V, xhat0=X0)
     assert e.steps == 1000

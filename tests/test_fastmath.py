@@ -294,7 +294,7 @@ def test_huge_exponents_saturate():
 
 @pytest.mark.parametrize("p,bound", [(4.0, 4e-7), (10.0, 1e-6), (100.0, 1e-5), (1e3, 8e-5), (1e5, 8e-5)])
 def test_error_beyond_the_documented_exponent_range(p, bound):
-    """For p > 2 the error grows: measured <= ~8e-8 p up to p = 1000, <= 5e-5 beyond (csrc/README.md)."""
+    """For p > 2 the error grows: measured <= ~8e-8 p up to p = 1000, <= 5e-5 beyond (docs/verification.md)."""
     rng = np.random.default_rng(12)
     a = np.concatenate([(2.0 ** rng.uniform(-149, 128, 100_000)).astype(np.float32),
                         (1 + rng.uniform(-1e-3, 1e-3, 100_000)).astype(np.float32),

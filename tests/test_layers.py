@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -140,3 +141,14 @@ def test_every_public_module_declares_all():
         for name in mod.__all__:
             assert hasattr(mod, name), f"{path.name}: __all__ names {name!r}, which it does not define"
     assert not missing, f"modules without __all__: {missing}"
+
+
+def test_design_md_shows_the_same_layer_map():
+    text = (Path(__file__).resolve().parents[1] / "DESIGN.md").read_text(encoding="utf-8")
+    for i, layer in enumerate(tsgyro_rt.LAYERS):
+        start = text.index(f"    L{i}  ")
+        end = text.find(f"    L{i + 1}  ", start)
+        block = text[start:end if end > 0 else text.index("\n\n", start)]
+        for m in layer:
+            if m != "__init__":
+                assert re.search(rf"(?<![\w.]){re.escape(m)}(?![\w])", block), f"DESIGN.md's L{i} lacks {m}"

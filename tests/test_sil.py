@@ -74,7 +74,7 @@ def test_case1_sliding_variables_converge(case1_run):
 
 
 def test_case1_true_position_error_is_small_but_not_the_papers(case1_run):
-    """True error X_r - X: ~1e-5 (disturbance residual of the DOB), not the paper's 1e-12 (README)."""
+    """True error X_r - X: ~1e-5 (disturbance residual of the DOB), not the paper's 1e-12 (docs/verification.md)."""
     e = np.abs(case1_run.Xr - case1_run.X)[50000:, :2]
     assert e.max() < 1e-4
     assert e.max() > 1e-8  # it is not the s metric

@@ -78,7 +78,7 @@ _LC = tuple(np.float32(c) for c in LOG2_COEFS)
 _EC = tuple(np.float32(c) for c in EXP2_COEFS)
 
 #: Documented bound of the relative error |fast - a^p| / a^p against the exact power, for
-#: finite a != 0, 0 < p <= 2 and a normal exact result (>= FLT_MIN); see csrc/README.md.
+#: finite a != 0, 0 < p <= 2 and a normal exact result (>= FLT_MIN); see docs/verification.md.
 REL_ERROR_BOUND = 4.0e-7
 #: Documented bound in ulps of the correctly rounded float result, same domain.
 ULP_BOUND = 8
