@@ -130,11 +130,11 @@ def test_tsg_init_rejects_other_parameters():
     """A specialized build runs only the constants it was generated for."""
     spec = Controller.from_header(GAINS / "paper_case1.h", step=GAINS / "paper_case1_step.c")
     ffi, lib = spec.binding.ffi, spec.binding.lib
-    same = ffi.new("tsg_params_t *", spec._params_struct[0])
+    same = ffi.new("tsg_params_t *", spec.binding.params[0])
     inst = ffi.new("tsg_instance_t *")
     assert lib.tsg_init(inst, same) == 0
     for field, index in (("L", (2, 3, 1)), ("alpha", (1,)), ("h", None), ("u_max", (0,))):
-        other = ffi.new("tsg_params_t *", spec._params_struct[0])
+        other = ffi.new("tsg_params_t *", spec.binding.params[0])
         if index is None:
             setattr(other, field, getattr(other, field) * 2.0)
         else:
