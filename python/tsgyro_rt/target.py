@@ -29,7 +29,7 @@ import json
 import struct
 import subprocess
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -287,6 +287,9 @@ class EmulationResult:
     model : CycleModel
     mode : str
         ``"block"`` (a hook per translated block) or ``"code"`` (a hook per instruction).
+    executed : dict
+        Address -> how often the instruction there ran inside ``tsg_step`` over the run
+        (the dynamic counts that :mod:`tsgyro_rt.cycle_check` charges).
     """
 
     instructions: np.ndarray
@@ -304,6 +307,7 @@ class EmulationResult:
     unknown: dict[str, int]
     model: CycleModel
     mode: str
+    executed: dict[int, int] = field(default_factory=dict)
 
     def cycles_at(self, refill: int) -> np.ndarray:
         """Cycles per step with another refill penalty P."""
@@ -321,6 +325,7 @@ class _Charge:
     funcs: tuple[tuple[str, int], ...]     #: instructions per function
     classes: tuple[tuple[str, int], ...]   #: instructions per cycle-model class
     unknown: tuple[str, ...]               #: mnemonics the cycle model does not know
+    addrs: tuple[int, ...]                 #: addresses of its instructions
 
 
 class _StepCounter:
@@ -349,6 +354,7 @@ class _StepCounter:
         self.funcs: dict[str, int] = {}
         self.unknown: dict[str, int] = {}
         self.classes: dict[str, int] = {}
+        self.runs: dict[tuple[int, ...], int] = {}  #: executions of each charged stretch (by its addresses)
         self._blocks: dict[tuple[int, int], _Charge] = {}
         self._insns: dict[tuple[int, bool], _Charge] = {}
 
@@ -368,7 +374,7 @@ class _StepCounter:
                 cls[k] = cls.get(k, 0) + 1
             unk = tuple(i.mnemonic for i in blk if self.model.classify(i) == "unknown")
             info = _Charge(len(blk), base, self.model.is_ls_single(blk[0]), prev, tuple(per.items()),
-                           tuple(cls.items()), unk)
+                           tuple(cls.items()), unk, tuple(i.addr for i in blk))
             self._blocks[(start, size)] = info
         return info
 
@@ -380,7 +386,7 @@ class _StepCounter:
             k = self.model.classify(ins)
             ls = self.model.is_ls_single(ins)
             info = _Charge(1, self.model.cost(ins, after_ls), ls, ls, ((ins.func, 1),), ((k, 1),),
-                           (ins.mnemonic,) if k == "unknown" else ())
+                           (ins.mnemonic,) if k == "unknown" else (), (ins.addr,))
             self._insns[key] = info
         return info
 
@@ -389,6 +395,7 @@ class _StepCounter:
         self.n += info.n
         self.base += cycles
         self.prev_ls = info.last_ls
+        self.runs[info.addrs] = self.runs.get(info.addrs, 0) + 1
         for f, k in info.funcs:
             self.funcs[f] = self.funcs.get(f, 0) + k
         for mn in info.unknown:
@@ -609,7 +616,16 @@ def emulate(elf: str | Path, Y: np.ndarray, R: np.ndarray, V: np.ndarray, xhat0:
         stack_measured=int(c.min_sp_entry - lowest),
         by_function={f: k / n for f, k in sorted(c.funcs.items(), key=lambda t: -t[1])},
         by_class={f: k / n for f, k in sorted(c.classes.items(), key=lambda t: -t[1])},
-        unknown=dict(c.unknown), model=model, mode=mode)
+        unknown=dict(c.unknown), model=model, mode=mode, executed=_executed(c.runs))
+
+
+def _executed(runs: dict[tuple[int, ...], int]) -> dict[int, int]:
+    """Executions per instruction address from the executions of each charged stretch."""
+    out: dict[int, int] = {}
+    for addrs, k in runs.items():
+        for a in addrs:
+            out[a] = out.get(a, 0) + k
+    return out
 
 
 def _it_covered(dis: Disassembly) -> set[int]:
@@ -870,13 +886,27 @@ def report(mhz: float = 168.0, loop_hz: float | None = None, steps: int = 1000,
     rate = loop_hz if loop_hz is not None else 1.0 / (h * ts)
     build = cross_build(header, out_dir, fast_pow=fast_pow, step=step)
     Y, R, V, x0 = header_trace(steps, header, design)
-    emu = emulate(build.elf, Y, R, V, x0, model=model)
+    dis = disassemble(build.elf, CROSS + "objdump")
+    emu = emulate(build.elf, Y, R, V, x0, model=model, dis=dis)
     tol = tolerance_ulp if tolerance_ulp is not None else (0 if fast_pow else DEFAULT_TOLERANCE_ULP)
     cmp = compare_host(emu, header, Y, R, V, x0, tolerance_ulp=tol, fast_pow=fast_pow)
     out = summarize(build, emu, cmp, mhz, rate, h, ts)
     out["fast_pow"] = fast_pow
     out["step"] = Path(step).name if step is not None else None
+    out["independent_check"] = _independent(emu, dis, steps)
     return out
+
+
+def _independent(emu: EmulationResult, dis: Disassembly, steps: int) -> dict[str, Any] | None:
+    """The cortex-cycle-budget table over the executed instructions (:mod:`tsgyro_rt.cycle_check`; None
+    without the package)."""
+    from .cycle_check import cross_check
+
+    try:
+        return cross_check(emu.executed, dis, steps, float(np.mean(emu.base_cycles)), float(np.mean(emu.taken)),
+                           emu.model)
+    except ImportError:  # pragma: no cover - cortex-cycle-budget not installed
+        return None
 
 
 def format_report(rep: dict[str, Any]) -> str:
@@ -905,6 +935,15 @@ def format_report(rep: dict[str, Any]) -> str:
         "  top functions (instructions per step): " +
         ", ".join(f"{f} {k:.0f}" for f, k in list(rep["instructions_by_function"].items())[:4]),
     ]
+    ind = rep.get("independent_check")
+    if ind:
+        lines.append(f"  independent check: {ind['table']} over the executed instructions: "
+                     f"{ind['table_min']:.0f} .. {ind['table_max']:.0f} cycles per step; this model "
+                     f"{ind['model_p1']:.0f} .. {ind['model_p3']:.0f} (P = 1 .. 3)")
+        lines.append(f"    same charge but for {ind['multiple']['model'] + ind['doubles']['model'] + ind['branches']['model']:.0f}"
+                     " model cycles: LDM/STM/PUSH/POP, VPUSH/VPOP (TRM 1+N, table 1..2), LDRD/STRD (TRM 3, table 2),"
+                     f" branches (TRM 1, +P if taken; table 1..4 each); load pipelining saves {ind['pipelined']:.0f}"
+                     + ("" if ind["same_elsewhere"] else "; OTHER DIFFERENCES: see the JSON"))
     if rep["unknown_mnemonics"]:
         lines.append(f"  mnemonics unknown to the cycle model (charged 1): {rep['unknown_mnemonics']}")
     if c is not None:
