@@ -46,7 +46,7 @@ def write_artifacts(result: SynthesisResult, header: str | Path | None = None, j
     design = Path(design_path) if design_path is not None else Path(result.design.source)
     check_outputs({"--header": header, "--json": json, "--step": step}, {"design": design})
     command = synth_command(design, header=header, json=json, step=step)
-    files: dict[Path, str] = {}
+    files: dict[Path, str | bytes] = {}
     if header is not None:
         files[Path(header)] = header_text(result, command)
     if json is not None:

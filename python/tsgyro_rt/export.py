@@ -484,7 +484,7 @@ def _same_file(a: Path, b: Path) -> bool:
         return False
 
 
-def check_outputs(outputs: dict[str, Path | None], inputs: dict[str, Path | None] | None = None) -> None:
+def check_outputs(outputs: dict[str, str | Path | None], inputs: dict[str, str | Path | None] | None = None) -> None:
     """Check the output files of a command before anything is computed or written.
 
     Every output must be writable as a regular file (:func:`check_output_path`), no two

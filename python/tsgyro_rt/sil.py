@@ -554,7 +554,7 @@ def execute(setup: SilSetup, progress: ProgressFn | None = None, inputs: IO[str]
     ST = np.empty(C, dtype=np.uint32)
     NS = np.empty(C, dtype=np.int64)
     rows = -(-n // N)
-    tr = {"y": np.empty((rows, 2)), "X": np.empty((rows, 4)), "Xhat": np.empty((rows, 4)),
+    tr: dict[str, np.ndarray] = {"y": np.empty((rows, 2)), "X": np.empty((rows, 4)), "Xhat": np.empty((rows, 4)),
           "Xr": np.empty((rows, 4)), "v": np.empty((rows, 4)), "u": np.empty((rows, 4)),
           "u_applied": np.empty((rows, 4)), "d": np.empty((rows, 2)), "lhat": np.empty((rows, 2)),
           "status": np.empty(rows, dtype=np.uint32), "step_ns": np.empty(rows, dtype=np.int64)}

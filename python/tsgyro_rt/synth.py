@@ -727,9 +727,9 @@ def float_build_problems(sp: "StepParams") -> tuple[str, ...]:
         out.append(f"h = {sp.h!r} rounds to {scalar['h']:g} in float (tsg_init needs h > 0)")
     if not 0.0 <= scalar["ad"] <= 1.0:
         out.append(f"ad = {sp.ad!r} is {scalar['ad']!r} in float, not in [0, 1]")
-    for k, v in (("inv_xmax2", sp.inv_xmax2), ("inv_ymax2", sp.inv_ymax2)):
+    for k, x in (("inv_xmax2", sp.inv_xmax2), ("inv_ymax2", sp.inv_ymax2)):
         if not scalar[k] > 0:
-            out.append(f"{k} = 1/{k[4]}max^2 = {v!r} rounds to {scalar[k]:g} in float (tsg_init needs > 0)")
+            out.append(f"{k} = 1/{k[4]}max^2 = {x!r} rounds to {scalar[k]:g} in float (tsg_init needs > 0)")
     for j, (a, b) in enumerate(zip(f32["alpha"], f32["beta"])):
         if not 0.0 < float(a) < 1.0:
             out.append(f"alpha[{j}] = {float(sp.alpha[j])!r} rounds to {float(a)!r} in float, not in (0, 1)")

@@ -141,11 +141,12 @@ def _defined_functions(nm_exe: str, objs: list[Path]) -> set[str]:
 def _symbol_sizes(elf: Path) -> dict[str, tuple[int, int]]:
     """name -> (address without the Thumb bit, size) of the function symbols."""
     from elftools.elf.elffile import ELFFile
+    from elftools.elf.sections import SymbolTableSection
 
     out: dict[str, tuple[int, int]] = {}
     with open(elf, "rb") as f:
         tab = ELFFile(f).get_section_by_name(".symtab")
-        if tab is None:
+        if not isinstance(tab, SymbolTableSection):
             raise TargetError(f"{elf}: no symbol table")
         for s in tab.iter_symbols():
             if s["st_info"]["type"] in ("STT_FUNC", "STT_OBJECT", "STT_NOTYPE") and s.name:
@@ -233,8 +234,10 @@ def cross_build(header: str | Path | None = None, out_dir: str | Path | None = N
         build = Path(out_dir).resolve()
         output = run_make(build)
     else:
-        build = cached_entry(default_build_dir(header, opt, fast_pow, step),
-                             lambda folder: (folder / MAKE_LOG).write_text(run_make(folder), encoding="utf-8"))
+        def make_into(folder: Path) -> None:
+            (folder / MAKE_LOG).write_text(run_make(folder), encoding="utf-8")
+
+        build = cached_entry(default_build_dir(header, opt, fast_pow, step), make_into)
         output = (build / MAKE_LOG).read_text(encoding="utf-8")
     elf = build / "tsg_bench.elf"
     objs = core_objects(build, step)
@@ -444,6 +447,7 @@ def _read_outputs(uc: Any, addr: dict[str, int], n: int) -> dict[str, np.ndarray
 
 def _load_image(uc: Any, elf: Path) -> dict[str, int]:
     from elftools.elf.elffile import ELFFile
+    from elftools.elf.sections import SymbolTableSection
 
     with open(elf, "rb") as f:
         ef = ELFFile(f)
@@ -458,7 +462,10 @@ def _load_image(uc: Any, elf: Path) -> dict[str, int]:
             if not (in_flash or in_ram):
                 raise TargetError(f"{elf}: segment at 0x{vaddr:08x} outside flash and RAM of the emulated part")
             uc.mem_write(vaddr, seg.data())  # .data at its run address (no startup copy)
-        syms = {s.name: int(s["st_value"]) for s in ef.get_section_by_name(".symtab").iter_symbols() if s.name}
+        tab = ef.get_section_by_name(".symtab")
+        if not isinstance(tab, SymbolTableSection):
+            raise TargetError(f"{elf}: no symbol table")
+        syms = {s.name: int(s["st_value"]) for s in tab.iter_symbols() if s.name}
     for need in ("tsg_target_run", "tsg_step", "__stack_top", "__bss_end"):
         if need not in syms:
             raise TargetError(f"{elf}: symbol {need} missing; is it the tsgyro-rt benchmark image?")
