@@ -10,7 +10,7 @@ OUT    ?= out
 # System tools the tests use beyond python3/gcc: binary=Debian package pairs, installed with
 # apt-get when missing (CI runs as root on a bare Debian machine).
 SYSDEPS := clang=clang gcovr=gcovr cppcheck=cppcheck clang-tidy=clang-tidy \
-           arm-none-eabi-gcc=gcc-arm-none-eabi
+           arm-none-eabi-gcc=gcc-arm-none-eabi cmake=cmake
 # Debian packages without a binary of their own (clang's fuzzer/sanitizer runtime, newlib for the M4F)
 SYSDEPS_LIBS := libclang-rt-14-dev libnewlib-arm-none-eabi
 FUZZ_SECONDS ?= 300
