@@ -24,7 +24,7 @@ inside functions; imports under ``if TYPE_CHECKING:`` do not count):
 - L1 model and numerics: design, model, params, plant, fastmath, reference
 - L2 synthesis and code generation: synth, export, codegen, artifacts
 - L3 compiled core: _build, controller, replay
-- L4 closed loop and verification: scenario, sil, metrics, plots, equivalence, vectors, fastpow_loop
+- L4 closed loop and verification: scenario, sil, metrics, plots, equivalence, vectors, fastpow_loop, interop_control
 - L5 timing and target: bench, target, cm4
 - L6 front ends: cli, and this package's lazy re-exports
 """
@@ -41,7 +41,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("design", "model", "params", "plant", "fastmath", "reference"),
     ("synth", "export", "codegen", "artifacts"),
     ("_build", "controller", "replay"),
-    ("scenario", "sil", "metrics", "plots", "equivalence", "vectors", "fastpow_loop"),
+    ("scenario", "sil", "metrics", "plots", "equivalence", "vectors", "fastpow_loop", "interop_control"),
     ("bench", "target", "cm4"),
     ("cli", "__init__"),
 )

@@ -1,0 +1,188 @@
+"""tsgyro_rt.interop_control: the C step and the RK4 plant as python-control systems, closed with interconnect,
+reproduce the SIL; the error models match the synthesis report."""
+
+from __future__ import annotations
+
+import sys
+
+import control  # the test extra (make test installs it)
+import numpy as np
+import pytest
+
+from conftest import GAINS
+from tsgyro_rt import scenario, sil
+from tsgyro_rt.controller import Controller
+from tsgyro_rt.errors import TsgError
+from tsgyro_rt.export import read_header
+from tsgyro_rt.interop_control import CONTROLLER_INPUTS, controller_system, error_systems, plant_system
+from tsgyro_rt.model import C, coefficients
+from tsgyro_rt.plant import Plant
+
+HEADER = GAINS / "paper_case1.h"
+#: Model time of the closed-loop comparison (1000 steps of h = 1e-5).
+DURATION = 0.01
+
+
+def closed_loop(ctl_sys, plant_sys, nu: int):
+    """The two systems interconnected: y = x1, x2; u of the controller into the plant; r, v from outside."""
+    conns = [["controller.y1", "plant.x1"], ["controller.y2", "plant.x2"]]
+    conns += [[f"plant.u{j}", f"controller.u{j}"] for j in range(1, nu + 1)]
+    inputs = [f"controller.r{j}" for j in range(1, 5)] + [f"controller.v{j}" for j in range(1, 5)]
+    outputs = ([f"plant.x{j}" for j in range(1, 5)] + [f"controller.u{j}" for j in range(1, nu + 1)]
+               + [f"controller.xhat{j}" for j in range(1, 5)] + ["controller.lhat1", "controller.lhat2",
+                                                                 "controller.status"])
+    return control.interconnect([ctl_sys, plant_sys], connections=conns, inplist=inputs, outlist=outputs,
+                                dt=ctl_sys.dt, name="loop")
+
+
+@pytest.fixture(scope="module")
+def case1_sil():
+    sc = scenario.load_scenario("paper_case1")
+    setup = sil.prepare(sc, duration=DURATION)
+    return sc, setup, sil.execute(setup)
+
+
+@pytest.fixture(scope="module")
+def case1_loop(case1_sil):
+    """input_output_response of the interconnected loop with the case-1 reference and disturbance."""
+    sc, setup, _ = case1_sil
+    h, n = setup.h, setup.steps
+    ctl_sys = controller_system(sc.header)
+    plant_sys = plant_system(setup.coef, lambda t: sc.disturbance(np.array([t]))[0], setup.substeps, h=h)
+    nu = sum(1 for name in ctl_sys.output_labels if name.startswith("u"))
+    loop = closed_loop(ctl_sys, plant_sys, nu)
+    R = sc.reference(np.arange(n + 1) * h)
+    U = np.hstack([R[:-1], scenario.discrete_rate(R, h)]).T
+    X0 = np.concatenate([sc.xhat0, np.zeros(2), sc.x0])  # controller states first (the order of the list)
+    resp = control.input_output_response(loop, np.arange(n) * h, U, X0)
+    return resp, nu
+
+
+def test_the_interconnected_loop_reproduces_the_sil(case1_sil, case1_loop):
+    """Sample k of the response is the SIL's step k: y_k = X_k, u_k from the step, held over [t_k, t_k+1)."""
+    _, setup, run = case1_sil
+    resp, nu = case1_loop
+    out = resp.outputs
+    X, U, XH, LH = out[:4].T, out[4:4 + nu].T, out[4 + nu:8 + nu].T, out[8 + nu:10 + nu].T
+    assert X.shape == run.X.shape == (setup.steps, 4)
+    scale = np.abs(run.X).max()
+    err = np.abs(X - run.X).max() / scale
+    assert err <= 1e-9, err
+    assert np.abs(U - run.u[:, :nu]).max() <= 1e-9 * np.abs(run.u).max()
+    assert np.abs(XH - run.Xhat).max() <= 1e-9 * scale
+    assert np.abs(LH - run.lhat).max() <= 1e-9 * max(np.abs(run.lhat).max(), 1.0)
+    assert np.all(out[10 + nu] == run.status)
+    # the alignment is what makes it match: one sample off is far outside the bound
+    assert np.abs(X[1:] - run.X[:-1]).max() / scale > 1e-6
+
+
+def test_the_controller_system_is_the_c_step_and_pure(case1_trace):
+    """Repeated and interleaved calls give the same results; a run of updates equals Controller.step's run."""
+    sysc = controller_system(HEADER)
+    ref = Controller.from_header(HEADER)
+    Y, R, V = case1_trace
+    x = np.zeros(6)
+    other = np.array([1e-3, -2e-3, 0.5, -0.5, 3.0, -4.0])
+    for k in range(50):
+        w = np.concatenate([Y[k], R[k], V[k]])
+        y1 = sysc.outfcn(k * sysc.dt, x, w, {})
+        sysc.updfcn(k * sysc.dt, other, w, {})  # an unrelated evaluation in between
+        y2 = sysc.outfcn(k * sysc.dt, x, w, {})
+        nxt = sysc.updfcn(k * sysc.dt, x, w, {})
+        assert np.array_equal(nxt, sysc.updfcn(k * sysc.dt, x, w, {}))
+        assert np.array_equal(y1, y2)
+        xh_before, lh_before = ref.xhat, ref.lhat
+        u, st = ref.step(Y[k], R[k], V[k])
+        nu = len(u)
+        assert np.array_equal(y1[:nu], u) and y1[-1] == st
+        assert np.array_equal(y1[nu:nu + 4], xh_before) and np.array_equal(y1[nu + 4:nu + 6], lh_before)
+        assert np.array_equal(nxt, np.concatenate([ref.xhat, ref.lhat]))
+        x = nxt
+
+
+def test_the_controller_system_interface(case1, case1_params):
+    sysc = controller_system(read_header(HEADER).params)
+    assert sysc.isdtime(strict=True) and sysc.dt == case1_params.h
+    assert tuple(sysc.input_labels) == CONTROLLER_INPUTS
+    nu = int(np.size(case1_params.u_max))
+    assert list(sysc.output_labels) == ([f"u{j}" for j in range(1, nu + 1)] + ["xhat1", "xhat2", "xhat3", "xhat4",
+                                                                               "lhat1", "lhat2", "status"])
+    assert list(sysc.state_labels) == ["xhat1", "xhat2", "xhat3", "xhat4", "lhat1", "lhat2"]
+    # a loaded design and a design file give the same step as the header's constants
+    w = np.array([0.005, 0.015, 0.0, 0.0, 4.17, 6.132, 4.17, 6.132, 0.0, 0.0])
+    x = np.array([0.004, 0.016, 0.1, -0.1, 0.0, 0.0])
+    want = sysc.outfcn(0.0, x, w, {})
+    for design in (case1.design, GAINS / "paper_case1.toml"):
+        got = controller_system(design).outfcn(0.0, x, w, {})
+        assert np.allclose(got, want, rtol=1e-9, atol=1e-12)
+    with pytest.raises(TsgError, match="design must be"):
+        controller_system(42)  # type: ignore[arg-type]
+
+
+def test_the_float_controller_system_is_the_float_build(case1_trace):
+    sysc = controller_system(HEADER, precision="float")
+    ref = Controller.from_header(HEADER, precision="float")
+    Y, R, V = case1_trace
+    x = np.zeros(6)
+    for k in range(20):
+        w = np.concatenate([Y[k], R[k], V[k]])
+        u, st = ref.step(Y[k], R[k], V[k])
+        assert np.array_equal(sysc.outfcn(0.0, x, w, {})[:len(u)], u)
+        x = sysc.updfcn(0.0, x, w, {})
+        assert np.array_equal(x, np.concatenate([ref.xhat, ref.lhat]))
+
+
+def test_the_plant_system_is_plant_advance(case1):
+    coef = coefficients(case1.design.plant)
+    dist = scenario.CASE1_DISTURBANCE
+    h = case1.design.h
+    sysp = plant_system(coef, dist, substeps=3, h=h)
+    assert sysp.isdtime(strict=True) and sysp.dt == h and list(sysp.output_labels) == ["x1", "x2", "x3", "x4"]
+    X = np.array([0.005, 0.015, 0.1, -0.2])
+    u = np.array([1.0, -2.0, 30.0, -40.0])
+    t = 123 * h
+    assert np.array_equal(sysp.updfcn(t, X, u, {}), Plant(coef, 3).advance(X, u, t, h, dist))
+    assert np.array_equal(sysp.outfcn(t, X, u, {}), X)
+    # from a design file: its plant and its h; no disturbance by default
+    sysd = plant_system(GAINS / "paper_case1.toml")
+    assert sysd.dt == h
+    assert np.array_equal(sysd.updfcn(t, X, u, {}), Plant(coef, 4).advance(X, u, t, h, lambda _t: np.zeros(2)))
+
+
+@pytest.mark.parametrize("kw,match", [({}, "h must be"), ({"h": -1.0}, "h must be"),
+                                      ({"h": 1e-5, "substeps": 0}, "substeps")])
+def test_plant_system_refuses_bad_arguments(case1, kw, match):
+    with pytest.raises(TsgError, match=match):
+        plant_system(coefficients(case1.design.plant), **kw)
+
+
+def test_error_systems_match_the_synthesis_report(case1):
+    es = error_systems(case1)
+    assert len(es.observer) == len(es.dob) == case1.A.shape[0]
+    for i, (obs, dob) in enumerate(zip(es.observer, es.dob)):
+        assert obs.isctime(strict=True) and dob.isctime(strict=True)
+        assert np.array_equal(obs.A, case1.A[i] - case1.L[i] @ C)
+        assert np.allclose(np.sort_complex(np.linalg.eigvals(obs.A)), case1.eigenvalues[i], rtol=1e-9)
+        assert np.allclose(np.sort_complex(np.linalg.eigvals(dob.A)), case1.dob_eigenvalues[i], rtol=1e-9)
+        # a constant disturbance: the error's DC gain on d - lhat is the report's DOB DC residual
+        g = control.dcgain(dob)
+        assert np.isclose(np.linalg.norm(g[4:6], 2), case1.dob_dc_residual[i], rtol=1e-6)
+        # the observer alone: e(inf) = (LC - A)^-1 E d
+        assert np.allclose(control.dcgain(obs), np.linalg.solve(-(obs.A), obs.B), rtol=1e-9)
+        assert list(dob.input_labels) == ["dx", "dy"] and list(dob.output_labels)[-2:] == ["ed1", "ed2"]
+
+
+def test_without_python_control_a_clear_error(monkeypatch):
+    monkeypatch.setitem(sys.modules, "control", None)  # import control raises ImportError
+    with pytest.raises(TsgError, match=r"pip install 'tsgyro-rt\[control\]'"):
+        controller_system(HEADER)
+
+
+def test_python_control_is_the_control_extra_and_in_the_test_extra():
+    import tomllib
+
+    from conftest import ROOT
+
+    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    assert any(r.startswith("control") for r in extras["control"])
+    assert any(r.startswith("control") for r in extras["test"])  # make test installs it
