@@ -121,6 +121,31 @@ def test_cortex_m4f_library(tmp_path, precision, step):
     assert not [ln for ln in dis.splitlines() if "vfma" in ln or "vfms" in ln or "vfnm" in ln]
 
 
+@pytest.mark.parametrize("step", [False, True], ids=["generic", "specialized"])
+def test_cortex_m4f_code_equals_the_makefile_build(tmp_path, step):
+    """The toolchain file and the options give the machine code of `make -C csrc PLATFORM=cortex-m4f`
+    (whose objects the cycle and size figures are measured on), instruction for instruction."""
+    configure_build(CSRC, tmp_path / "cmake", core_defs("float", step, m4f=True), m4f=True)
+    mk = tmp_path / "make"
+    args = ["make", "-n", "-C", str(CSRC), "PLATFORM=cortex-m4f", f"BUILD={mk}"] + ([f"STEP={STEP}"] if step else [])
+    plan = subprocess.run(args, capture_output=True, text=True, check=True).stdout
+    mk.mkdir()
+    sources = [CSRC / "tsg_ctrl.c", CSRC / "tsg_fastmath.c"] + ([STEP] if step else [])
+    for src in sources:
+        line = next(ln for ln in plan.splitlines() if ln.startswith("arm-none-eabi-gcc") and f" -c {src} " in ln)
+        subprocess.run(line, shell=True, check=True, cwd=CSRC)
+        made = mk / (src.stem + ".o")
+        ours = next((tmp_path / "cmake").rglob(src.name + ".obj"))
+
+        def code(obj: Path) -> list[str]:
+            dis = subprocess.run(["arm-none-eabi-objdump", "-d", "--no-show-raw-insn", str(obj)],
+                                 capture_output=True, text=True, check=True).stdout
+            return [ln for ln in dis.splitlines()[3:] if ln.strip()]
+
+        assert code(made) == code(ours), src.name
+        assert len(code(ours)) > 50
+
+
 def write_app(folder: Path, use: str) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "CMakeLists.txt").write_text(APP.format(use=use, example=EXAMPLE.as_posix(), stub=STUB.as_posix()))
