@@ -9,6 +9,7 @@
 #   TSG_STEP        a design-specialized step file (tsgyro-rt synth --step), compiled in with
 #                   -DTSG_SPECIALIZED_STEP in place of the generic tsg_step
 #   TSG_HEADER_DIR  folder of the gains header (tsgyro-rt synth --header), added to the include path
+#   TSG_INSTALL     install rules and package config (default ON when csrc/ is the top-level project)
 # (relative paths are taken from the top-level source folder, CMAKE_SOURCE_DIR)
 # Only the firmware core (the .c files at the top of csrc/) goes in; csrc/host is host code.
 # Cross build for a Cortex-M4F: -DCMAKE_TOOLCHAIN_FILE=csrc/cmake/arm-none-eabi.cmake.
@@ -20,6 +21,12 @@ option(TSG_FAST_POW "Fast float powers (-DTSG_FAST_POW)" OFF)
 set(TSG_STEP "" CACHE FILEPATH "Design-specialized step file (tsgyro-rt synth --step); empty: the generic step")
 set(TSG_HEADER_DIR "" CACHE PATH "Folder of the gains header (tsgyro-rt synth --header)")
 option(TSG_WERROR "Treat the core's warnings as errors (the project's own builds do)" OFF)
+if(CMAKE_SOURCE_DIR STREQUAL CMAKE_CURRENT_SOURCE_DIR)
+  set(_tsg_top ON)
+else()
+  set(_tsg_top OFF)
+endif()
+option(TSG_INSTALL "Install rules and the package config (default: on when csrc/ is the top-level project)" ${_tsg_top})
 
 include(GNUInstallDirs)
 
@@ -36,7 +43,7 @@ target_include_directories(tsgyro_ctrl PUBLIC
 # Without contraction: fused multiply-adds change the rounding (bit identity of the double
 # build, the golden vectors) and the instruction mix the cycle figures are for. PUBLIC, so
 # that the application's translation units that include the header get it too.
-target_compile_options(tsgyro_ctrl PUBLIC -ffp-contract=off)
+target_compile_options(tsgyro_ctrl PUBLIC $<$<C_COMPILER_ID:GNU,Clang,AppleClang>:-ffp-contract=off>)
 if(TSG_USE_FLOAT)
   target_compile_definitions(tsgyro_ctrl PUBLIC TSG_USE_FLOAT)   # the type tsg_real_t is part of the API
 endif()
@@ -72,20 +79,22 @@ endif()
 
 # Install: the library, the public headers (and the gains headers of TSG_HEADER_DIR), and a
 # package config for find_package(tsgyro) that exports tsgyro::ctrl.
-include(CMakePackageConfigHelpers)
-install(TARGETS tsgyro_ctrl EXPORT tsgyroTargets
-  ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
-  INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/tsgyro)
-install(FILES ${_tsg_headers} DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/tsgyro)
-if(TSG_HEADER_DIR)
-  install(DIRECTORY "${_tsg_hdir}/" DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/tsgyro FILES_MATCHING PATTERN "*.h")
+if(TSG_INSTALL)
+  include(CMakePackageConfigHelpers)
+  install(TARGETS tsgyro_ctrl EXPORT tsgyroTargets
+    ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
+    INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/tsgyro)
+  install(FILES ${_tsg_headers} DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/tsgyro)
+  if(TSG_HEADER_DIR)
+    install(DIRECTORY "${_tsg_hdir}/" DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/tsgyro FILES_MATCHING PATTERN "*.h")
+  endif()
+  install(EXPORT tsgyroTargets NAMESPACE tsgyro:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/tsgyro)
+  file(WRITE "${CMAKE_CURRENT_BINARY_DIR}/tsgyroConfig.cmake.in"
+    "@PACKAGE_INIT@\ninclude(\"\${CMAKE_CURRENT_LIST_DIR}/tsgyroTargets.cmake\")\ncheck_required_components(tsgyro)\n")
+  configure_package_config_file("${CMAKE_CURRENT_BINARY_DIR}/tsgyroConfig.cmake.in"
+    "${CMAKE_CURRENT_BINARY_DIR}/tsgyroConfig.cmake" INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/tsgyro)
+  write_basic_package_version_file("${CMAKE_CURRENT_BINARY_DIR}/tsgyroConfigVersion.cmake"
+    VERSION ${PROJECT_VERSION} COMPATIBILITY SameMajorVersion)
+  install(FILES "${CMAKE_CURRENT_BINARY_DIR}/tsgyroConfig.cmake" "${CMAKE_CURRENT_BINARY_DIR}/tsgyroConfigVersion.cmake"
+    DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/tsgyro)
 endif()
-install(EXPORT tsgyroTargets NAMESPACE tsgyro:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/tsgyro)
-file(WRITE "${CMAKE_CURRENT_BINARY_DIR}/tsgyroConfig.cmake.in"
-  "@PACKAGE_INIT@\ninclude(\"\${CMAKE_CURRENT_LIST_DIR}/tsgyroTargets.cmake\")\ncheck_required_components(tsgyro)\n")
-configure_package_config_file("${CMAKE_CURRENT_BINARY_DIR}/tsgyroConfig.cmake.in"
-  "${CMAKE_CURRENT_BINARY_DIR}/tsgyroConfig.cmake" INSTALL_DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/tsgyro)
-write_basic_package_version_file("${CMAKE_CURRENT_BINARY_DIR}/tsgyroConfigVersion.cmake"
-  VERSION ${PROJECT_VERSION} COMPATIBILITY SameMajorVersion)
-install(FILES "${CMAKE_CURRENT_BINARY_DIR}/tsgyroConfig.cmake" "${CMAKE_CURRENT_BINARY_DIR}/tsgyroConfigVersion.cmake"
-  DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/tsgyro)

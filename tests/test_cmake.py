@@ -273,6 +273,28 @@ def test_a_missing_step_or_header_dir_is_a_configure_error_naming_the_option(tmp
     assert p.returncode != 0 and option in p.stderr and value in p.stderr, p.stderr
 
 
+@pytest.mark.parametrize("install", [None, "ON"])
+def test_as_a_subdirectory_the_core_installs_only_on_request(tmp_path, install):
+    """TSG_INSTALL defaults to on only when csrc/ is the top-level project (a firmware app installs nothing of it)."""
+    app = subdirectory_app(tmp_path / "app")
+    configure_build(app, tmp_path / "build", {"TSG_HEADER_DIR": str(GAINS),
+                                             **({"TSG_INSTALL": install} if install else {})})
+    cmake("--install", tmp_path / "build", "--prefix", tmp_path / "prefix")
+    assert bool(list(tmp_path.glob("prefix/lib*/cmake/tsgyro/tsgyroConfig.cmake"))) == (install == "ON")
+
+
+def test_the_cmake_project_version_is_the_package_version():
+    import re
+    import tomllib
+
+    import tsgyro_rt
+
+    m = re.search(r"project\(tsgyro VERSION ([0-9.]+)", (CSRC / "CMakeLists.txt").read_text())
+    assert m is not None
+    assert m.group(1) == tsgyro_rt.__version__ == tomllib.loads((ROOT / "pyproject.toml").read_text())["project"][
+        "version"]
+
+
 def test_sysdeps_installs_cmake():
     text = (ROOT / "Makefile").read_text()
     sysdeps = text.split("SYSDEPS :=", 1)[1].split("\n# ", 1)[0]
