@@ -148,3 +148,20 @@ def test_read_header_refuses_what_is_not_a_gains_header(tmp_path, case1_params):
             read_header(f)
     with pytest.raises(InputError, match="cannot read header"):
         read_header(tmp_path / "nope.h")
+
+
+def test_read_header_gives_the_number_of_inputs_nu(tmp_path, case1_params):
+    """TSG_<NAME>_NU, 4 where a header has no such macro; a value outside 1..4 is refused."""
+    from tsgyro_rt.errors import InputError
+    from tsgyro_rt.export import header_for_params, read_header
+
+    text = header_for_params(case1_params, "made")
+    assert "#define TSG_MADE_NU 4" in text
+    for name, body, nu in (("four.h", text, 4), ("two.h", text.replace("TSG_MADE_NU 4", "TSG_MADE_NU 2"), 2),
+                           ("none.h", re.sub(r"#define TSG_MADE_NU [^\n]*\n", "", text), 4)):
+        (tmp_path / name).write_text(body)
+        assert read_header(tmp_path / name).nu == nu, name
+        assert ("TSG_MADE_NU" in body) == (name != "none.h")
+    (tmp_path / "bad.h").write_text(text.replace("TSG_MADE_NU 4", "TSG_MADE_NU 9"))
+    with pytest.raises(InputError, match="TSG_MADE_NU"):
+        read_header(tmp_path / "bad.h")

@@ -356,6 +356,9 @@ class HeaderInfo:
         The SHA-256 of the design file in the banner (None for headers not made by ``synth``).
     header_format : int or None
         ``TSG_<NAME>_HEADER_FORMAT``.
+    nu : int
+        ``TSG_<NAME>_NU``, the number of control inputs u the step writes (4 where the
+        header has no such macro).
     """
 
     name: str
@@ -364,6 +367,7 @@ class HeaderInfo:
     time_scale: float | None
     design_sha256: str | None
     header_format: int | None
+    nu: int = 4
 
 
 _INIT_RE = re.compile(r"^#define\s+TSG_([A-Z0-9_]+)_PARAMS_INIT\b", re.MULTILINE)
@@ -430,11 +434,15 @@ def read_header(path: str | Path) -> HeaderInfo:
         return float(mm.group(1)) if mm else None
 
     fmt = macro("HEADER_FORMAT")
+    nu = macro("NU")
+    if nu is not None and not (nu.isdigit() and 1 <= int(nu) <= 4):
+        raise InputError(f"{p}: TSG_{name}_NU is {nu[:20]!r}; expected a number of inputs 1..4")
     sha = re.search(r"sha256 ([0-9a-f]{64})", text)
     return HeaderInfo(name=name, params=StepParams(**values),  # type: ignore[arg-type]
                       h=real("SAMPLE_PERIOD"), time_scale=real("TIME_SCALE"),
                       design_sha256=sha.group(1) if sha else None,
-                      header_format=int(fmt) if fmt and fmt.isdigit() else None)
+                      header_format=int(fmt) if fmt and fmt.isdigit() else None,
+                      nu=int(nu) if nu is not None else 4)
 
 
 def check_output_path(path: Path, what: str = "output file") -> None:
