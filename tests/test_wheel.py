@@ -169,6 +169,19 @@ def test_wheel_synth_writes_the_specialized_step(inst):
     assert "tsg_check_step_args(inst, y, r, v, u)" in (inst.cwd / "g_step.c").read_text()
 
 
+def test_wheel_fmu_carries_the_fmi2_headers(inst):
+    """The FMI 2.0 headers and the wrapper template are package data: `tsgyro-rt fmu` works from the wheel."""
+    design = inst.package() / "_data" / "gains" / "paper_case1.toml"
+    r = inst.run("tsgyro-rt", "fmu", str(design), "--out", "c.fmu")
+    assert r.returncode == 0, r.stdout + r.stderr
+    fmi2 = ROOT / "python" / "tsgyro_rt" / "fmi2"
+    assert (inst.package() / "fmi2" / "LICENSE.txt").is_file()
+    with zipfile.ZipFile(inst.cwd / "c.fmu") as z:
+        for h in ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h"):
+            assert z.read(f"sources/{h}") == (fmi2 / h).read_bytes()
+        assert "binaries/linux64/paper_case1.so" in z.namelist()
+
+
 def test_wheel_bench_target(inst):
     from test_target import _need_cross
 

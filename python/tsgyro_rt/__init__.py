@@ -25,7 +25,7 @@ inside functions; imports under ``if TYPE_CHECKING:`` do not count):
 - L2 synthesis and code generation: synth, export, codegen, artifacts
 - L3 compiled core: _build, controller, replay
 - L4 closed loop and verification: scenario, sil, metrics, plots, equivalence, vectors, fastpow_loop
-- L5 timing and target: bench, target, cm4
+- L5 timing, target and FMU export: bench, target, cm4, fmu
 - L6 front ends: cli, and this package's lazy re-exports
 """
 
@@ -42,7 +42,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("synth", "export", "codegen", "artifacts"),
     ("_build", "controller", "replay"),
     ("scenario", "sil", "metrics", "plots", "equivalence", "vectors", "fastpow_loop"),
-    ("bench", "target", "cm4"),
+    ("bench", "target", "cm4", "fmu"),
     ("cli", "__init__"),
 )
 

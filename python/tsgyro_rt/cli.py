@@ -37,6 +37,7 @@ examples:
   tsgyro-rt compare
   tsgyro-rt sil paper_case1 --out out/sil/paper_case1
   tsgyro-rt bench --header gains/paper_case1.h --precision float --instructions --json out/bench_float.json
+  tsgyro-rt fmu gains/paper_case1.toml --out out/paper_case1.fmu
 """
 
 
@@ -306,6 +307,17 @@ def _cmd_bench_target(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_fmu(args: argparse.Namespace) -> int:
+    from .fmu import write_fmu
+
+    info = write_fmu(args.design, args.out, precision=args.precision, specialized=args.specialized)
+    where = f"binary {info.platform}" if info.platform else "sources only (no binary for this host)"
+    print(f"wrote {info.path}: FMI 2.0 co-simulation FMU {info.model_identifier} ({args.precision}"
+          + (", specialized step" if args.specialized else "") + f"), step size h = {info.h!r}, "
+          f"u1..u{info.nu}, {where}, guid {info.guid}")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     import tempfile
 
@@ -511,6 +523,21 @@ def build_parser() -> argparse.ArgumentParser:
                         "tsg_step: with --header H.h the file H_step.c beside it (with --target too; default "
                         "gains/paper_case1_step.c), with --design one generated now")
     p.set_defaults(func=_cmd_bench)
+
+    p = sub.add_parser("fmu", help="write an FMI 2.0 co-simulation FMU of the controller (Simulink, OpenModelica, ...)",
+                       description="Synthesize a design and write an FMI 2.0 co-simulation FMU of its control step "
+                                   "(docs/interop.md): inputs y1 y2 r1..r4 v1..v4 set at t_k, doStep(t_k, h) runs "
+                                   "one step, then the outputs are that step's u and the state after it (xhat, "
+                                   "lhat, status). The archive holds the C sources and a linux64 binary; the file "
+                                   "is written all or nothing.")
+    p.add_argument("design", help="design file (TOML), e.g. gains/paper_case1.toml")
+    p.add_argument("--out", required=True, metavar="NAME.fmu", help="the FMU file to write (must end in .fmu)")
+    p.add_argument("--precision", choices=("double", "float"), default="double",
+                   help="build of the core in the FMU (default double)")
+    p.add_argument("--specialized", action="store_true",
+                   help="use the design-specialized step (as `tsgyro-rt synth --step` writes it) instead of the "
+                        "generic tsg_step")
+    p.set_defaults(func=_cmd_fmu)
     return ap
 
 
