@@ -19,7 +19,10 @@ import pytest
 
 from conftest import GAINS
 
-fmpy = pytest.importorskip("fmpy", reason="fmpy is in the test extra: pip install -e '.[test]'")
+try:
+    import fmpy  # noqa: F401
+except ImportError:  # a missing importer is a failure, not a skip: `make test` installs the test extra
+    pytest.fail("fmpy is not installed; `make test` installs it (pip install -e '.[test]')", pytrace=False)
 from fmpy import extract, read_model_description, simulate_fmu  # noqa: E402
 from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,  # noqa: E402

@@ -4,7 +4,8 @@ Data flow: TOML design (:mod:`.design`) -> T-S model (:mod:`.model`) -> LMI
 synthesis and verification (:mod:`.synth`) -> C header, JSON report and specialized
 step (:mod:`.export`, :mod:`.codegen`, :mod:`.artifacts`) -> compiled C step
 (:mod:`.controller`) -> SIL, verification (:mod:`.sil`, :mod:`.metrics`) -> timing
-and target (:mod:`.bench`, :mod:`.target`) -> command line (:mod:`.cli`).
+and target (:mod:`.bench`, :mod:`.target`), FMI 2.0 FMU (:mod:`.fmu`) -> command line
+(:mod:`.cli`).
 
 The main entry points are importable from the package itself (loaded on first use,
 so ``import tsgyro_rt`` stays cheap)::
