@@ -65,7 +65,7 @@ else ifeq ($(PLATFORM),cortex-m4f)
                 -T $(SRCDIR)/host/tsg_target.ld -Wl,-Map=$(BUILD)/tsg_bench.map
   PARAMS_INIT := $(shell sed -n 's/^\#define[ \t]*\(TSG_[A-Z0-9_]*_PARAMS_INIT\).*/\1/p' $(HEADER) 2>/dev/null)
   BENCH_DEFS := -I$(SRCDIR) -I$(abspath $(dir $(HEADER))) '-DTSG_TARGET_HEADER="$(notdir $(HEADER))"' \
-                -DTSG_TARGET_PARAMS_INIT=$(PARAMS_INIT)
+                -DTSG_TARGET_PARAMS=$(PARAMS_INIT)
   GOALS      := $(BUILD)/libtsg.a $(BUILD)/tsg_bench.elf $(BUILD)/tsg_bench.lst report
 else
   $(error PLATFORM must be host or cortex-m4f, got '$(PLATFORM)')

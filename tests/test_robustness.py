@@ -312,8 +312,13 @@ def test_design_names_like_the_cores_headers_still_build(tmp_path, name):
 def test_generated_names_cannot_meet_the_cores_macros():
     """No core macro ends like a gains-header macro, and no core guard carries the gains guard's prefix."""
     core = set()
-    for f in list(CSRC.glob("*.h")) + list(CSRC.glob("host/*.h")) + list(CSRC.glob("*.c")):
-        core |= set(re.findall(r"#define\s+(TSG_\w+)", f.read_text()))
+    files = [*CSRC.rglob("*.[ch]"), CSRC / "Makefile", CSRC / "CMakeLists.txt",
+             *(Path(__file__).resolve().parents[1] / "python" / "tsgyro_rt").glob("*.py"),
+             *(Path(__file__).resolve().parents[1] / "python" / "tsgyro_rt" / "templates").glob("*")]
+    for f in files:  # macros defined in C, and those the build lines pass with -D
+        text = f.read_text(encoding="utf-8")
+        core |= set(re.findall(r"#define\s+(TSG_\w+)", text)) | set(re.findall(r"-D(TSG_[A-Z0-9_]+)", text))
+    core = {m for m in core if not m.startswith("TSG_NAME_")}  # placeholders in comments
     assert "TSG_CTRL_H" in core and len(core) > 20
     for m in core:
         assert not m.startswith("TSG_GAINS_"), m
@@ -326,3 +331,107 @@ def test_a_scenario_section_that_is_not_a_table_is_named(section):
     text = f'name = "x"\ndesign = "paper_case1.toml"\n{section} = 3\n'
     with pytest.raises(DesignError, match=rf"s\.toml: \[{section}\]: must be a table"):
         parse_scenario(text, "s.toml", base=GAINS)
+
+
+def test_progress_lines_in_a_log_have_no_carriage_returns():
+    import io
+
+    from tsgyro_rt.sil import progress_printer
+
+    class Tty(io.StringIO):
+        def isatty(self) -> bool:
+            return True
+
+    log, tty = io.StringIO(), Tty()
+    for stream in (log, tty):
+        cb = progress_printer(stream, min_seconds=0.0)
+        for done in (10, 20, 30):
+            cb(done, 30)
+    assert "\r" not in log.getvalue() and log.getvalue().count("\n") == 2  # first and last, not every chunk
+    assert tty.getvalue().count("\r") == 2 and tty.getvalue().endswith("\n")
+
+
+def test_multi_line_errors_are_one_line_unless_verbose(tmp_path, monkeypatch):
+    bad = tmp_path / "bad.h"
+    bad.write_text("#define TSG_BAD_PARAMS_INIT { .A = 1 }\n")
+    p = cli("replay", "--header", str(bad), "--inputs", str(tmp_path / "nope.csv"), "--out", str(tmp_path / "o.csv"))
+    one_line_error(p, "nope.csv")
+    (tmp_path / "in.csv").write_text(ROW)
+    header = tmp_path / "g.h"
+    text = (GAINS / "paper_case1.h").read_text().replace("#endif /* TSG_GAINS", "static int broken = ;\n#endif /* TSG_GAINS")
+    header.write_text(text)  # a header the compiler rejects: its error has many lines
+    p = cli("replay", "--header", str(header), "--inputs", str(tmp_path / "in.csv"), "--out", str(tmp_path / "o.csv"))
+    one_line_error(p, r"more lines of detail: run with TSGYRO_RT_VERBOSE=1")
+    monkeypatch.setenv("TSGYRO_RT_VERBOSE", "1")
+    p = cli("replay", "--header", str(header), "--inputs", str(tmp_path / "in.csv"), "--out", str(tmp_path / "o.csv"))
+    assert p.returncode == 2 and len(p.stderr.splitlines()) > 3 and "error" in p.stderr
+    assert not (tmp_path / "o.csv").exists()
+
+
+def test_bench_options_of_the_target_are_checked(tmp_path):
+    one_line_error(cli("bench", "--mhz", "100"), r"--mhz is an option of --target")
+    one_line_error(cli("bench", "--loop-hz", "1000"), r"--loop-hz is an option of --target")
+    one_line_error(cli("bench", "--target", "cortex-m4f", "--mhz", "inf"), r"--mhz must be a finite number > 0")
+    one_line_error(cli("bench", "--target", "cortex-m4f", "--loop-hz", "nan"), r"--loop-hz must be a finite number")
+    one_line_error(cli("sil", "paper_case1", "--trace-every", "1_0"), r"--trace-every: expected a whole number")
+
+
+def test_the_reference_step_checks_its_inputs_as_the_c_binding_does(case1_params):
+    ref = ReferenceController(case1_params)
+    z2, z4 = np.zeros(2), np.zeros(4)
+    for args, pattern in [(("12", z4, z4), "y: expected real numbers"), (("1234", z4, z4), "y: expected real"),
+                          (([1, 2, 3], z4, z4), r"y: expected 2 numbers"), ((z2, np.zeros(5), z4), r"r: expected 4"),
+                          (([1j, 2], z4, z4), "y: expected real numbers")]:
+        with pytest.raises(TsgError, match=pattern):
+            ref.step(*args)
+    assert ref.step([0.005, 0.015], [0, 0, 0, 0], [1, 1, 1, 1])[1] == 0
+
+
+def test_outputs_inside_an_output_folder_cannot_overwrite_an_input(tmp_path):
+    design = tmp_path / "paper_case1.toml"
+    shutil.copy(DESIGN, design)
+    v = tmp_path / "v"
+    v.mkdir()
+    (v / "paper_case1.h").symlink_to(design)
+    one_line_error(cli("vectors", "--design", str(design), "--out", str(v), "--steps", "10"),
+                   r"is the input .*paper_case1\.toml; writing it would overwrite the input")
+    sc = tmp_path / "sc.toml"
+    sc.write_text(BUILTIN["paper_case1"].replace('design = "paper_case1.toml"', f'design = "{design}"')
+                  .replace('header = "paper_case1.h"\n', ""))
+    s = tmp_path / "s"
+    s.mkdir()
+    (s / "metrics.json").symlink_to(sc)
+    before = sc.read_text()
+    one_line_error(cli("sil", str(sc), "--duration", "0.001", "--out", str(s), "--no-plots"),
+                   r"metrics\.json is the input .*sc\.toml")
+    assert sc.read_text() == before and design.read_bytes() == DESIGN.read_bytes()
+    assert sorted(p.name for p in s.iterdir()) == ["metrics.json"]
+
+
+def test_odd_paths_cannot_break_the_generated_c(tmp_path):
+    odd = tmp_path / "q*"
+    odd.mkdir()
+    p = cli("synth", str(DESIGN), "--header", "q*/p.h", "--step", "q*/p_step.c", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert " * regenerate:  tsgyro-rt synth paper_case1.toml --header q* /p.h --step q* /p_step.c\n" \
+        in (odd / "p.h").read_text()
+    ctl = Controller.from_header(odd / "p.h", step=odd / "p_step.c")  # both compile
+    assert ctl.step([0.005, 0.015], np.zeros(4), np.zeros(4))[1] == 0
+    raw = os.fsencode(tmp_path) + b"/\xff.h"
+    p = subprocess.run([sys.executable, "-m", "tsgyro_rt.cli", "synth", str(DESIGN), "--header", raw],
+                       capture_output=True, env=dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[1]
+                                                                                 / "python")))
+    assert p.returncode == 0, p.stderr
+    assert b"\\xff.h" in open(raw, "rb").read()
+
+
+def test_huge_counts_in_scenarios_are_named():
+    base = BUILTIN["paper_case1"]
+    for text, pattern in [(base.replace("duration = 1.0", "duration = 1.0\ntrace_every = 100000000000000000000"),
+                           r"trace_every: must be below 2\^53"),
+                          (base + "\n[sensor]\nnan_steps = [100000000000000000000]\n",
+                           r"\[sensor\]\.nan_steps: must be a list of step indices in \[0, 2\^53\)")]:
+        with pytest.raises(DesignError, match=pattern):
+            parse_scenario(text, "s.toml", base=GAINS)
+    one_line_error(cli("sil", "paper_case1", "--trace-every", "1000000000000000000000000000"),
+                   r"--trace-every must be >= 1 and below 2\^53")

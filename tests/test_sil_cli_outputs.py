@@ -31,7 +31,7 @@ def scenario(tmp_path, extra: str = "", name: str = "s.toml"):
     (["--duration", "5e-6"], r"duration 5e-06 is shorter than one sample period h = 1e-05"),
     (["--duration", "1e300"], r"duration 1e\+300 is .* sample periods .* more than the"),
     (["--duration", "inf"], r"--duration must be a finite number"),
-    (["--trace-every", "0"], r"--trace-every must be >= 1, got 0"),
+    (["--trace-every", "0"], r"--trace-every must be >= 1 and below 2\^53, got 0"),
 ])
 def test_bad_durations_are_one_line_and_write_nothing(tmp_path, capsys, args, pattern):
     out = tmp_path / "o"

@@ -351,7 +351,7 @@ def test_target_harness_strict_host_build(tmp_path, cc, precision):
     if shutil.which(cc) is None:
         pytest.fail(f"{cc} is not installed; `make test` installs it")
     flags = STRICT + ["-O2", f"-I{CSRC}", f"-I{GAINS}", '-DTSG_TARGET_HEADER="paper_case1.h"',
-                      "-DTSG_TARGET_PARAMS_INIT=TSG_PAPER_CASE1_PARAMS_INIT"]
+                      "-DTSG_TARGET_PARAMS=TSG_PAPER_CASE1_PARAMS_INIT"]
     flags += ["-DTSG_USE_FLOAT"] if precision == "float" else []
     p = subprocess.run([cc, *flags, "-c", str(CSRC / "host" / "tsg_target_bench.c"), "-o", str(tmp_path / "b.o")],
                        capture_output=True, text=True)

@@ -8,8 +8,8 @@
 
 #include "tsg_host.h"
 
-#if !defined(TSG_TARGET_HEADER) || !defined(TSG_TARGET_PARAMS_INIT)
-#error "define TSG_TARGET_HEADER (a quoted gains header name) and TSG_TARGET_PARAMS_INIT (its TSG_<NAME>_PARAMS_INIT)"
+#if !defined(TSG_TARGET_HEADER) || !defined(TSG_TARGET_PARAMS)
+#error "define TSG_TARGET_HEADER (a quoted gains header name) and TSG_TARGET_PARAMS (its TSG_<NAME>_PARAMS_INIT)"
 #endif
 
 #include TSG_TARGET_HEADER
@@ -21,7 +21,7 @@ typedef char tsg_target_job_layout_check[(sizeof(tsg_target_job_t) == 48u &&
 #endif
 
 /** The design's constants; const, so the linker places them in flash. */
-static const tsg_params_t tsg_target_params = TSG_TARGET_PARAMS_INIT;
+static const tsg_params_t tsg_target_params = TSG_TARGET_PARAMS;
 
 tsg_status_t tsg_target_run(const tsg_target_job_t *job)
 {

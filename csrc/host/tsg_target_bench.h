@@ -9,7 +9,7 @@
  * inside each tsg_step() call.
  *
  * The gains header is chosen at compile time:
- *   -DTSG_TARGET_HEADER='"paper_case1.h"' -DTSG_TARGET_PARAMS_INIT=TSG_PAPER_CASE1_PARAMS_INIT
+ *   -DTSG_TARGET_HEADER='"paper_case1.h"' -DTSG_TARGET_PARAMS=TSG_PAPER_CASE1_PARAMS_INIT
  *
  * C99, no dynamic memory, no stdio, no global state (the parameters are a
  * const object, i.e. flash).

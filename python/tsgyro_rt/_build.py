@@ -347,11 +347,16 @@ def compile_with_header(header: str | Path, precision: str = "double", fast_pow:
                            header_copy=copy)
         except ValueError as exc:
             raise BuildError(str(exc)) from None
+        from ._capture import captured_output
+
         try:
-            ffi.compile(tmpdir=str(folder), verbose=False)
+            with captured_output() as out:  # the compiler's messages go into the error, not the terminal
+                ffi.compile(tmpdir=str(folder), verbose=False)
         except Exception as exc:  # cffi raises distutils/setuptools errors of several kinds
             what = f"{header}" + (f" and {step}" if step is not None else "")
-            raise BuildError(f"{what}: compiling the core with this header failed: {exc}") from None
+            detail = out.text.strip()
+            raise BuildError(f"{what}: compiling the core with this header failed: {str(exc).splitlines()[0]}"
+                             + (f"\n{detail}" if detail else "")) from None
         for p in folder.iterdir():  # keep the module, its C source and the header; drop the objects
             if p.is_dir():
                 shutil.rmtree(p)

@@ -151,7 +151,8 @@ def _cmd_vectors(args: argparse.Namespace) -> int:
     out = Path(args.out)
     hname = f"{design.name}.h"
     write_files({child_path(out, hname): header_text(result),
-                 out / "tsg_vectors.c": vectors_c_source(vecs, hname, design.name, design.sha256)})
+                 out / "tsg_vectors.c": vectors_c_source(vecs, hname, design.name, design.sha256)},
+                inputs=[Path(args.design)])
     print(f"wrote {len(vecs)} golden vectors of {design.name} to {out}/tsg_vectors.c (+ {hname})")
     print("build and run on the host:")
     print("  " + " ".join(build_command(out, csrc, out / "replay")) + f" && {out / 'replay'}")
@@ -216,8 +217,8 @@ def _cmd_sil(args: argparse.Namespace) -> int:
     sc = load_scenario(args.scenario)
     if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
         raise TsgError(f"--duration must be a finite number > 0, got {args.duration}")
-    if args.trace_every is not None and args.trace_every < 1:
-        raise TsgError(f"--trace-every must be >= 1, got {args.trace_every}")
+    if args.trace_every is not None and not 1 <= args.trace_every < 2 ** 53:
+        raise TsgError(f"--trace-every must be >= 1 and below 2^53, got {args.trace_every}")
     out = Path(args.out) if args.out else child_path(Path("out") / "sil", sc.name)
     check_output_dir(out)
     setup = sil.prepare(sc, duration=args.duration, trace_every=args.trace_every, plots=not args.no_plots)
@@ -227,7 +228,8 @@ def _cmd_sil(args: argparse.Namespace) -> int:
     for note in setup.notes:
         print(f"tsgyro-rt: warning: {note}", file=sys.stderr)
     # every output goes to a temporary name and is renamed into place at the end: all or nothing
-    with StagedFiles() as stage:
+    scenario_file = None if args.scenario in BUILTIN else Path(args.scenario)
+    with StagedFiles(inputs=(scenario_file, sc.design, sc.header)) as stage:
         try:
             m, written = _sil_outputs(args, setup, out, stage)
         except OSError as exc:  # e.g. a full disk: the staged files are deleted
@@ -237,7 +239,16 @@ def _cmd_sil(args: argparse.Namespace) -> int:
     for line in metrics.summary_lines(m):
         print(line)
     print(f"wrote {out}/: {', '.join(written)}")
+    stale = sorted(p.name for p in out.glob("*") if p.name not in written and p.name in _SIL_FILES)
+    if stale:
+        print(f"tsgyro-rt: warning: {out}/ still holds {', '.join(stale)} of an earlier run, not of this one",
+              file=sys.stderr)
     return 0
+
+
+#: The files a sil run writes into its folder (a leftover of an earlier run is pointed out).
+_SIL_FILES = ("traces.npz", "metrics.json", "inputs.csv", "states.png", "errors.png", "errors_log.png",
+              "disturbance.png", "control.png")
 
 
 def _sil_outputs(args: argparse.Namespace, setup: SilSetup, out: Path,
@@ -287,16 +298,20 @@ def _step_beside(header: Path) -> Path:
 def _cmd_bench_target(args: argparse.Namespace) -> int:
     """``bench --target cortex-m4f``: cross build, emulated step timing, budget check."""
     import json
+    import math
 
     from . import target
 
     steps = 1000 if args.steps is None else args.steps
     if steps < 1000:
         print(f"note: {steps} steps; >= 1000 give a representative figure", file=sys.stderr)
-    if not args.mhz > 0:
-        raise TsgError(f"--mhz must be > 0, got {args.mhz}")
+    mhz = 168.0 if args.mhz is None else args.mhz
+    if not (mhz > 0 and math.isfinite(mhz)):
+        raise TsgError(f"--mhz must be a finite number > 0, got {mhz}")
+    if args.loop_hz is not None and not (args.loop_hz > 0 and math.isfinite(args.loop_hz)):
+        raise TsgError(f"--loop-hz must be a finite number > 0, got {args.loop_hz}")
     header = Path(args.header) if args.header else target.default_header()
-    rep = target.report(mhz=args.mhz, loop_hz=args.loop_hz, steps=steps, header=header,
+    rep = target.report(mhz=mhz, loop_hz=args.loop_hz, steps=steps, header=header,
                         fast_pow=not args.libm_pow, step=_step_beside(header) if args.specialized else None)
     print(target.format_report(rep))
     if args.json:
@@ -340,6 +355,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         check_outputs({"--json": args.json}, {"--header": args.header, "--design": args.design, "--trace": args.trace})
     if args.target is not None:
         return _cmd_bench_target(args)
+    for opt, given in (("--mhz", args.mhz is not None), ("--loop-hz", args.loop_hz is not None),
+                       ("--libm-pow", args.libm_pow)):
+        if given:
+            raise TsgError(f"{opt} is an option of --target cortex-m4f (the host bench times the host's clock)")
     args.steps = 100_000 if args.steps is None else args.steps
     if not 1 <= args.trace_steps <= 10_000_000:
         raise TsgError(f"--trace-steps: need at least 1 step (and at most 10,000,000), got {args.trace_steps}")
@@ -471,7 +490,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--save-inputs", action="store_true",
                    help="also write the step inputs as a replay CSV (inputs.csv: y, r, v), e.g. for "
                         "`tsgyro-rt replay` or `tsgyro-rt bench --trace`")
-    p.add_argument("--trace-every", type=int, metavar="N",
+    p.add_argument("--trace-every", type=_count, metavar="N",
                    help="keep every N-th step in traces.npz and the figures (default: the scenario's "
                         "trace_every, else 1 up to 200,000 steps and as many as keep 200,000 rows beyond; the "
                         "metrics always cover every step)")
@@ -510,7 +529,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="instead of the host: cross-compile the float core (arm-none-eabi-gcc) and count "
                         "instructions and cycles per step on an emulated Cortex-M4F (unicorn), 1000 steps "
                         "by default")
-    p.add_argument("--mhz", type=_real, default=168.0, help="--target: core clock in MHz (default 168)")
+    p.add_argument("--mhz", type=_real, default=None, help="--target: core clock in MHz (default 168)")
     p.add_argument("--loop-hz", type=_real, default=None,
                    help="--target: loop rate (default 1/(h * time_scale) of the header: 100 kHz)")
     p.add_argument("--libm-pow", action="store_true",
@@ -541,6 +560,29 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _show_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                  file: Any = None, line: str | None = None) -> None:
+    """A Python warning (e.g. numpy's overflow on an extreme design) as one ``tsgyro-rt: warning:`` line."""
+    where = Path(filename).name
+    print(f"tsgyro-rt: warning: {message} ({category.__name__} in {where}:{lineno})", file=sys.stderr)
+
+
+def _one_line(message: str) -> str:
+    """An error message as one line; a multi-line one (compiler output) keeps its first line.
+
+    The rest is printed too when ``TSGYRO_RT_VERBOSE`` is set, after the line.
+    """
+    import os
+
+    first, _, rest = message.strip().partition("\n")
+    if not rest:
+        return first
+    more = rest.count("\n") + 1
+    if os.environ.get("TSGYRO_RT_VERBOSE"):
+        return first + "\n" + rest
+    return f"{first} [{more} more lines of detail: run with TSGYRO_RT_VERBOSE=1 to see them]"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``tsgyro-rt`` console script.
 
@@ -554,12 +596,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     int
         Exit code: 0 on success, 2 on a user error.
     """
+    import warnings
+
     args = build_parser().parse_args(argv)
     func: Callable[[argparse.Namespace], int] = args.func
     try:
-        return func(args)
+        with warnings.catch_warnings():
+            warnings.showwarning = _show_warning  # one line each, as our own warnings, once per place
+            return func(args)
     except TsgError as exc:
-        print(f"tsgyro-rt: error: {exc}", file=sys.stderr)
+        print(f"tsgyro-rt: error: {_one_line(str(exc))}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("tsgyro-rt: interrupted", file=sys.stderr)
@@ -569,6 +615,10 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 141
+    except UnicodeError as exc:  # a file name or text that is not UTF-8 (e.g. a path of undecodable bytes)
+        print(f"tsgyro-rt: error: a file name or text that is not valid UTF-8 ({exc.reason}); rename it",
+              file=sys.stderr)
+        return 2
     except OSError as exc:  # a file or folder the command could not read or write
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"tsgyro-rt: error: {where}{exc.strerror or exc}", file=sys.stderr)

@@ -52,7 +52,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .export import c_number, params_initializer
+from .export import c_number, comment_text, params_initializer
 from .params import StepParams, from_synthesis
 from .reference import power_plan
 from .synth import SynthesisResult
@@ -310,6 +310,8 @@ def step_source(params: StepParams, name: str, header: str = "", source: str = "
         The file's text (deterministic: same parameters, same bytes).
     """
     up = name.upper()
+    header, source = comment_text(header), comment_text(source)
+    step = comment_text(step) if step is not None else None
     init_lines = params_initializer(params)
     decls, rows = _rows(params)
     use_sxy = any("sxy" in line for line in rows)

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from .errors import BuildError, TsgError
-from .params import FIELDS, SHAPES, StepParams, check_params, real_array
+from .params import FIELDS, SHAPES, StepParams, check_params, real_array, real_vector
 
 STATUS_NAMES = {
     0x0001: "CLAMP_X", 0x0002: "CLAMP_Y", 0x0004: "SATURATED",
@@ -76,16 +76,6 @@ def params_from_struct(ffi: Any, p: Any) -> StepParams:
             shape = {"A": (4, 4, 4), "L": (4, 4, 2)}.get(name, (n,))
             vals[name] = flat.reshape(shape).copy()
     return StepParams(**vals)
-
-
-def _input_vector(x: Any, what: str, n: int) -> Any:
-    """A step input as an indexable vector of n real numbers (numpy float arrays of that shape pass as they are)."""
-    if isinstance(x, np.ndarray) and x.shape == (n,) and x.dtype.kind == "f":
-        return x
-    a = real_array(x, what)
-    if a.shape != (n,):
-        raise TsgError(f"{what}: expected {n} numbers (shape ({n},)), got shape {a.shape}")
-    return a
 
 
 @dataclass(frozen=True)
@@ -287,7 +277,7 @@ class Controller:
             On an error status, if the controller was built with ``raise_on_error``.
         """
         for dst, src, n, what in ((self._y, y, 2, "y"), (self._r, r, 4, "r"), (self._v, v, 4, "v")):
-            a = _input_vector(src, what, n)
+            a = real_vector(src, what, n)
             for j in range(n):
                 dst[j] = float(a[j])
         st = int(self._mod.lib.tsg_step(self._inst, self._y, self._r, self._v, self._u))

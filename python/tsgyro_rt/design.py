@@ -25,7 +25,7 @@ PLANT_KEYS = ("m", "w0", "q0", "omega_z", "dxx", "dyy", "dxy", "kxx", "kyy", "kx
 METHODS = ("lmi", "given")
 OBJECTIVES = ("min_gain", "feasibility")
 #: A design name: an ASCII C identifier part (checked with fullmatch: no trailing newline slips through).
-NAME_RE = re.compile(r"[A-Za-z][A-Za-z0-9_]*")
+NAME_RE = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,63}")
 
 
 @dataclass(frozen=True)
@@ -297,7 +297,8 @@ def parse_design(text: str, source: str = "<memory>") -> Design:
         raise r.fail("name", "missing key")
     name = data["name"]
     if not isinstance(name, str) or not NAME_RE.fullmatch(name):
-        raise r.fail("name", f"must be a C identifier part (ASCII letter first, then letters, digits, _), got {name!r}")
+        raise r.fail("name", "must be a C identifier part of at most 64 characters (ASCII letter first, then letters, "
+                             f"digits, _), got {name!r:.80}")
     if name.lower().startswith("tsg_"):
         raise r.fail("name", f"the prefix tsg_ is the core's (its files are tsg_*.h): {name!r} would make a header "
                              "that shadows one of them; choose another name")

@@ -17,7 +17,7 @@ import re
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterable
 
 import numpy as np
 
@@ -51,13 +51,23 @@ def _fmt_complex(z: complex) -> str:
     return f"{z.real:.4f}{z.imag:+.4f}j"
 
 
+def comment_text(text: str) -> str:
+    """User text (a file name) as it can stand in a C comment of a generated file.
+
+    ``*/`` would end the comment (it becomes ``* /``), and bytes that are not UTF-8 (file
+    names undecodable on this system) are written as ``\\xNN``.
+    """
+    safe = text.encode("utf-8", "surrogateescape").decode("utf-8", "backslashreplace")
+    return safe.replace("*/", "* /")
+
+
 def _banner_path(path: str | Path) -> str:
     """A path for a banner as the user gave it (posix); an absolute path is cut to its file name.
 
     The bytes of a generated file must not depend on the folder it was generated in.
     """
     p = Path(path)
-    return p.name if p.is_absolute() else p.as_posix()
+    return comment_text(p.name if p.is_absolute() else p.as_posix())
 
 
 def synth_command(design: str | Path, header: str | Path | None = None, json: str | Path | None = None,
@@ -102,7 +112,7 @@ def header_text(result: SynthesisResult, command: str | None = None) -> str:
     d = result.design
     sp = from_synthesis(result)
     up = d.name.upper()
-    src = Path(d.source).name
+    src = comment_text(Path(d.source).name)
     margins = " ".join(f"{m:.6g}" for m in result.margins)
     lines = [
         "/*",
@@ -579,9 +589,10 @@ class StagedFiles:
     ...     st.commit()
     """
 
-    def __init__(self) -> None:
+    def __init__(self, inputs: Iterable[str | Path | None] = ()) -> None:
         self._tmps: list[tuple[Path, Path]] = []
         self._made: list[Path] = []
+        self._inputs = [Path(p) for p in inputs if p is not None]
 
     def __enter__(self) -> StagedFiles:
         return self
@@ -603,6 +614,9 @@ class StagedFiles:
         for _, other in self._tmps:
             if _same_file(other, target):
                 raise InputError(f"{other} and {target} are the same file; give each output its own file")
+        for inp in self._inputs:
+            if _same_file(inp, target):
+                raise InputError(f"{target} is the input {inp}; writing it would overwrite the input")
         target = _write_target(target)  # a symbolic link is written through and stays a link
         missing = [p for p in (target.parent, *target.parent.parents) if not p.exists()]
         try:
@@ -658,7 +672,7 @@ class StagedFiles:
         self._made = []
 
 
-def write_files(files: dict[Path, str | bytes]) -> None:
+def write_files(files: dict[Path, str | bytes], inputs: Iterable[str | Path | None] = ()) -> None:
     """Write several files so that either all appear or none is touched (see :class:`StagedFiles`).
 
     Every target is checked first (a regular file or a new one, not a folder, FIFO or
@@ -671,6 +685,9 @@ def write_files(files: dict[Path, str | bytes]) -> None:
     ----------
     files : dict
         Target path -> text (written as UTF-8 with ``\\n`` line ends) or bytes.
+    inputs : iterable of Path, optional
+        The command's input files: a target that is one of them (also through a link
+        inside an output folder) is refused.
 
     Raises
     ------
@@ -680,12 +697,16 @@ def write_files(files: dict[Path, str | bytes]) -> None:
     from .errors import InputError
 
     paths = list(files)
+    ins = [Path(p) for p in inputs if p is not None]
     for i, path in enumerate(paths):
         check_output_path(path)
         for other in paths[:i]:
             if _same_file(other, path):
                 raise InputError(f"{other} and {path} are the same file; give each output its own file")
-    with StagedFiles() as st:
+        for inp in ins:
+            if _same_file(inp, path):
+                raise InputError(f"{path} is the input {inp}; writing it would overwrite the input")
+    with StagedFiles(ins) as st:
         try:
             for path, data in files.items():
                 tmp = st.path(path)

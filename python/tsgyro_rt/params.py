@@ -69,6 +69,26 @@ def real_array(value: object, what: str, shape: tuple[int, ...] | None = None, f
     return out
 
 
+def real_vector(x: object, what: str, n: int) -> np.ndarray:
+    """A step input as a vector of n real numbers (:func:`real_array` with shape ``(n,)``).
+
+    Float arrays of that shape pass as they are (the hot path of a step called from Python).
+
+    Raises
+    ------
+    TsgError
+        If ``x`` is not n real numbers (``"12"``, a list of 3, complex values ...).
+    """
+    from .errors import TsgError
+
+    if isinstance(x, np.ndarray) and x.shape == (n,) and x.dtype.kind == "f":
+        return x
+    a = real_array(x, what)
+    if a.shape != (n,):
+        raise TsgError(f"{what}: expected {n} numbers (shape ({n},)), got shape {a.shape}")
+    return a
+
+
 def check_params(params: "StepParams") -> None:
     """Check that every field of step constants has the shape of ``tsg_params_t`` and is finite and real.
 
@@ -159,5 +179,5 @@ def from_synthesis(result: "SynthesisResult") -> StepParams:
     return step_params(result.design, result.L, result.A)
 
 
-__all__ = ["FIELDS", "SHAPES", "real_array", "check_params", "StepParams", "dob_coefficients", "step_params",
+__all__ = ["FIELDS", "SHAPES", "real_array", "real_vector", "check_params", "StepParams", "dob_coefficients", "step_params",
            "from_synthesis"]

@@ -198,10 +198,12 @@ class ReferenceController:
         status : int
             Bit set of ``STATUS_*``.
         """
+        from .params import real_vector
+
         p = self.params
-        y = [float(t) for t in y]
-        r = [float(t) for t in r]
-        v = [float(t) for t in v]
+        y = [float(t) for t in real_vector(y, "y", 2)]
+        r = [float(t) for t in real_vector(r, "r", 4)]
+        v = [float(t) for t in real_vector(v, "v", 4)]
         if not all(math.isfinite(t) for t in y + r + v):
             return np.zeros(4), STATUS_ERR_INPUT
         st = STATUS_OK

@@ -397,6 +397,18 @@ _TOP_KEYS = ("name", "design", "header", "precision", "fast_pow", "duration", "s
 _SECTIONS = ("reference", "disturbance", "plant_uncertainty", "sensor", "actuator", "metrics", "paper")
 
 
+#: Largest step index or count a scenario may name (2^53: every step index is exact in a double).
+MAX_INDEX = 2 ** 53
+
+
+def _count_key(r: TableReader, data: dict[str, Any], key: str) -> int:
+    """A top-level whole number in [1, 2^53)."""
+    v = r.integer(data, "", key, 1, minimum=1)
+    if v >= MAX_INDEX:
+        raise r.fail(key, f"must be below 2^53, got {v}")
+    return v
+
+
 def _section(r: TableReader, data: dict[str, Any], name: str, allowed: tuple[str, ...]) -> dict[str, Any]:
     """An optional ``[name]`` table (empty when absent), its keys checked."""
     t = data.get(name, {})
@@ -429,7 +441,7 @@ def _top_level(r: TableReader, data: dict[str, Any], base: Path) -> dict[str, An
                 rate=r.string(data, "", "rate", "discrete", RATES),
                 x0=x0, xhat0=r.array(data, "", "xhat0", (4,)) if "xhat0" in data else x0.copy(),
                 dob=r.boolean(data, "", "dob", True),
-                trace_every=r.integer(data, "", "trace_every", 1, minimum=1) if "trace_every" in data else None)
+                trace_every=_count_key(r, data, "trace_every") if "trace_every" in data else None)
 
 
 def _reference(r: TableReader, data: dict[str, Any]) -> dict[str, Any]:
@@ -492,9 +504,9 @@ def _sensor(r: TableReader, data: dict[str, Any]) -> dict[str, Any]:
     if np.any(noise < 0):
         raise r.fail("[sensor].noise_rms", "must be >= 0")
     nan_steps = sen.get("nan_steps", [])
-    if not isinstance(nan_steps, list) or not all(isinstance(k, int) and not isinstance(k, bool) and k >= 0
-                                                  for k in nan_steps):
-        raise r.fail("[sensor].nan_steps", f"must be a list of step indices >= 0, got {nan_steps!r}")
+    if not isinstance(nan_steps, list) or not all(isinstance(k, int) and not isinstance(k, bool) and
+                                                  0 <= k < MAX_INDEX for k in nan_steps):
+        raise r.fail("[sensor].nan_steps", f"must be a list of step indices in [0, 2^53), got {nan_steps!r:.80}")
     return dict(noise_rms=noise, quantization=r.number(sen, "sensor", "quantization", default=0.0, nonneg=True),
                 delay=r.boolean(sen, "sensor", "delay", False), sensor_seed=r.integer(sen, "sensor", "seed", 0),
                 nan_steps=tuple(nan_steps),

@@ -630,19 +630,27 @@ def execute(setup: SilSetup, progress: ProgressFn | None = None, inputs: IO[str]
 
 
 def progress_printer(stream: Any = None, min_seconds: float = 2.0) -> ProgressFn:
-    """A progress callback that prints a line to stderr once a run takes longer than ``min_seconds``."""
+    """A progress callback that prints a line to stderr once a run takes longer than ``min_seconds``.
+
+    On a terminal the line is updated in place; into a file or a pipe a full line is
+    written every 10 s (no carriage returns in logs).
+    """
     out = stream if stream is not None else sys.stderr
+    tty = bool(getattr(out, "isatty", lambda: False)())
     t0 = time.perf_counter()
-    shown = [False]
+    last = [-math.inf]  # when a line was last printed (a terminal's line is updated in place, a log's every 10 s)
 
     def cb(done: int, total: int) -> None:
-        el = time.perf_counter() - t0
-        if el < min_seconds and not shown[0]:
+        now = time.perf_counter()
+        el = now - t0
+        if el < min_seconds or (not tty and done < total and now - last[0] < 10.0):
             return
-        shown[0] = True
+        if not tty and done >= total and last[0] == -math.inf:
+            return  # a log gets no line for a run that ended before its first one
+        last[0] = now
         rate = done / el if el > 0 else 0.0
         eta = (total - done) / rate if rate > 0 else 0.0
-        end = "\n" if done >= total else "\r"
+        end = "\n" if done >= total or not tty else "\r"
         out.write(f"  sil: {done}/{total} steps ({100.0 * done / total:5.1f} %), {rate:,.0f} steps/s, "
                   f"eta {eta:4.1f} s{end}")
         out.flush()

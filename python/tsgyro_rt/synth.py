@@ -13,14 +13,9 @@ gains that will be exported are then verified in the original coordinates.
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import importlib.metadata
-import io
 import itertools
 import math
-import os
-import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Iterator
@@ -270,39 +265,15 @@ _CONSTRAINT_NAMES = {
 
 @contextlib.contextmanager
 def quiet_solver() -> Iterator[None]:
-    """Keep solver chatter off the terminal: fds 1 and 2 (C code) and sys.stdout/stderr go to a sink.
+    """Keep solver chatter off the terminal (:func:`tsgyro_rt._capture.captured_output`, discarded).
 
     The solvers' C libraries print through their own stdio buffers (e.g. SCS: "KKT matrix has
-    < n positive eigenvalues"); these are flushed into the sink before the descriptors are
-    restored, so nothing appears later either. What was printed is discarded: a failure is
-    reported by status or exception, as one error line.
+    < n positive eigenvalues"); a failure is reported by status or exception, as one error line.
     """
-    for stream in (sys.stdout, sys.stderr):
-        with contextlib.suppress(Exception):
-            stream.flush()
-    try:
-        libc = ctypes.CDLL(None)
-    except OSError:  # pragma: no cover - no C library handle on this platform
-        libc = None
-    with tempfile.TemporaryFile() as sink:
-        try:
-            saved = [os.dup(1), os.dup(2)]
-        except OSError:  # pragma: no cover - no descriptor 1 or 2 to protect
-            with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-                yield
-            return
-        try:
-            os.dup2(sink.fileno(), 1)
-            os.dup2(sink.fileno(), 2)
-            with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-                yield
-        finally:
-            if libc is not None:
-                libc.fflush(None)
-            os.dup2(saved[0], 1)
-            os.dup2(saved[1], 2)
-            os.close(saved[0])
-            os.close(saved[1])
+    from ._capture import captured_output
+
+    with captured_output():
+        yield
 
 
 #: What a solver may raise on numbers it cannot handle (besides cvxpy's SolverError), e.g.
