@@ -7,7 +7,7 @@ what the numpy reference step reads, so that all three use the same numbers.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -19,6 +19,17 @@ if TYPE_CHECKING:  # a type only: params (layer 1) does not import synth (layer 
 
 #: Field order of tsg_params_t.
 FIELDS = ("A", "L", "inv_xmax2", "inv_ymax2", "eta", "chi", "alpha", "beta", "ad", "bd", "h", "u_max")
+#: ``tsg_params_t.actuation`` of the paper's four-input law (B = I4; the zero of the field).
+ACTUATION_PAPER = 0
+#: ``tsg_params_t.actuation`` of the two-force law (B = [0; I2], DESIGN.md section 6.2).
+ACTUATION_FORCE = 1
+#: Design-file spelling of each actuation mode.
+ACTUATION_NAMES = {ACTUATION_PAPER: "paper", ACTUATION_FORCE: "force"}
+#: Number of control inputs of each actuation mode.
+ACTUATION_NU = {ACTUATION_PAPER: 4, ACTUATION_FORCE: 2}
+#: Entries of eta, chi, alpha, beta and u_max unused in force mode (they must be 0).
+FORCE_UNUSED = ("eta", "chi", "alpha", "beta", "u_max")
+
 #: Shape of each field of tsg_params_t (``()`` for a scalar).
 SHAPES: dict[str, tuple[int, ...]] = {
     "A": (4, 4, 4), "L": (4, 4, 2), "inv_xmax2": (), "inv_ymax2": (), "eta": (4,), "chi": (4,), "alpha": (4,),
@@ -87,6 +98,55 @@ def check_params(params: "StepParams") -> None:
         raise TsgError(f"expected StepParams, got {type(params).__name__}")
     for name in FIELDS:
         real_array(getattr(params, name), f"StepParams.{name}", SHAPES[name], finite=True)
+    act = params.actuation
+    if isinstance(act, bool) or not isinstance(act, (int, np.integer)) or int(act) not in ACTUATION_NU:
+        raise TsgError(f"StepParams.actuation: expected {ACTUATION_PAPER} (paper) or {ACTUATION_FORCE} (force), "
+                       f"got {act!r}")
+    lam = real_array(params.lam, "StepParams.lam", (2,), finite=True)
+    if int(act) == ACTUATION_PAPER:
+        if np.any(lam != 0.0):
+            raise TsgError("StepParams.lam: must be [0, 0] in paper mode (lambda belongs to force mode)")
+    else:
+        if not np.all(lam > 0.0):
+            raise TsgError(f"StepParams.lam: every entry must be > 0 in force mode, got {lam.tolist()}")
+        for name in FORCE_UNUSED:
+            tail = np.asarray(getattr(params, name), dtype=float)[2:]
+            if np.any(tail != 0.0):
+                raise TsgError(f"StepParams.{name}: entries 3 and 4 must be 0 in force mode (only x and y are "
+                               f"used), got {tail.tolist()}")
+
+
+def input_count(params: "StepParams") -> int:
+    """Number of control inputs of the step: 4 in paper mode, 2 (the forces) in force mode.
+
+    Parameters
+    ----------
+    params : StepParams
+
+    Returns
+    -------
+    int
+    """
+    return 2 if int(params.actuation) == ACTUATION_FORCE else 4
+
+
+def plant_input(params: "StepParams", u: np.ndarray) -> np.ndarray:
+    """The 4-vector the plant model adds to its rows for a step output ``u``.
+
+    Paper mode: ``u`` itself (B = I4). Force mode: ``[0, 0, u1, u2]`` (B = [0; I2]).
+
+    Parameters
+    ----------
+    params : StepParams
+    u : ndarray, shape (nu,)
+
+    Returns
+    -------
+    ndarray, shape (4,)
+    """
+    if int(params.actuation) == ACTUATION_FORCE:
+        return np.array([0.0, 0.0, float(u[0]), float(u[1])])
+    return np.asarray(u, dtype=float)
 
 
 @dataclass(frozen=True)
@@ -107,6 +167,13 @@ class StepParams:
         Sample period, model time.
     u_max : ndarray, shape (4,)
         Per-input limit, 0 = none.
+    actuation : int
+        ``ACTUATION_PAPER`` (0, the default: four inputs, B = I4) or ``ACTUATION_FORCE``
+        (1: two forces, B = [0; I2], DESIGN.md section 6.2). In force mode entries 0, 1 of
+        eta, chi, alpha, beta and u_max are the x and y axes and entries 2, 3 are 0.
+    lam : ndarray, shape (2,)
+        Lambda = diag(lam) of the force-mode sliding variable; [0, 0] in paper mode
+        (``lambda`` is a Python keyword).
     """
 
     A: np.ndarray
@@ -121,6 +188,8 @@ class StepParams:
     bd: float
     h: float
     u_max: np.ndarray
+    actuation: int = ACTUATION_PAPER
+    lam: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
     def with_(self, **changes: object) -> "StepParams":
         """Copy with some fields replaced (e.g. ``bd=0.0`` to switch the DOB off)."""
@@ -159,5 +228,6 @@ def from_synthesis(result: "SynthesisResult") -> StepParams:
     return step_params(result.design, result.L, result.A)
 
 
-__all__ = ["FIELDS", "SHAPES", "real_array", "check_params", "StepParams", "dob_coefficients", "step_params",
+__all__ = ["FIELDS", "SHAPES", "ACTUATION_PAPER", "ACTUATION_FORCE", "ACTUATION_NAMES", "ACTUATION_NU",
+           "FORCE_UNUSED", "input_count", "plant_input", "real_array", "check_params", "StepParams", "dob_coefficients", "step_params",
            "from_synthesis"]

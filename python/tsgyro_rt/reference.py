@@ -35,6 +35,14 @@ The arithmetic order, which C and Python share:
    + lb_0 ey0) + lb_1 ey1``; then ``f_3 += lhat_1``, ``f_4 += lhat_2``.
 4. ``u_j = (v_j - f_j) + g_j``; clamp to +-u_max_j if u_max_j > 0.
 5. ``xh_j <- xh_j + h (f_j + u_j)``; ``lhat_l <- ad lhat_l + bd ey_l``.
+
+Force mode (``actuation = 1``, DESIGN.md section 6.2), two inputs j = 0, 1 (x, y):
+
+2'. ``sigma_j = (r_{j+2} - xh_{j+2}) + lam_j (r_j - xh_j)``; ``g_j`` as in 2 with
+    ``s = sigma_j`` and the constants eta_j, chi_j, alpha_j, beta_j.
+3'. f as in 3.
+4'. ``u_j = ((v_{j+2} - f_{j+2}) + lam_j (v_j - f_j)) + g_j``; clamp as in 4.
+5'. ``xh_j <- xh_j + h f_j`` and ``xh_{j+2} <- xh_{j+2} + h (f_{j+2} + u_j)``; lhat as in 5.
 """
 
 from __future__ import annotations
@@ -46,7 +54,7 @@ from typing import Any
 import numpy as np
 
 from .fastmath import fast_pow2f_scalar
-from .params import StepParams
+from .params import ACTUATION_FORCE, StepParams, input_count
 
 STATUS_OK = 0x0000
 STATUS_CLAMP_X = 0x0001
@@ -170,8 +178,10 @@ class ReferenceController:
 
         check_params(self.params)
         self._plan = blend_plan(self.params)
+        self._nu = input_count(self.params)
+        self._force = int(self.params.actuation) == ACTUATION_FORCE
         self._powers = [(power_plan(float(a)), power_plan(float(b)))
-                        for a, b in zip(self.params.alpha, self.params.beta)]
+                        for a, b in zip(self.params.alpha[:self._nu], self.params.beta[:self._nu])]
         self.reset(self.xhat)
 
     def reset(self, xhat0: np.ndarray | None = None) -> None:
@@ -193,8 +203,9 @@ class ReferenceController:
 
         Returns
         -------
-        u : ndarray, shape (4,)
-            Control input (zeros on an error status).
+        u : ndarray, shape (nu,)
+            Control input (zeros on an error status): 4 entries in paper mode, the 2 forces
+            in force mode.
         status : int
             Bit set of ``STATUS_*``.
         """
@@ -203,7 +214,7 @@ class ReferenceController:
         r = [float(t) for t in r]
         v = [float(t) for t in v]
         if not all(math.isfinite(t) for t in y + r + v):
-            return np.zeros(4), STATUS_ERR_INPUT
+            return np.zeros(self._nu), STATUS_ERR_INPUT
         st = STATUS_OK
         xh = [float(t) for t in self.xhat]  # type: ignore[union-attr]
         lh = [float(t) for t in self.lhat]  # type: ignore[union-attr]
@@ -217,8 +228,15 @@ class ReferenceController:
             st |= STATUS_CLAMP_Y
         sxy = sx * sy
         ey = (y[0] - xh[0], y[1] - xh[1])
-        g = [switching(r[j] - xh[j], float(p.eta[j]), float(p.chi[j]), float(p.alpha[j]), float(p.beta[j]),
-                       self._powers[j], self.fast_pow) for j in range(4)]
+        nu = self._nu
+        if self._force:
+            lam = [float(t) for t in p.lam]
+            sv = [(r[j + 2] - xh[j + 2]) + lam[j] * (r[j] - xh[j]) for j in range(2)]
+        else:
+            lam = [0.0, 0.0]
+            sv = [r[j] - xh[j] for j in range(4)]
+        g = [switching(sv[j], float(p.eta[j]), float(p.chi[j]), float(p.alpha[j]), float(p.beta[j]),
+                       self._powers[j], self.fast_pow) for j in range(nu)]
         plan = self._plan
         A4 = p.A[3].tolist()
         L4 = p.L[3].tolist()
@@ -233,10 +251,10 @@ class ReferenceController:
             f[j] = (((((f[j] + a[0] * xh[0]) + a[1] * xh[1]) + a[2] * xh[2]) + a[3] * xh[3]) + lb0 * ey[0]) + lb1 * ey[1]
         f[2] = f[2] + lh[0]
         f[3] = f[3] + lh[1]
-        u = [0.0] * 4
+        u = [0.0] * nu
         umax = p.u_max.tolist()
-        for j in range(4):
-            uj = (v[j] - f[j]) + g[j]
+        for j in range(nu):
+            uj = ((v[j + 2] - f[j + 2]) + lam[j] * (v[j] - f[j])) + g[j] if self._force else (v[j] - f[j]) + g[j]
             if umax[j] > 0.0:
                 if uj > umax[j]:
                     uj = umax[j]
@@ -245,10 +263,13 @@ class ReferenceController:
                     uj = -umax[j]
                     st |= STATUS_SATURATED
             u[j] = uj
-        xn = [xh[j] + p.h * (f[j] + u[j]) for j in range(4)]
+        if self._force:
+            xn = [xh[0] + p.h * f[0], xh[1] + p.h * f[1], xh[2] + p.h * (f[2] + u[0]), xh[3] + p.h * (f[3] + u[1])]
+        else:
+            xn = [xh[j] + p.h * (f[j] + u[j]) for j in range(4)]
         ln = [p.ad * lh[0] + p.bd * ey[0], p.ad * lh[1] + p.bd * ey[1]]
         if not all(math.isfinite(t) for t in u + xn + ln):
-            return np.zeros(4), STATUS_ERR_NUMERIC
+            return np.zeros(nu), STATUS_ERR_NUMERIC
         self.xhat = np.array(xn)
         self.lhat = np.array(ln)
         return np.array(u), st
@@ -256,7 +277,7 @@ class ReferenceController:
     def run(self, Y: np.ndarray, R: np.ndarray, V: np.ndarray) -> dict[str, np.ndarray]:
         """Run many steps; same outputs as :meth:`tsgyro_rt.controller.Controller.run`."""
         n = len(Y)
-        out: dict[str, np.ndarray] = {"u": np.zeros((n, 4)), "xhat": np.zeros((n, 4)), "lhat": np.zeros((n, 2)),
+        out: dict[str, np.ndarray] = {"u": np.zeros((n, self._nu)), "xhat": np.zeros((n, 4)), "lhat": np.zeros((n, 2)),
                                       "status": np.zeros(n, dtype=np.uint32)}
         for k in range(n):
             u, st = self.step(Y[k], R[k], V[k])

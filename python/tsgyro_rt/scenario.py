@@ -21,7 +21,7 @@ import numpy as np
 from .design import TableReader, read_toml_text
 from .errors import DesignError
 from .model import Coefficients
-from .params import StepParams
+from .params import StepParams, plant_input
 from .plant import Plant
 from .reference import ReferenceController
 from .resources import gains_dir
@@ -105,7 +105,7 @@ def reference_closed_loop(params: StepParams, coef: Coefficients, n: int, x0: np
     for k in range(n):
         Y[k] = X[:2]
         u, _ = ref.step(Y[k], R[k], V[k])
-        X = plant.advance(X, u, k * h, h, dist)
+        X = plant.advance(X, plant_input(params, u), k * h, h, dist)
     return Y, R, V
 
 
