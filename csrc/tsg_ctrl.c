@@ -196,7 +196,7 @@ static void tsg_make_plan(tsg_plan_t *plan, const tsg_params_t *p)
         plan->pw_kind[j] = (uint8_t)kind;
     }
     plan->limited = 0u;
-    for (j = 0; j < TSG_NU; ++j) {
+    for (j = 0; j < tsg_input_count(p); ++j) {
         if (p->u_max[j] > TSG_ZERO) {
             plan->limited = 1u;
         }
@@ -239,6 +239,8 @@ static int tsg_params_equal(const tsg_params_t *a, const tsg_params_t *b)
     same &= tsg_same(&a->bd, &b->bd, 1);
     same &= tsg_same(&a->h, &b->h, 1);
     same &= tsg_same(a->u_max, b->u_max, TSG_NU);
+    same &= (a->actuation == b->actuation) ? 1 : 0;
+    same &= tsg_same(a->lam, b->lam, TSG_NY);
     return same;
 }
 #endif /* TSG_SPECIALIZED_STEP */
@@ -246,6 +248,7 @@ static int tsg_params_equal(const tsg_params_t *a, const tsg_params_t *b)
 tsg_status_t tsg_init(tsg_instance_t *inst, const tsg_params_t *params)
 {
     int j;
+    int nu;
     tsg_real_t z;
     if ((inst == NULL) || (params == NULL)) {
         return TSG_STATUS_ERR_ARG;
@@ -263,16 +266,27 @@ tsg_status_t tsg_init(tsg_instance_t *inst, const tsg_params_t *params)
     z = z + tsg_nan_probe(&params->bd, 1);
     z = z + tsg_nan_probe(&params->h, 1);
     z = z + tsg_nan_probe(params->u_max, TSG_NU);
+    z = z + tsg_nan_probe(params->lam, TSG_NY);
     if (!(z == z) || !(params->h > TSG_ZERO) || !(params->ad >= TSG_ZERO) || !(params->ad <= TSG_ONE) ||
         !(params->inv_xmax2 > TSG_ZERO) || !(params->inv_ymax2 > TSG_ZERO)) {
         return TSG_STATUS_ERR_ARG;
     }
-    for (j = 0; j < TSG_NX; ++j) {
+    if (params->actuation == TSG_ACTUATION_FORCE) {
+        if (!(params->lam[0] > TSG_ZERO) || !(params->lam[1] > TSG_ZERO)) {
+            return TSG_STATUS_ERR_ARG;
+        }
+    } else if (params->actuation != TSG_ACTUATION_PAPER) {
+        return TSG_STATUS_ERR_ARG;
+    } else {
+        /* paper mode: lam is not used */
+    }
+    nu = tsg_input_count(params);
+    for (j = 0; j < nu; ++j) {
         if (!(params->alpha[j] > TSG_ZERO) || !(params->alpha[j] < TSG_ONE) || !(params->beta[j] > TSG_ONE)) {
             return TSG_STATUS_ERR_ARG;
         }
     }
-    for (j = 0; j < TSG_NU; ++j) {
+    for (j = 0; j < nu; ++j) {
         if (params->u_max[j] < TSG_ZERO) {
             return TSG_STATUS_ERR_ARG;
         }
@@ -329,21 +343,31 @@ tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[TSG_NY], const ts
     tsg_real_t ln1;
     unsigned e;
     int j;
+    int nu;
 
     st = tsg_check_step_args(inst, y, r, v, u);
     if (st != TSG_STATUS_OK) {
         return st;
     }
-    st = tsg_check_step_inputs(y, r, v, u);
+    p = inst->params;
+    pl = &inst->plan;
+    nu = tsg_input_count(p);
+    st = tsg_check_step_inputs_n(y, r, v, u, nu);
     if (st != TSG_STATUS_OK) {
         return st;
     }
-    p = inst->params;
-    pl = &inst->plan;
 
-    /* switching terms first, while few values are live across the libm calls */
-    for (j = 0; j < TSG_NX; ++j) {
-        g[j] = tsg_switching(r[j] - inst->xhat[j], p, pl, j);
+    /* switching terms first, while few values are live across the libm calls; paper mode:
+     * s = r - xhat (4), force mode: sigma = (r_v - xhat_v) + lam (r_p - xhat_p) (2) */
+    if (p->actuation == TSG_ACTUATION_FORCE) {
+        for (j = 0; j < 2; ++j) {
+            tsg_real_t sg = (r[j + 2] - inst->xhat[j + 2]) + (p->lam[j] * (r[j] - inst->xhat[j]));
+            g[j] = tsg_switching(sg, p, pl, j);
+        }
+    } else {
+        for (j = 0; j < TSG_NX; ++j) {
+            g[j] = tsg_switching(r[j] - inst->xhat[j], p, pl, j);
+        }
     }
 
     /* premises of the measured positions, clamped to the sector */
@@ -386,12 +410,19 @@ tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[TSG_NY], const ts
     f[2] = f[2] + inst->lhat[0];
     f[3] = f[3] + inst->lhat[1];
 
-    /* u = v - f + sign(s) (eta |s|^alpha + chi |s|^beta); saturation; observer (forward Euler) */
-    for (j = 0; j < TSG_NU; ++j) {
-        un[j] = (v[j] - f[j]) + g[j];
+    /* u = v - f + sign(s) (eta |s|^alpha + chi |s|^beta), in force mode
+     * u = (v_v - f_v) + lam (v_p - f_p) + the same of sigma; saturation; observer (forward Euler) */
+    if (p->actuation == TSG_ACTUATION_FORCE) {
+        for (j = 0; j < 2; ++j) {
+            un[j] = ((v[j + 2] - f[j + 2]) + (p->lam[j] * (v[j] - f[j]))) + g[j];
+        }
+    } else {
+        for (j = 0; j < TSG_NU; ++j) {
+            un[j] = (v[j] - f[j]) + g[j];
+        }
     }
     if (pl->limited != 0u) {
-        for (j = 0; j < TSG_NU; ++j) {
+        for (j = 0; j < nu; ++j) {
             if (p->u_max[j] > TSG_ZERO) {
                 if (un[j] > p->u_max[j]) {
                     un[j] = p->u_max[j];
@@ -405,8 +436,17 @@ tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[TSG_NY], const ts
             }
         }
     }
-    for (j = 0; j < TSG_NX; ++j) {
-        xn[j] = inst->xhat[j] + (p->h * (f[j] + un[j]));
+    if (p->actuation == TSG_ACTUATION_FORCE) { /* B = [0; I2]: the forces act on the velocity rows only */
+        xn[0] = inst->xhat[0] + (p->h * f[0]);
+        xn[1] = inst->xhat[1] + (p->h * f[1]);
+        xn[2] = inst->xhat[2] + (p->h * (f[2] + un[0]));
+        xn[3] = inst->xhat[3] + (p->h * (f[3] + un[1]));
+        un[2] = TSG_ZERO; /* not an input: 0 keeps the finiteness probe below one expression */
+        un[3] = TSG_ZERO;
+    } else {
+        for (j = 0; j < TSG_NX; ++j) {
+            xn[j] = inst->xhat[j] + (p->h * (f[j] + un[j]));
+        }
     }
     /* DOB filter (exact ZOH) */
     ln0 = (p->ad * inst->lhat[0]) + (p->bd * ey0);
@@ -416,12 +456,17 @@ tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[TSG_NY], const ts
     z = (((((((((un[0] - un[0]) + (un[1] - un[1])) + (un[2] - un[2])) + (un[3] - un[3])) + (xn[0] - xn[0])) +
             (xn[1] - xn[1])) + (xn[2] - xn[2])) + (xn[3] - xn[3])) + (ln0 - ln0)) + (ln1 - ln1);
     if (!(z == z)) {
-        tsg_zero_u(u);
+        tsg_zero_u_n(u, nu);
         return TSG_STATUS_ERR_NUMERIC;
     }
     for (j = 0; j < TSG_NX; ++j) {
         inst->xhat[j] = xn[j];
-        u[j] = un[j];
+    }
+    u[0] = un[0]; /* written out: a loop over nu here becomes a memcpy call */
+    u[1] = un[1];
+    if (nu > 2) {
+        u[2] = un[2];
+        u[3] = un[3];
     }
     inst->lhat[0] = ln0;
     inst->lhat[1] = ln1;

@@ -41,8 +41,13 @@ typedef double tsg_real_t;
 
 #define TSG_NX 4 /**< states: x, y, xdot, ydot (model units) */
 #define TSG_NY 2 /**< measured outputs: x, y */
-#define TSG_NU 4 /**< inputs: u1, u2 (position rows), u3, u4 (forces) */
+#define TSG_NU_MAX 4 /**< size of a u buffer that is always safe: the inputs of the paper mode */
+#define TSG_NU TSG_NU_MAX /**< paper mode's inputs: u1, u2 (position rows), u3, u4 (forces) */
 #define TSG_NR 4 /**< T-S rules */
+
+/** Actuation modes (tsg_params_t.actuation; DESIGN.md section 6.2). */
+#define TSG_ACTUATION_PAPER 0u /**< the paper's four inputs, one per state (B = I4); the zero of the field */
+#define TSG_ACTUATION_FORCE 1u /**< two forces on the velocity rows (B = [0; I2]): the physical gyroscope */
 
 /** Status bits returned by tsg_step(); 0 is a clean step. */
 typedef uint32_t tsg_status_t;
@@ -58,6 +63,12 @@ typedef uint32_t tsg_status_t;
 /**
  * Constant parameters of one controller design (DESIGN.md section 6).
  * Rule order: w1 = sx*sy, w2 = (1-sx)*sy, w3 = sx*(1-sy), w4 = (1-sx)*(1-sy).
+ *
+ * Force mode (actuation = TSG_ACTUATION_FORCE, DESIGN.md section 6.2): nu = 2 inputs, the
+ * forces on x and y; entries 0 and 1 of eta, chi, alpha, beta and u_max are the x and y axes
+ * of the sliding variable sigma = (r_v - xhat_v) + diag(lam) (r_p - xhat_p), entries 2 and 3
+ * are not used (the exported headers write 0). A zero-initialized actuation and lam are the
+ * paper mode, so initializers written before the fields existed keep their meaning.
  */
 typedef struct {
     tsg_real_t A[TSG_NR][TSG_NX][TSG_NX]; /**< rule matrices A_i */
@@ -71,7 +82,9 @@ typedef struct {
     tsg_real_t ad;                        /**< DOB filter pole exp(-zeta h / T) */
     tsg_real_t bd;                        /**< DOB filter input gain (1 - ad) delta eps / zeta */
     tsg_real_t h;                         /**< sample period, model time */
-    tsg_real_t u_max[TSG_NU];             /**< |u_j| <= u_max[j]; 0 disables the limit */
+    tsg_real_t u_max[TSG_NU_MAX];         /**< |u_j| <= u_max[j]; 0 disables the limit (first nu entries used) */
+    uint32_t actuation;                   /**< TSG_ACTUATION_PAPER (0, nu = 4) or TSG_ACTUATION_FORCE (1, nu = 2) */
+    tsg_real_t lam[TSG_NY];               /**< force mode: Lambda = diag(lam), entries > 0; paper mode: not used */
 } tsg_params_t;
 
 /**
@@ -116,7 +129,9 @@ typedef struct {
  * @param[in]  params constant parameters; must outlive the instance
  * @return TSG_STATUS_OK, or TSG_STATUS_ERR_ARG for a NULL pointer or invalid
  *         parameters (non-finite entry, alpha outside (0,1), beta <= 1,
- *         ad outside [0,1], h <= 0, negative u_max); the instance is then unusable.
+ *         ad outside [0,1], h <= 0, negative u_max, an unknown actuation, in force
+ *         mode lam <= 0; in force mode entries 2 and 3 of eta, chi, alpha, beta and
+ *         u_max are not checked); the instance is then unusable.
  */
 tsg_status_t tsg_init(tsg_instance_t *inst, const tsg_params_t *params);
 
@@ -133,7 +148,9 @@ tsg_status_t tsg_reset(tsg_instance_t *inst, const tsg_real_t xhat0[TSG_NX]);
  * @brief Runs one control period.
  *
  * Computes u_k from y_k, r_k, v_k and the state, then advances xhat and lhat.
- * On an error status, u is set to 0 (when u is not NULL) and the state is left
+ * Writes exactly nu entries of u: 4 in paper mode, 2 (the forces on x and y) in force
+ * mode; a buffer of TSG_NU_MAX entries is always large enough.
+ * On an error status, the nu entries of u are set to 0 (when u is not NULL) and the state is left
  * untouched; the next valid step proceeds normally. The one exception is an
  * instance with no parameters bound (inst NULL, zero-initialized, or after a
  * failed tsg_init()): the step returns TSG_STATUS_ERR_ARG and writes nothing,
@@ -143,7 +160,7 @@ tsg_status_t tsg_reset(tsg_instance_t *inst, const tsg_real_t xhat0[TSG_NX]);
  * @param[in]     y    measured positions y_k (TSG_NY values)
  * @param[in]     r    reference state X_r(t_k) (TSG_NX values)
  * @param[in]     v    reference rate, (r_{k+1} - r_k)/h for the exact discrete law (TSG_NX values)
- * @param[out]    u    control input u_k (TSG_NU values)
+ * @param[out]    u    control input u_k (nu values: TSG_NU in paper mode, 2 in force mode)
  * @return bit set of TSG_STATUS_* values; (status & TSG_STATUS_ERR_MASK) != 0 means
  *         the step was not taken.
  */

@@ -39,7 +39,10 @@ typedef uint32_t tsg_status_t;
 #define TSG_NX 4
 #define TSG_NY 2
 #define TSG_NU 4
+#define TSG_NU_MAX 4
 #define TSG_NR 4
+#define TSG_ACTUATION_PAPER ...
+#define TSG_ACTUATION_FORCE ...
 #define TSG_STATUS_OK ...
 #define TSG_STATUS_CLAMP_X ...
 #define TSG_STATUS_CLAMP_Y ...
@@ -61,6 +64,8 @@ typedef struct {{
     tsg_real_t bd;
     tsg_real_t h;
     tsg_real_t u_max[4];
+    uint32_t actuation;
+    tsg_real_t lam[2];
 }} tsg_params_t;
 typedef struct {{
     const tsg_params_t *params;

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from .errors import BuildError, TsgError
-from .params import FIELDS, SHAPES, StepParams, check_params, real_array
+from .params import FIELDS, SHAPES, StepParams, check_params, input_count, real_array
 
 STATUS_NAMES = {
     0x0001: "CLAMP_X", 0x0002: "CLAMP_Y", 0x0004: "SATURATED",
@@ -75,6 +75,8 @@ def params_from_struct(ffi: Any, p: Any) -> StepParams:
                                  count=n).astype(float)
             shape = {"A": (4, 4, 4), "L": (4, 4, 2)}.get(name, (n,))
             vals[name] = flat.reshape(shape).copy()
+    vals["actuation"] = int(p.actuation)
+    vals["lam"] = np.array([float(p.lam[0]), float(p.lam[1])])
     return StepParams(**vals)
 
 
@@ -120,7 +122,7 @@ class Binding:
 class RunResult:
     """Outputs of :meth:`Controller.run`: one row per step."""
 
-    u: np.ndarray       #: (n, 4) control inputs
+    u: np.ndarray       #: (n, nu) control inputs (nu = 4 in paper mode, 2 in force mode)
     xhat: np.ndarray    #: (n, 4) state estimate after each step
     lhat: np.ndarray    #: (n, 2) disturbance estimate after each step
     status: np.ndarray  #: (n,) uint32 status of each step
@@ -167,14 +169,19 @@ class Controller:
                     ffi.memmove(getattr(_struct, name), buf.tobytes(), buf.nbytes)
                 else:
                     setattr(_struct, name, float(v))
+            _struct.actuation = int(params.actuation)
+            for j in range(2):
+                _struct.lam[j] = float(params.lam[j])
         self._params_struct = _struct  # keeps the C parameters alive
         self.step_file: Path | None = None  #: the specialized step compiled in (from_header), or None
         self.params = params
+        self.nu = input_count(params)  #: inputs the step writes: 4 (paper mode) or 2 (force mode)
         self._inst = ffi.new("tsg_instance_t *")
         st = self._mod.lib.tsg_init(self._inst, _struct)
         if st != 0:
             raise TsgError(f"invalid controller parameters (tsg_init status 0x{st:04x}): "
-                           "check alpha in (0,1), beta > 1, 0 <= ad <= 1, h > 0, u_max >= 0, all finite")
+                           "check alpha in (0,1), beta > 1, 0 <= ad <= 1, h > 0, u_max >= 0, all finite, "
+                           "actuation 0 or 1, lam > 0 in force mode")
         self._y = ffi.new("tsg_real_t[2]")
         self._r = ffi.new("tsg_real_t[4]")
         self._v = ffi.new("tsg_real_t[4]")
@@ -274,7 +281,8 @@ class Controller:
 
         Returns
         -------
-        u : ndarray, shape (4,)
+        u : ndarray, shape (nu,)
+            4 inputs in paper mode, the 2 forces in force mode.
         status : int
             ``TSG_STATUS_*`` bit set; on an error bit u is zero and the state unchanged.
 
@@ -293,7 +301,7 @@ class Controller:
         st = int(self._mod.lib.tsg_step(self._inst, self._y, self._r, self._v, self._u))
         if self.raise_on_error and st & 0xFF00:
             raise StepError(st)
-        return np.array([self._u[j] for j in range(4)], dtype=float), st
+        return np.array([self._u[j] for j in range(self.nu)], dtype=float), st
 
     def run(self, Y: Any, R: Any, V: Any) -> RunResult:
         """Run many steps in one C loop (no Python per step).
@@ -336,7 +344,7 @@ class Controller:
             bad = np.flatnonzero(ST & 0xFF00)
             if bad.size:
                 raise StepError(int(ST[bad[0]]), int(bad[0]))
-        return RunResult(u=U.astype(float), xhat=XH.astype(float), lhat=LH.astype(float), status=ST)
+        return RunResult(u=U[:, :self.nu].astype(float), xhat=XH.astype(float), lhat=LH.astype(float), status=ST)
 
 
 __all__ = ["STATUS_NAMES", "status_text", "StepError", "core_module", "params_from_struct", "Binding", "RunResult",

@@ -17,7 +17,7 @@ from .design import Design, dob_coefficients  # dob_coefficients: re-exported he
 if TYPE_CHECKING:  # a type only: params (layer 1) does not import synth (layer 2)
     from .synth import SynthesisResult
 
-#: Field order of tsg_params_t.
+#: Field order of the real fields of tsg_params_t that both actuation modes use (then MODE_FIELDS).
 FIELDS = ("A", "L", "inv_xmax2", "inv_ymax2", "eta", "chi", "alpha", "beta", "ad", "bd", "h", "u_max")
 #: ``tsg_params_t.actuation`` of the paper's four-input law (B = I4; the zero of the field).
 ACTUATION_PAPER = 0
@@ -30,10 +30,13 @@ ACTUATION_NU = {ACTUATION_PAPER: 4, ACTUATION_FORCE: 2}
 #: Entries of eta, chi, alpha, beta and u_max unused in force mode (they must be 0).
 FORCE_UNUSED = ("eta", "chi", "alpha", "beta", "u_max")
 
+#: Fields of tsg_params_t after FIELDS that select the actuation mode (zero: the paper mode);
+#: ``actuation`` is an integer (``uint32_t``), ``lam`` reals.
+MODE_FIELDS = ("actuation", "lam")
 #: Shape of each field of tsg_params_t (``()`` for a scalar).
 SHAPES: dict[str, tuple[int, ...]] = {
     "A": (4, 4, 4), "L": (4, 4, 2), "inv_xmax2": (), "inv_ymax2": (), "eta": (4,), "chi": (4,), "alpha": (4,),
-    "beta": (4,), "ad": (), "bd": (), "h": (), "u_max": (4,)}
+    "beta": (4,), "ad": (), "bd": (), "h": (), "u_max": (4,), "actuation": (), "lam": (2,)}
 
 
 def real_array(value: object, what: str, shape: tuple[int, ...] | None = None, finite: bool = False) -> np.ndarray:
@@ -228,6 +231,6 @@ def from_synthesis(result: "SynthesisResult") -> StepParams:
     return step_params(result.design, result.L, result.A)
 
 
-__all__ = ["FIELDS", "SHAPES", "ACTUATION_PAPER", "ACTUATION_FORCE", "ACTUATION_NAMES", "ACTUATION_NU",
+__all__ = ["FIELDS", "MODE_FIELDS", "SHAPES", "ACTUATION_PAPER", "ACTUATION_FORCE", "ACTUATION_NAMES", "ACTUATION_NU",
            "FORCE_UNUSED", "input_count", "plant_input", "real_array", "check_params", "StepParams", "dob_coefficients", "step_params",
            "from_synthesis"]

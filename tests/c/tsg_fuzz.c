@@ -2,11 +2,13 @@
  * @file tsg_fuzz.c
  * @brief libFuzzer target of the control step: arbitrary bytes -> valid parameters, state, inputs.
  *
- * The parameters are mapped into their valid ranges (so tsg_init must accept them);
+ * The parameters are mapped into their valid ranges (so tsg_init must accept them), in
+ * either actuation mode (paper: 4 inputs; force: 2, lam in (0, 100));
  * the initial estimate and the step inputs are raw IEEE bit patterns (NaN, Inf,
  * subnormals, huge values included). Invariants checked after every call:
- *   - an error status means u == 0 and the state is bit-for-bit unchanged;
- *   - otherwise u, xhat and lhat are all finite.
+ *   - an error status means u == 0 on the nu inputs and the state is bit-for-bit unchanged;
+ *   - otherwise u, xhat and lhat are all finite;
+ *   - the entries of u past nu are never written.
  * A violation traps. Build (see tests/test_firmware.py):
  *   clang -g -O1 -fsanitize=fuzzer,address,undefined -Icsrc tests/c/tsg_fuzz.c csrc/tsg_ctrl.c -lm
  */
@@ -86,6 +88,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     int j;
     int k;
     int steps;
+    int nu;
 
     for (i = 0; i < TSG_NR; ++i) {
         for (j = 0; j < TSG_NX; ++j) {
@@ -111,6 +114,11 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     for (j = 0; j < TSG_NU; ++j) {
         p.u_max[j] = (take_u32(&s) & 1u) ? take_range(&s, 0.0, 1e5) : (tsg_real_t)0;
     }
+    p.actuation = (take_u32(&s) & 1u) ? TSG_ACTUATION_FORCE : TSG_ACTUATION_PAPER;
+    for (j = 0; j < TSG_NY; ++j) {
+        p.lam[j] = (p.actuation == TSG_ACTUATION_FORCE) ? take_open(&s, 0.0, 100.0) : (tsg_real_t)0;
+    }
+    nu = (p.actuation == TSG_ACTUATION_FORCE) ? 2 : TSG_NU;
     if (tsg_init(&inst, &p) != TSG_STATUS_OK) {
         __builtin_trap(); /* every mapped parameter set is valid */
     }
@@ -131,9 +139,12 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         tsg_real_t y[TSG_NY];
         tsg_real_t r[TSG_NX];
         tsg_real_t v[TSG_NX];
-        tsg_real_t u[TSG_NU];
+        tsg_real_t u[TSG_NU_MAX];
         tsg_instance_t before;
         tsg_status_t st;
+        for (j = 0; j < TSG_NU_MAX; ++j) {
+            u[j] = (tsg_real_t)7;
+        }
         for (j = 0; j < TSG_NY; ++j) {
             y[j] = take_raw(&s);
         }
@@ -147,13 +158,18 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             if (memcmp(&before, &inst, sizeof inst) != 0) {
                 __builtin_trap();
             }
-            for (j = 0; j < TSG_NU; ++j) {
+            for (j = 0; j < nu; ++j) {
                 if (u[j] != (tsg_real_t)0) {
                     __builtin_trap();
                 }
             }
-        } else if (!all_finite(u, TSG_NU) || !all_finite(inst.xhat, TSG_NX) || !all_finite(inst.lhat, TSG_NY)) {
+        } else if (!all_finite(u, nu) || !all_finite(inst.xhat, TSG_NX) || !all_finite(inst.lhat, TSG_NY)) {
             __builtin_trap();
+        }
+        for (j = nu; j < TSG_NU_MAX; ++j) {
+            if (u[j] != (tsg_real_t)7) {
+                __builtin_trap();
+            }
         }
     }
     return 0;

@@ -57,6 +57,38 @@ static void nan_bd(tsg_params_t *p) { p->bd = (tsg_real_t)INFINITY; }
 static void nan_h(tsg_params_t *p) { p->h = (tsg_real_t)NAN; }
 static void nan_umax(tsg_params_t *p) { p->u_max[0] = (tsg_real_t)NAN; }
 static void good(tsg_params_t *p) { (void)p; }
+static void bad_actuation(tsg_params_t *p) { p->actuation = 2u; }
+static void nan_lam(tsg_params_t *p) { p->lam[1] = (tsg_real_t)NAN; }
+static void paper_lam(tsg_params_t *p) { p->lam[0] = TSG_R(-3.0); } /* not used in paper mode */
+
+/* the force law on case 1's observer: lambda 50, the paper's entries 3 and 4 as x and y */
+static void to_force(tsg_params_t *p)
+{
+    p->actuation = TSG_ACTUATION_FORCE;
+    p->lam[0] = TSG_R(50.0);
+    p->lam[1] = TSG_R(50.0);
+    p->eta[0] = TSG_R(20.0);
+    p->eta[1] = TSG_R(30.0);
+    p->chi[0] = TSG_R(15.0);
+    p->chi[1] = TSG_R(20.0);
+    p->alpha[0] = TSG_R(0.75);
+    p->alpha[1] = TSG_R(0.875);
+    p->beta[0] = TSG_R(1.25);
+    p->beta[1] = TSG_R(1.5);
+    p->eta[2] = TSG_R(0.0);
+    p->eta[3] = TSG_R(0.0);
+    p->chi[2] = TSG_R(0.0);
+    p->chi[3] = TSG_R(0.0);
+    p->alpha[2] = TSG_R(0.0); /* entries 2, 3 are not used (nor checked) in force mode */
+    p->alpha[3] = TSG_R(0.0);
+    p->beta[2] = TSG_R(0.0);
+    p->beta[3] = TSG_R(0.0);
+    p->u_max[2] = TSG_R(-1.0);
+}
+static void force_lam0(tsg_params_t *p) { to_force(p); p->lam[0] = TSG_R(0.0); }
+static void force_lam1(tsg_params_t *p) { to_force(p); p->lam[1] = TSG_R(-1.0); }
+static void force_alpha(tsg_params_t *p) { to_force(p); p->alpha[1] = TSG_R(1.0); }
+static void force_umax(tsg_params_t *p) { to_force(p); p->u_max[1] = TSG_R(-1.0); }
 
 static int same_state(const tsg_instance_t *a, const tsg_instance_t *b)
 {
@@ -101,6 +133,14 @@ int main(void)
     check(init_with(nan_bd) == TSG_STATUS_ERR_ARG, "init Inf bd");
     check(init_with(nan_h) == TSG_STATUS_ERR_ARG, "init NaN h");
     check(init_with(nan_umax) == TSG_STATUS_ERR_ARG, "init NaN u_max");
+    check(init_with(bad_actuation) == TSG_STATUS_ERR_ARG, "init unknown actuation");
+    check(init_with(nan_lam) == TSG_STATUS_ERR_ARG, "init NaN lam");
+    check(init_with(paper_lam) == TSG_STATUS_OK, "init paper mode ignores lam");
+    check(init_with(to_force) == TSG_STATUS_OK, "init force mode");
+    check(init_with(force_lam0) == TSG_STATUS_ERR_ARG, "init force lam[0] = 0");
+    check(init_with(force_lam1) == TSG_STATUS_ERR_ARG, "init force lam[1] < 0");
+    check(init_with(force_alpha) == TSG_STATUS_ERR_ARG, "init force alpha[1] = 1");
+    check(init_with(force_umax) == TSG_STATUS_ERR_ARG, "init force u_max[1] < 0");
 
     /* a failed init leaves the instance unusable */
     {
@@ -249,6 +289,49 @@ int main(void)
         pe.beta[2] = TSG_R(3.375);
         check(tsg_init(&inst, &pe) == TSG_STATUS_OK && tsg_step(&inst, y, rr, v, u) == TSG_STATUS_OK,
               "exponents 0.25, 1.75, 3.5, 3.375");
+    }
+
+    /* force mode: two inputs written, never u[2], u[3]; the fault paths zero the two */
+    {
+        tsg_params_t pf = base;
+        tsg_real_t yy[2] = {TSG_R(0.01), (tsg_real_t)NAN};
+        tsg_real_t vp[4] = {TSG_R(100.0), TSG_R(100.0), TSG_R(-1e4), TSG_R(1e4)};
+        tsg_real_t hr[4] = {TSG_R(0.0), TSG_R(0.0), TSG_R(0.0), TSG_R(0.0)};
+        tsg_status_t st;
+        to_force(&pf);
+        pf.u_max[2] = TSG_R(0.0);
+        check(tsg_init(&inst, &pf) == TSG_STATUS_OK && tsg_reset(&inst, x0) == TSG_STATUS_OK, "force init");
+        for (j = 0; j < 4; ++j) {
+            u[j] = TSG_R(7.0);
+        }
+        before = inst;
+        check(tsg_step(&inst, y, r, v, u) == TSG_STATUS_OK && u[0] != TSG_R(7.0) && u[1] != TSG_R(7.0) &&
+                  u[2] == TSG_R(7.0) && u[3] == TSG_R(7.0),
+              "force step writes u[0], u[1] only");
+        check(inst.xhat[0] != before.xhat[0] && inst.xhat[2] != before.xhat[2], "force step advances xhat");
+        check(tsg_step(&inst, yy, r, v, u) == TSG_STATUS_ERR_INPUT && u[0] == TSG_R(0) && u[1] == TSG_R(0) &&
+                  u[2] == TSG_R(7.0) && u[3] == TSG_R(7.0),
+              "force non-finite input: u = 0 on the two inputs");
+        u[0] = TSG_R(7.0);
+        check(tsg_step(&inst, NULL, r, v, u) == TSG_STATUS_ERR_ARG && u[0] == TSG_R(0) && u[2] == TSG_R(7.0),
+              "force NULL y: u = 0 on the two inputs");
+#ifdef TSG_USE_FLOAT
+        hr[0] = TSG_R(1e37);
+#else
+        hr[0] = TSG_R(1e307);
+#endif
+        hr[2] = hr[0];
+        before = inst;
+        u[0] = TSG_R(7.0);
+        check((tsg_step(&inst, y, hr, v, u) & TSG_STATUS_ERR_NUMERIC) != 0u && same_state(&inst, &before) &&
+                  u[0] == TSG_R(0) && u[2] == TSG_R(7.0),
+              "force overflow: numeric error, u = 0 on the two inputs, state held");
+        pf.u_max[0] = TSG_R(0.5);
+        pf.u_max[1] = TSG_R(1.0);
+        check(tsg_init(&inst, &pf) == TSG_STATUS_OK, "force init with limits");
+        st = tsg_step(&inst, y, r, vp, u);
+        check((st & TSG_STATUS_SATURATED) != 0u && u[0] == TSG_R(-0.5) && u[1] == TSG_R(1.0) && u[2] == TSG_R(7.0),
+              "force saturation +-, u[2] untouched");
     }
 
     printf("%u passed, %u failed\n", passed, failed);
