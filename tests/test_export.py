@@ -125,7 +125,7 @@ def test_read_header_gives_back_what_the_compiler_reads(stem):
         assert a.shape == b.shape and np.array_equal(a, b), f
     design = load_design(GAINS / f"{stem}.toml")
     assert info.name == stem.upper() and info.h == design.h and info.time_scale == design.time_scale
-    assert info.design_sha256 == design.sha256 and info.header_format == 1
+    assert info.design_sha256 == design.sha256 and info.header_format == 2
 
 
 def test_read_header_refuses_what_is_not_a_gains_header(tmp_path, case1_params):

@@ -71,7 +71,11 @@ class DobSpec:
 
 @dataclass(frozen=True)
 class SmcSpec:
-    """Fixed-time SMC gains: alpha_i = p_i/q_i in (0,1), beta_i = m_i/n_i > 1."""
+    """Fixed-time SMC gains: alpha_i = p_i/q_i in (0,1), beta_i = m_i/n_i > 1.
+
+    ``actuation`` is ``"paper"`` (four entries per array, one per state) or ``"force"``
+    (two entries, the x and y axes, and ``lam`` = lambda; DESIGN.md section 6.2).
+    """
 
     eta: np.ndarray
     chi: np.ndarray
@@ -80,6 +84,8 @@ class SmcSpec:
     m: np.ndarray
     n: np.ndarray
     u_max: np.ndarray | None = None
+    actuation: str = "paper"
+    lam: np.ndarray | None = None
 
     @property
     def alpha(self) -> np.ndarray:
@@ -364,24 +370,36 @@ def parse_design(text: str, source: str = "<memory>") -> Design:
                   eps=r.number(t, "dob", "eps", nonneg=True))
 
     t = r.table("smc")
-    r.check_keys("[smc].", t, ("eta", "chi", "p", "q", "m", "n", "u_max"))
-    arr = {k: r.array(t, "smc", k, (4,)) for k in ("eta", "chi", "p", "q", "m", "n")}
+    r.check_keys("[smc].", t, ("eta", "chi", "p", "q", "m", "n", "u_max", "actuation", "lambda"))
+    actuation = r.string(t, "smc", "actuation", "paper", ("paper", "force"))
+    nu = 2 if actuation == "force" else 4
+    lam = None
+    if actuation == "force":
+        if "lambda" not in t:
+            raise r.fail("[smc].lambda", 'actuation = "force" needs lambda = [lx, ly] (> 0, model units)')
+        lam = r.array(t, "smc", "lambda", (2,))
+        for j, v in enumerate(lam):
+            if not (np.isfinite(v) and v > 0):
+                raise r.fail(f"[smc].lambda[{j}]", f"must be finite and > 0, got {v:g}")
+    elif "lambda" in t:
+        raise r.fail("[smc].lambda", 'lambda belongs to actuation = "force" (the paper mode has no lambda)')
+    arr = {k: r.array(t, "smc", k, (nu,)) for k in ("eta", "chi", "p", "q", "m", "n")}
     for k in arr:
         for j, v in enumerate(arr[k]):
             if not v > 0:
                 raise r.fail(f"[smc].{k}[{j}]", f"must be > 0, got {v:g}")
-    for j in range(4):
+    for j in range(nu):
         if not arr["p"][j] < arr["q"][j]:
             raise r.fail(f"[smc].p[{j}]", f"alpha = p/q must be in (0, 1), got {arr['p'][j]:g}/{arr['q'][j]:g}")
         if not arr["m"][j] > arr["n"][j]:
             raise r.fail(f"[smc].m[{j}]", f"beta = m/n must be > 1, got {arr['m'][j]:g}/{arr['n'][j]:g}")
     u_max = None
     if "u_max" in t:
-        u_max = r.array(t, "smc", "u_max", (4,))
+        u_max = r.array(t, "smc", "u_max", (nu,))
         for j, v in enumerate(u_max):
             if v < 0:
                 raise r.fail(f"[smc].u_max[{j}]", f"must be >= 0 (0 = no limit), got {v:g}")
-    smc = SmcSpec(u_max=u_max, **arr)
+    smc = SmcSpec(u_max=u_max, actuation=actuation, lam=lam, **arr)
 
     t = r.table("timing")
     r.check_keys("[timing].", t, ("h", "time_scale", "discrete_margin"))

@@ -22,11 +22,11 @@ from typing import Any
 import numpy as np
 
 from . import __version__
-from .params import FIELDS, StepParams, from_synthesis
+from .params import ACTUATION_FORCE, ACTUATION_NAMES, FIELDS, StepParams, from_synthesis, input_count
 from .synth import SynthesisResult, format_radius
 
 #: Version of the header layout; bump when tsg_params_t changes.
-HEADER_FORMAT = 1
+HEADER_FORMAT = 2
 
 
 def c_number(x: float) -> str:
@@ -162,12 +162,15 @@ def params_initializer(sp: StepParams) -> list[str]:
         v = getattr(sp, fname)
         txt = _c_array(v, "  ") if isinstance(v, np.ndarray) else c_number(v)
         body.append(f"  .{fname} = {txt},")
+    if int(sp.actuation) == ACTUATION_FORCE:  # paper mode: the fields' zero, left out
+        body.append("  .actuation = TSG_ACTUATION_FORCE,")
+        body.append(f"  .lam = {_c_array(np.asarray(sp.lam, dtype=float), '  ')},")
     body.append("}")
     return [x for b in body for x in b.split("\n")]
 
 
 #: Suffixes of the macros a gains header defines, ``TSG_<NAME>_<SUFFIX>`` (no core macro ends in one of them).
-HEADER_MACROS = ("HEADER_FORMAT", "NX", "NY", "NU", "NR", "SAMPLE_PERIOD", "TIME_SCALE", "PARAMS_INIT")
+HEADER_MACROS = ("HEADER_FORMAT", "NX", "NY", "NU", "NR", "ACTUATION", "SAMPLE_PERIOD", "TIME_SCALE", "PARAMS_INIT")
 
 
 def header_guard(name: str) -> str:
@@ -192,8 +195,10 @@ def _header_body(sp: StepParams, name: str, time_scale: float) -> str:
         f"#define TSG_{up}_HEADER_FORMAT {HEADER_FORMAT}",
         f"#define TSG_{up}_NX 4 /* states */",
         f"#define TSG_{up}_NY 2 /* measured outputs */",
-        f"#define TSG_{up}_NU 4 /* inputs */",
+        f"#define TSG_{up}_NU {input_count(sp)} /* inputs tsg_step writes */",
         f"#define TSG_{up}_NR 4 /* T-S rules */",
+        f"#define TSG_{up}_ACTUATION "
+        f"TSG_ACTUATION_{ACTUATION_NAMES[int(sp.actuation)].upper()} /* DESIGN.md section 6.2 */",
         f"#define TSG_{up}_SAMPLE_PERIOD {c_number(sp.h)} /* h, model time */",
         f"#define TSG_{up}_TIME_SCALE {c_number(time_scale)} /* s of wall time per model unit */",
         "",
@@ -261,6 +266,8 @@ def report_dict(result: SynthesisResult) -> dict[str, Any]:
         "eta": sp.eta.tolist(),
         "chi": sp.chi.tolist(),
         "u_max": sp.u_max.tolist(),
+        "actuation": ACTUATION_NAMES[int(sp.actuation)],
+        "lambda": sp.lam.tolist() if int(sp.actuation) == ACTUATION_FORCE else None,
         "discrete_spectral_radius": _discrete_dict(result),
         "float_build_ok": not result.float_problems,
         "float_build_problems": list(result.float_problems),
@@ -408,6 +415,14 @@ def read_header(path: str | Path) -> HeaderInfo:
     for key, body in zip(fields[::2], fields[1::2]):
         if key not in SHAPES:
             raise InputError(f"{p}: TSG_{name}_PARAMS_INIT sets .{key}, which tsg_params_t does not have")
+        if key == "actuation":
+            mw = re.match(r"\s*(\w+)", body)
+            word = mw.group(1) if mw else body.strip()
+            modes = {f"TSG_ACTUATION_{v.upper()}": k for k, v in ACTUATION_NAMES.items()}
+            if word not in modes:
+                raise InputError(f"{p}: .actuation: expected one of {', '.join(modes)}, got {word!r:.40}")
+            values[key] = modes[word]
+            continue
         try:
             nums = [float(x) for x in _NUMBER_RE.findall(body)]
         except ValueError:

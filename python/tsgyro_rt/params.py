@@ -217,13 +217,20 @@ def step_params(design: Design, L: np.ndarray, A: np.ndarray) -> StepParams:
     d = design.dob
     ad, bd = dob_coefficients(design.h, d.T, d.zeta, d.delta, d.eps)
     sm = design.smc
-    u_max = np.zeros(4) if sm.u_max is None else np.array(sm.u_max, dtype=float)
+
+    def four(x: np.ndarray | None) -> np.ndarray:
+        """A design array in the 4 entries of tsg_params_t (force mode: x, y, then 0, 0)."""
+        v = np.zeros(4) if x is None else np.array(x, dtype=float)
+        return np.concatenate([v, np.zeros(4 - v.size)])
+
+    force = sm.actuation == "force"
     return StepParams(
         A=np.array(A, dtype=float), L=np.array(L, dtype=float),
         inv_xmax2=1.0 / design.xmax ** 2, inv_ymax2=1.0 / design.ymax ** 2,
-        eta=np.array(sm.eta, dtype=float), chi=np.array(sm.chi, dtype=float),
-        alpha=np.array(sm.alpha, dtype=float), beta=np.array(sm.beta, dtype=float),
-        ad=ad, bd=bd, h=design.h, u_max=u_max)
+        eta=four(sm.eta), chi=four(sm.chi), alpha=four(sm.alpha), beta=four(sm.beta),
+        ad=ad, bd=bd, h=design.h, u_max=four(sm.u_max),
+        actuation=ACTUATION_FORCE if force else ACTUATION_PAPER,
+        lam=np.array(sm.lam, dtype=float) if force and sm.lam is not None else np.zeros(2))
 
 
 def from_synthesis(result: "SynthesisResult") -> StepParams:

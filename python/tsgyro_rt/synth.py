@@ -709,7 +709,7 @@ def float_build_problems(sp: "StepParams") -> tuple[str, ...]:
     tuple of str
         One reason per failed check, naming the field and the value.
     """
-    from .params import FIELDS
+    from .params import FIELDS, input_count
 
     out: list[str] = []
     f32: dict[str, np.ndarray] = {}
@@ -730,7 +730,8 @@ def float_build_problems(sp: "StepParams") -> tuple[str, ...]:
     for k, v in (("inv_xmax2", sp.inv_xmax2), ("inv_ymax2", sp.inv_ymax2)):
         if not scalar[k] > 0:
             out.append(f"{k} = 1/{k[4]}max^2 = {v!r} rounds to {scalar[k]:g} in float (tsg_init needs > 0)")
-    for j, (a, b) in enumerate(zip(f32["alpha"], f32["beta"])):
+    nu = input_count(sp)  # force mode: entries 2, 3 are 0 and not used
+    for j, (a, b) in enumerate(zip(f32["alpha"][:nu], f32["beta"][:nu])):
         if not 0.0 < float(a) < 1.0:
             out.append(f"alpha[{j}] = {float(sp.alpha[j])!r} rounds to {float(a)!r} in float, not in (0, 1)")
         if not float(b) > 1.0:
