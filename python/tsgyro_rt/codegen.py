@@ -53,7 +53,7 @@ import numpy as np
 
 from . import __version__
 from .export import c_number, params_initializer
-from .params import StepParams, from_synthesis
+from .params import ACTUATION_FORCE, StepParams, from_synthesis, input_count
 from .reference import power_plan
 from .synth import SynthesisResult
 
@@ -152,6 +152,15 @@ def _power(plan: tuple[int, int, int, int] | None) -> str | None:
     return acc
 
 
+def _sliding(j: int, p: StepParams) -> tuple[str, str]:
+    """Label and C expression of the sliding variable of input j: s = r - xhat (paper mode), or
+    sigma = (r_v - xhat_v) + lam (r_p - xhat_p) (force mode, DESIGN.md section 6.2)."""
+    if int(p.actuation) == ACTUATION_FORCE:
+        return (f"axis {'xy'[j]} (sigma)",
+                f"(r[{j + 2}] - xh{j + 2}) + ({c_number(float(p.lam[j]))} * (r[{j}] - xh{j}))")
+    return f"state {j + 1}", f"r[{j}] - xh{j}"
+
+
 def _switching_block(j: int, p: StepParams, alpha_plan: float, beta_plan: float) -> list[str]:
     """Statements of g{j} with |s|^alpha, |s|^beta planned for the exponents as a build holds them."""
     alpha, beta = float(p.alpha[j]), float(p.beta[j])
@@ -159,9 +168,10 @@ def _switching_block(j: int, p: StepParams, alpha_plan: float, beta_plan: float)
     pa, pb = _power(ia), _power(ib)
     used = {i for plan in (ia, ib) if plan is not None for i in plan}
     roots = max(used) - 1 if used and max(used) >= 2 else 0
-    out = [f"    /* state {j + 1}: |s|^{alpha!r} {'by exp2/log2' if pa is None else '= ' + pa}, "
+    label, sexpr = _sliding(j, p)
+    out = [f"    /* {label}: |s|^{alpha!r} {'by exp2/log2' if pa is None else '= ' + pa}, "
            f"|s|^{beta!r} {'by exp2/log2' if pb is None else '= ' + pb} */",
-           f"    s = r[{j}] - xh{j};",
+           f"    s = {sexpr};",
            f"    g{j} = TSG_ZERO;",
            "    if (s != TSG_ZERO) {",
            "        tsg_real_t a = TSG_FABS(s);"]
@@ -245,7 +255,7 @@ def _rows(p: StepParams) -> tuple[list[str], list[str]]:
 def _limits(p: StepParams) -> list[str]:
     """The clamps of the limited inputs (a limit that is 0 in float only clamps the double build)."""
     out = []
-    for j in range(4):
+    for j in range(input_count(p)):
         um = float(p.u_max[j])
         if um > 0.0:
             only_double = not _f32(um) > 0.0
@@ -316,14 +326,33 @@ def step_source(params: StepParams, name: str, header: str = "", source: str = "
     regen = f"tsgyro-rt synth {source or name + '.toml'}" + (f" --header {header}" if header else "")
     declarations = ["    tsg_real_t sx;", "    tsg_real_t sy;", *(["    tsg_real_t sxy;"] if use_sxy else []),
                     "    tsg_real_t ey0;", "    tsg_real_t ey1;"]
-    for group, n in (("xh", 4), ("lh", 2), ("g", 4), ("f", 4), ("u", 4), ("xn", 4), ("ln", 2)):
+    nu = input_count(params)
+    force = int(params.actuation) == ACTUATION_FORCE
+    for group, n in (("xh", 4), ("lh", 2), ("g", nu), ("f", 4), ("u", nu), ("xn", 4), ("ln", 2)):
         declarations += [f"    tsg_real_t {group}{i};" for i in range(n)]
     declarations += [f"    tsg_real_t {d};" for d in decls]
-    switching = [line for j in range(4) for line in _switching(j, params)]
-    control = [f"    u{j} = (v[{j}] - f{j}) + g{j};" for j in range(4)]
-    control += _limits(params)
-    control += [f"    xn{j} = xh{j} + ({c_number(params.h)} * (f{j} + u{j}));" for j in range(4)]
+    switching = [line for j in range(nu) for line in _switching(j, params)]
+    hh = c_number(params.h)
+    if force:  # u = (v_v - f_v) + lam (v_p - f_p) + g; B = [0; I2]
+        control = [f"    u{j} = ((v[{j + 2}] - f{j + 2}) + ({c_number(float(params.lam[j]))} * (v[{j}] - f{j}))) + g{j};"
+                   for j in range(2)]
+        control += _limits(params)
+        control += [f"    xn{j} = xh{j} + ({hh} * f{j});" for j in range(2)]
+        control += [f"    xn{j} = xh{j} + ({hh} * (f{j} + u{j - 2}));" for j in range(2, 4)]
+        check_inputs = "tsg_check_step_inputs_n(y, r, v, u, 2)"
+        probe = ("    z = (((((((u0 - u0) + (u1 - u1)) + (xn0 - xn0)) + (xn1 - xn1)) + (xn2 - xn2)) + (xn3 - xn3)) +\n"
+                 "         (ln0 - ln0)) + (ln1 - ln1);")
+        zero_u = "tsg_zero_u_n(u, 2)"
+    else:
+        control = [f"    u{j} = (v[{j}] - f{j}) + g{j};" for j in range(4)]
+        control += _limits(params)
+        control += [f"    xn{j} = xh{j} + ({hh} * (f{j} + u{j}));" for j in range(4)]
+        check_inputs = "tsg_check_step_inputs(y, r, v, u)"
+        probe = ("    z = (((((((((u0 - u0) + (u1 - u1)) + (u2 - u2)) + (u3 - u3)) + (xn0 - xn0)) + (xn1 - xn1)) +\n"
+                 "            (xn2 - xn2)) + (xn3 - xn3)) + (ln0 - ln0)) + (ln1 - ln1);")
+        zero_u = "tsg_zero_u(u)"
     control += [f"    ln{m} = ({c_number(params.ad)} * lh{m}) + ({c_number(params.bd)} * ey{m});" for m in range(2)]
+    write_u = "\n".join(f"    u[{j}] = u{j};" for j in range(nu))
     return _template("tsg_step.c.template").substitute(
         version=__version__, step_format=STEP_FORMAT, up=up,
         design_line=name + (f" ({source})" if source else "")
@@ -332,7 +361,8 @@ def step_source(params: StepParams, name: str, header: str = "", source: str = "
         params_init="\n".join([init_lines[0], *("    " + x for x in init_lines[1:])]),
         declarations="\n".join(declarations), switching="\n".join(switching),
         inv_xmax2=c_number(params.inv_xmax2), inv_ymax2=c_number(params.inv_ymax2),
-        premise_product="    sxy = sx * sy;\n" if use_sxy else "", rows="\n".join(rows), control="\n".join(control))
+        premise_product="    sxy = sx * sy;\n" if use_sxy else "", rows="\n".join(rows), control="\n".join(control),
+        check_inputs=check_inputs, probe=probe, zero_u=zero_u, write_u=write_u)
 
 
 def _template(name: str) -> string.Template:
