@@ -74,8 +74,9 @@ int tsg_sil_run(tsg_instance_t *inst, const tsg_sil_config_t *cfg, tsg_sil_state
     dt = cfg->h / (double)cfg->substeps;
     for (k = 0; k < n; ++k) {
         tsg_real_t y[2];
-        tsg_real_t u[4];
+        tsg_real_t u[4] = {(tsg_real_t)0, (tsg_real_t)0, (tsg_real_t)0, (tsg_real_t)0}; /* a force step writes u[0], u[1] */
         double ua[4];
+        double pin[4];
         int64_t t0;
         int64_t t1;
         for (j = 0; j < 2; ++j) {
@@ -127,9 +128,24 @@ int tsg_sil_run(tsg_instance_t *inst, const tsg_sil_config_t *cfg, tsg_sil_state
             u_out[k * 4u + (size_t)j] = uc;
             ua_out[k * 4u + (size_t)j] = a;
         }
+        if (cfg->plant_input == TSG_SIL_PLANT_FORCE) {
+            pin[0] = 0.0;
+            pin[1] = 0.0;
+            pin[2] = ua[0];
+            pin[3] = ua[1];
+        } else if (cfg->plant_input == TSG_SIL_PLANT_DROP_U12) {
+            pin[0] = 0.0;
+            pin[1] = 0.0;
+            pin[2] = ua[2];
+            pin[3] = ua[3];
+        } else {
+            for (j = 0; j < 4; ++j) {
+                pin[j] = ua[j];
+            }
+        }
         t0 = tsg_clock_ns();
         for (i = 0; i < cfg->substeps; ++i) {
-            rk4(&cfg->coef, st->X, ua, &dist[(k * stride + 2u * (size_t)i) * 2u], dt);
+            rk4(&cfg->coef, st->X, pin, &dist[(k * stride + 2u * (size_t)i) * 2u], dt);
         }
         t1 = tsg_clock_ns();
         st->plant_ns_sum += t1 - t0;

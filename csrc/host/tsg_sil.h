@@ -34,7 +34,16 @@ typedef struct {
     double quant;          /**< quantization step of the measurement, 0 = off */
     double act_max[4];     /**< actuator limits |u_j| <= act_max[j] on the plant side, 0 = off */
     int hold_on_error;     /**< fault path: 1 holds the last valid command when a step fails, 0 applies u = 0 */
+    int plant_input;       /**< which command entries drive the plant (the commands u, u_applied are always
+                                recorded as the step wrote them, 4 columns): TSG_SIL_PLANT_PAPER (0): all four rows,
+                                B = I4; TSG_SIL_PLANT_FORCE (1): a force design, u1, u2 on rows 3, 4;
+                                TSG_SIL_PLANT_DROP_U12 (2): a paper design on the physical plant, u3, u4 on rows
+                                3, 4 and u1, u2 dropped */
 } tsg_sil_config_t;
+
+#define TSG_SIL_PLANT_PAPER 0    /**< tsg_sil_config_t.plant_input: B = I4 */
+#define TSG_SIL_PLANT_FORCE 1    /**< tsg_sil_config_t.plant_input: forces u1, u2 on rows 3, 4 */
+#define TSG_SIL_PLANT_DROP_U12 2 /**< tsg_sil_config_t.plant_input: u3, u4 on rows 3, 4, u1, u2 dropped */
 
 /** State of a SIL run carried between calls (runs may be split into chunks). */
 typedef struct {

@@ -91,6 +91,7 @@ typedef struct {{
     double quant;
     double act_max[4];
     int hold_on_error;
+    int plant_input;
 }} tsg_sil_config_t;
 typedef struct {{
     double X[4];

@@ -276,6 +276,7 @@ class Scenario:
     paper: dict[str, Any] | None
     source: str = "<memory>"
     trace_every: int | None = None
+    plant_actuation: str | None = None
 
     def reference(self, t: np.ndarray) -> np.ndarray:
         """X_r(t) = [Ax sin(wx t), Ay sin(wy t), derivatives], shape (len(t), 4)."""
@@ -357,7 +358,11 @@ def parse_scenario(text: str, source: str = "<memory>", base: Path | None = None
                                             # command ("hold") or apply the core's u = 0 ("zero")
 
         [actuator]
-        u_max = [0, 0, 0, 0]                # plant-side limits, 0 = none
+        u_max = [0, 0, 0, 0]                # plant-side limits, 0 = none; nu entries (2 for a force design)
+
+        [plant]
+        actuation = "force"                 # optional: a paper-mode design on the physical plant
+                                            # (u1, u2 dropped); default: the design's own plant
 
         [metrics]
         s_band = 1e-6                       # band of the paper's metric s = X_r - Xhat
@@ -388,13 +393,25 @@ def parse_scenario(text: str, source: str = "<memory>", base: Path | None = None
     r.check_keys("", data, _TOP_KEYS + _SECTIONS)
     return Scenario(**_top_level(r, data, Path.cwd() if base is None else base), **_reference(r, data),
                     **_disturbances(r, data), **_plant_uncertainty(r, data), **_sensor(r, data),
-                    **_actuator(r, data), **_metrics(r, data), **_paper(r, data), source=source)
+                    **_actuator_sized(r, data, base), **_plant(r, data), **_metrics(r, data), **_paper(r, data),
+                    source=source)
 
 
 #: Top-level keys and sections of a scenario file.
 _TOP_KEYS = ("name", "design", "header", "precision", "fast_pow", "duration", "substeps", "rate", "x0", "xhat0", "dob",
              "trace_every")
-_SECTIONS = ("reference", "disturbance", "plant_uncertainty", "sensor", "actuator", "metrics", "paper")
+_SECTIONS = ("reference", "disturbance", "plant_uncertainty", "sensor", "actuator", "metrics", "paper", "plant")
+
+
+def _actuator_sized(r: TableReader, data: dict[str, Any], base: Path | None) -> dict[str, Any]:
+    """``[actuator]`` with the default limits sized to the design's inputs (4, or 2 for a force design)."""
+    out = _actuator(r, data)
+    if out["act_max"] is None:
+        from .design import load_design
+
+        design = _resolve(Path.cwd() if base is None else base, r.string(data, "", "design", None))
+        out["act_max"] = np.zeros(2 if load_design(design).smc.actuation == "force" else 4)
+    return out
 
 
 def _section(r: TableReader, data: dict[str, Any], name: str, allowed: tuple[str, ...]) -> dict[str, Any]:
@@ -504,10 +521,21 @@ def _sensor(r: TableReader, data: dict[str, Any]) -> dict[str, Any]:
 def _actuator(r: TableReader, data: dict[str, Any]) -> dict[str, Any]:
     """``[actuator]``: plant-side input limits (0 = none)."""
     act = _section(r, data, "actuator", ("u_max",))
-    act_max = r.array(act, "actuator", "u_max", (4,)) if "u_max" in act else np.zeros(4)
-    if np.any(act_max < 0):
+    if "u_max" in act:
+        n = len(act["u_max"]) if isinstance(act["u_max"], list) and len(act["u_max"]) == 2 else 4
+        act_max = r.array(act, "actuator", "u_max", (n,))  # nu entries: 4 (paper design) or 2 (force design)
+    else:
+        act_max = None
+    if act_max is not None and np.any(act_max < 0):
         raise r.fail("[actuator].u_max", "must be >= 0 (0 = no limit)")
     return dict(act_max=act_max)
+
+
+def _plant(r: TableReader, data: dict[str, Any]) -> dict[str, Any]:
+    """``[plant]``: which plant the controller drives (``actuation``, default: the design's own)."""
+    pl = _section(r, data, "plant", ("actuation",))
+    return dict(plant_actuation=r.string(pl, "plant", "actuation", None, ("paper", "force"))
+                if "actuation" in pl else None)
 
 
 def _metrics(r: TableReader, data: dict[str, Any]) -> dict[str, Any]:
@@ -572,6 +600,40 @@ frequency = [6.283185307179586, 6.283185307179586]
 
 [paper]   # what the paper reports for the settling of s = X_r - Xhat
 settling_time = ["< 0.17", "< 0.1", "< 0.151", "~ 0"]
+""",
+    "force_case1": """\
+# Paper case 1 with the two-force law (DESIGN.md section 6.2) on the physical plant
+name = "force_case1"
+design = "force_case1.toml"
+header = "force_case1.h"
+duration = 1.0
+x0 = [0.005, 0.015, 0.0, 0.0]
+
+[reference]
+amplitude = [1.0, 1.2]
+frequency = [4.17, 5.11]
+
+[[disturbance]]
+kind = "sine"
+amplitude = [1.0, 1.5]
+frequency = [6.283185307179586, 8.63937979737193]
+""",
+    "force_case2": """\
+# Paper case 2 with the two-force law (DESIGN.md section 6.2) on the physical plant (h = 1e-6 as paper_case2)
+name = "force_case2"
+design = "force_case2.toml"
+header = "force_case2.h"
+duration = 1.0
+x0 = [0.05, 0.15, 0.0, 0.0]
+
+[reference]
+amplitude = [1.0, 1.2]
+frequency = [4.17, 5.11]
+
+[[disturbance]]
+kind = "sine"
+amplitude = [20.0, 15.0]
+frequency = [6.283185307179586, 6.283185307179586]
 """,
 }
 

@@ -322,6 +322,17 @@ def steps_of(duration: float, h: float) -> int:
     return int(round(ratio))
 
 
+def plant_input_mode(nu: int, plant_actuation: str | None) -> int:
+    """``tsg_sil_config_t.plant_input`` for a controller of ``nu`` inputs and a scenario's ``[plant].actuation``.
+
+    A force design (nu = 2) drives rows 3, 4 (1); a paper design drives all four rows (0),
+    or with ``[plant] actuation = "force"`` the physical plant, u1, u2 dropped (2).
+    """
+    if nu == 2:
+        return 1
+    return 2 if plant_actuation == "force" else 0
+
+
 def build_controller(sc: Scenario) -> tuple[Controller, Coefficients, float]:
     """The controller, the plant's coefficients and the time scale of a scenario.
 
@@ -459,7 +470,16 @@ def prepare(sc: Scenario, duration: float | None = None, trace_every: int | None
     if every < 1:
         raise TsgError(f"trace_every must be >= 1, got {every}")
     check_memory(steps, S, every, plots, available)
+    if len(sc.act_max) != ctl.nu:
+        raise TsgError(f"{sc.source}: [actuator].u_max has {len(sc.act_max)} entries; the controller has "
+                       f"{ctl.nu} inputs ({'force' if ctl.nu == 2 else 'paper'} mode): give {ctl.nu}")
+    if ctl.nu == 2 and sc.plant_actuation == "paper":
+        raise TsgError(f"{sc.source}: [plant].actuation = \"paper\" with a force design: its two forces drive the "
+                       "physical plant (rows 3, 4); leave [plant].actuation out or set it to \"force\"")
     notes: list[str] = []
+    if ctl.nu == 4 and sc.plant_actuation == "force":
+        notes.append("[plant] actuation = \"force\": the paper-mode design runs on the physical plant, "
+                     "u1 and u2 are dropped, u3 and u4 drive the force rows")
     for k in sc.nan_steps:
         if k >= steps:
             notes.append(f"nan_steps: step {k} is past the end of the run ({steps} steps); ignored")
@@ -533,8 +553,9 @@ def execute(setup: SilSetup, progress: ProgressFn | None = None, inputs: IO[str]
     cfg.delay = 1 if sc.delay else 0
     cfg.quant = sc.quantization
     cfg.hold_on_error = 1 if sc.hold_on_error else 0
-    for j in range(4):
+    for j in range(len(sc.act_max)):
         cfg.act_max[j] = float(sc.act_max[j])
+    cfg.plant_input = plant_input_mode(ctl.nu, sc.plant_actuation)
     st = ffi.new("tsg_sil_state_t *")
     for j in range(4):
         st.X[j] = float(sc.x0[j])
