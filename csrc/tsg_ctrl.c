@@ -107,7 +107,7 @@ static int tsg_plan_power(tsg_real_t e, uint8_t idx[4])
  *  @param[in] pl plan
  *  @param[in] j  state index
  *  @return the switching term */
-static tsg_real_t tsg_switching(tsg_real_t s, const tsg_params_t *p, const tsg_plan_t *pl, int j)
+static inline tsg_real_t tsg_switching(tsg_real_t s, const tsg_params_t *p, const tsg_plan_t *pl, int j)
 {
     tsg_real_t fac[5];
     tsg_real_t lg = TSG_ZERO; /* log2|s|; with TSG_FAST_POW: |s|^alpha of the fast pair */
@@ -333,6 +333,7 @@ tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[TSG_NY], const ts
     tsg_real_t sx;
     tsg_real_t sy;
     tsg_real_t sxy;
+    tsg_real_t sv[TSG_NX]; /* sliding variables: s (paper mode), sigma in entries 0, 1 (force mode) */
     tsg_real_t g[TSG_NX]; /* switching terms */
     tsg_real_t f[TSG_NX];
     tsg_real_t ey0;
@@ -359,15 +360,15 @@ tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[TSG_NY], const ts
 
     /* switching terms first, while few values are live across the libm calls; paper mode:
      * s = r - xhat (4), force mode: sigma = (r_v - xhat_v) + lam (r_p - xhat_p) (2) */
+    for (j = 0; j < TSG_NX; ++j) {
+        sv[j] = r[j] - inst->xhat[j];
+    }
     if (p->actuation == TSG_ACTUATION_FORCE) {
-        for (j = 0; j < 2; ++j) {
-            tsg_real_t sg = (r[j + 2] - inst->xhat[j + 2]) + (p->lam[j] * (r[j] - inst->xhat[j]));
-            g[j] = tsg_switching(sg, p, pl, j);
-        }
-    } else {
-        for (j = 0; j < TSG_NX; ++j) {
-            g[j] = tsg_switching(r[j] - inst->xhat[j], p, pl, j);
-        }
+        sv[0] = (r[2] - inst->xhat[2]) + (p->lam[0] * sv[0]);
+        sv[1] = (r[3] - inst->xhat[3]) + (p->lam[1] * sv[1]);
+    }
+    for (j = 0; j < nu; ++j) { /* one call site: tsg_switching stays inlined */
+        g[j] = tsg_switching(sv[j], p, pl, j);
     }
 
     /* premises of the measured positions, clamped to the sector */

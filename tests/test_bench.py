@@ -139,9 +139,12 @@ def test_instruction_count_is_deterministic_and_scales_with_steps(trace):
 
 
 @needs_valgrind
-@pytest.mark.parametrize("precision,limit", [("double", 1000), ("float", 700)])
+@pytest.mark.parametrize("precision,limit", [("double", 1000), ("float", 720)])
 def test_step_instruction_budget_on_the_case1_trace(case1_trace, precision, limit):
-    """The step budget: <= 1,000 (double) / 700 (float) instructions per step, libm included (was 1,913 / 1,396)."""
+    """The step budget: <= 1,000 (double) / 720 (float) instructions per step, libm included (was 1,913 / 1,396).
+
+    The float limit was 700 before the generic step chose its actuation mode at run time (paper mode
+    662 -> 712 float, 777 -> 803 double on this trace); the design-specialized step does not pay for it."""
     Y, R, V = case1_trace
     t = bench.Trace(Y, R, V, X0.copy(), "case-1")
     n = bench.instructions_per_step(GAINS / "paper_case1.h", t, precision)

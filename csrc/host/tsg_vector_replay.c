@@ -60,7 +60,8 @@ int main(void)
     }
     for (k = 0; k < tsg_vector_count; ++k) {
         const tsg_vector_t *t = &tsg_vectors[k];
-        tsg_real_t u[TSG_NU];
+        tsg_real_t u[TSG_NU_MAX] = {(tsg_real_t)0, (tsg_real_t)0, (tsg_real_t)0, (tsg_real_t)0};
+        const int nu = (tsg_vector_params.actuation == TSG_ACTUATION_FORCE) ? 2 : TSG_NU; /* entries tsg_step writes */
         tsg_status_t st;
         double e1;
         double e2;
@@ -74,7 +75,7 @@ int main(void)
             inst.lhat[j] = t->lhat_in[j];
         }
         st = tsg_step(&inst, t->y, t->r, t->v, u);
-        ok = close_enough(u, t->u, TSG_NU, t->scale[0], &e1);
+        ok = close_enough(u, t->u, nu, t->scale[0], &e1);
         ok = close_enough(inst.xhat, t->xhat, TSG_NX, t->scale[1], &e2) && ok;
         ok = close_enough(inst.lhat, t->lhat, TSG_NY, t->scale[2], &e3) && ok;
         ok = ok && (st == t->status);

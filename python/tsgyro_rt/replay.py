@@ -124,9 +124,15 @@ def _fmt(x: float) -> str:
     return f"{x:.17g}"
 
 
+def output_columns(nu: int) -> tuple[str, ...]:
+    """Columns of the replay output CSV of a controller with ``nu`` inputs: ``u1..u4`` in paper mode,
+    ``u1,u2`` (the forces on x and y) in force mode, then xhat, lhat, status."""
+    return OUTPUT_COLUMNS if nu == 4 else ("u1", "u2") + OUTPUT_COLUMNS[4:]
+
+
 def outputs_text(res: RunResult) -> str:
-    """The replay output CSV as text."""
-    lines = [",".join(OUTPUT_COLUMNS)]
+    """The replay output CSV as text (``u1,u2`` only for a force design, see :func:`output_columns`)."""
+    lines = [",".join(output_columns(res.u.shape[1]))]
     for k in range(len(res.status)):
         nums = [*res.u[k], *res.xhat[k], *res.lhat[k]]
         lines.append(",".join(_fmt(float(x)) for x in nums) + f",{int(res.status[k])}")
@@ -150,5 +156,5 @@ def replay(ctl: Controller, Y: np.ndarray, R: np.ndarray, V: np.ndarray,
     return ctl.run(Y, R, V)
 
 
-__all__ = ["INPUT_COLUMNS", "OUTPUT_COLUMNS", "read_inputs", "parse_real", "outputs_text", "write_inputs",
+__all__ = ["INPUT_COLUMNS", "OUTPUT_COLUMNS", "output_columns", "read_inputs", "parse_real", "outputs_text", "write_inputs",
            "replay"]

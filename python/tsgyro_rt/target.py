@@ -719,7 +719,7 @@ def compare_host(emu: EmulationResult, header: str | Path, Y: np.ndarray, R: np.
     run = ctl.run(np.asarray(Y, dtype=np.float32), np.asarray(R, dtype=np.float32),
                   np.asarray(V, dtype=np.float32))
     host = {"u": run.u, "xhat": run.xhat, "lhat": run.lhat}
-    target = {"u": emu.u, "xhat": emu.xhat, "lhat": emu.lhat}
+    target = {"u": emu.u[:, :ctl.nu], "xhat": emu.xhat, "lhat": emu.lhat}  # a force step writes 2 of the 4 u
     same = np.ones(len(run.status), dtype=bool) & (run.status == emu.status)
     max_ulp: dict[str, int] = {}
     max_abs: dict[str, float] = {}

@@ -21,7 +21,7 @@ import numpy as np
 
 from .equivalence import random_cases
 from .model import Coefficients
-from .params import StepParams
+from .params import ACTUATION_FORCE, StepParams
 from .reference import ReferenceController
 from .scenario import CASE1_X0, reference_closed_loop
 
@@ -65,10 +65,17 @@ def term_scales(p: StepParams, x_in: np.ndarray, l_in: np.ndarray, y: np.ndarray
     ey_mag = np.abs(y) + np.abs(x_in[:2])
     fmag = np.tensordot(w, np.abs(p.A) @ np.abs(x_in) + np.abs(p.L) @ ey_mag, axes=1)
     fmag[2:] += np.abs(l_in)
-    s = np.abs(r) + np.abs(x_in)
-    sw = p.eta * s ** p.alpha + p.chi * s ** p.beta
-    u_scale = float(np.max(np.abs(v) + fmag + sw))
-    x_scale = float(np.max(np.abs(x_in) + p.h * (fmag + np.abs(u))))
+    if int(p.actuation) == ACTUATION_FORCE:  # sigma = (r_v - xhat_v) + lam (r_p - xhat_p), B = [0; I2]
+        lam = np.asarray(p.lam, dtype=float)
+        s = (np.abs(r[2:]) + np.abs(x_in[2:])) + lam * (np.abs(r[:2]) + np.abs(x_in[:2]))
+        sw = p.eta[:2] * s ** p.alpha[:2] + p.chi[:2] * s ** p.beta[:2]
+        u_scale = float(np.max(np.abs(v[2:]) + fmag[2:] + lam * (np.abs(v[:2]) + fmag[:2]) + sw))
+        x_scale = float(np.max(np.abs(x_in) + p.h * (fmag + np.r_[0.0, 0.0, np.abs(u)])))
+    else:
+        s = np.abs(r) + np.abs(x_in)
+        sw = p.eta * s ** p.alpha + p.chi * s ** p.beta
+        u_scale = float(np.max(np.abs(v) + fmag + sw))
+        x_scale = float(np.max(np.abs(x_in) + p.h * (fmag + np.abs(u))))
     l_scale = float(np.max(p.ad * np.abs(l_in) + p.bd * ey_mag))
     return np.array([u_scale, x_scale, l_scale])
 
