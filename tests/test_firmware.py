@@ -26,9 +26,11 @@ def need(tool: str) -> None:
 
 @pytest.mark.parametrize("cc", ["gcc", "clang", "arm-none-eabi-gcc"])
 @pytest.mark.parametrize("precision", ["double", "float"])
-def test_isr_example_compiles(tmp_path, cc, precision):
+@pytest.mark.parametrize("mode", [[], ["-DTSG_EXAMPLE_FORCE"]])  # paper mode; the force-mode variant
+def test_isr_example_compiles(tmp_path, cc, precision, mode):
     need(cc)
     flags = STRICT + (M4F if cc.startswith("arm") else []) + (["-DTSG_USE_FLOAT"] if precision == "float" else [])
+    flags += mode
     p = subprocess.run([cc, *flags, "-O2", f"-I{CSRC}", f"-I{GAINS}", "-c", str(CSRC / "examples" / "tsg_isr_example.c"),
                         "-o", str(tmp_path / "ex.o")], capture_output=True, text=True)
     assert p.returncode == 0 and p.stderr == "", p.stderr

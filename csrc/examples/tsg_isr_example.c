@@ -12,10 +12,26 @@
  * generator, fault handler); they are only declared here. Compiles with the host
  * compiler and with arm-none-eabi-gcc, in double and in float (-DTSG_USE_FLOAT):
  *   cc -std=c99 -pedantic -Wall -Wextra -Werror -Icsrc -Igains -c csrc/examples/tsg_isr_example.c
+ *
+ * With -DTSG_EXAMPLE_FORCE it is the force-mode variant (gains/force_case1.h, DESIGN.md
+ * section 6.2): the step writes the two forces of the physical gyroscope (EXAMPLE_NU = 2),
+ * and board_reference() must give a v consistent with r: v = (r_{k+1} - r_k)/h in all four
+ * rows, with the velocity rows of r the derivative of its position rows. The force law's
+ * sliding variable sigma = (r_v - xhat_v) + lambda (r_p - xhat_p) mixes the rows, so a v
+ * that disagrees with r (e.g. the analytic rate of a different trajectory) leaves a
+ * position error of |v_p - r_v| / lambda.
  */
 #include <stdint.h>
 
+#ifdef TSG_EXAMPLE_FORCE
+#include "force_case1.h" /* generated: tsgyro-rt synth gains/force_case1.toml --header force_case1.h */
+#define EXAMPLE_PARAMS_INIT TSG_FORCE_CASE1_PARAMS_INIT
+#define EXAMPLE_NU TSG_FORCE_CASE1_NU /* 2: the forces on x and y */
+#else
 #include "paper_case1.h" /* generated: tsgyro-rt synth gains/paper_case1.toml --header paper_case1.h */
+#define EXAMPLE_PARAMS_INIT TSG_PAPER_CASE1_PARAMS_INIT
+#define EXAMPLE_NU TSG_PAPER_CASE1_NU /* 4: the paper's inputs u1..u4 */
+#endif
 #include "tsg_ctrl.h"
 
 /** @brief Reads the two position pick-offs (model units).
@@ -26,9 +42,9 @@ void board_read_position(tsg_real_t y[TSG_NY]);
  *  @param[out] r reference X_r(t_k)
  *  @param[out] v (r_{k+1} - r_k) / h */
 void board_reference(uint32_t k, tsg_real_t r[TSG_NX], tsg_real_t v[TSG_NX]);
-/** @brief Drives the actuators (velocity and force inputs).
- *  @param[in] u the four inputs */
-void board_write_actuators(const tsg_real_t u[TSG_NU]);
+/** @brief Drives the actuators (paper mode: velocity and force inputs; force mode: the two forces).
+ *  @param[in] u the EXAMPLE_NU inputs */
+void board_write_actuators(const tsg_real_t u[EXAMPLE_NU]);
 /** @brief Reports a controller fault to the application (log, counter, safe state).
  *  @param[in] status the step's status bits */
 void board_report_fault(tsg_status_t status);
@@ -39,7 +55,7 @@ void TIM2_IRQHandler(void);
 
 /** Application-owned controller RAM: instance, last valid command, sample counter. */
 static tsg_instance_t ctl;
-static tsg_real_t u_last[TSG_NU];
+static tsg_real_t u_last[EXAMPLE_NU];
 static uint32_t sample;
 
 /**
@@ -49,7 +65,7 @@ static uint32_t sample;
  */
 int controller_init(const tsg_real_t xhat0[TSG_NX])
 {
-    static const tsg_params_t ctl_params = TSG_PAPER_CASE1_PARAMS_INIT; /* parameters in flash */
+    static const tsg_params_t ctl_params = EXAMPLE_PARAMS_INIT; /* parameters in flash */
     int j;
     if (tsg_init(&ctl, &ctl_params) != TSG_STATUS_OK) {
         return -1;
@@ -57,7 +73,7 @@ int controller_init(const tsg_real_t xhat0[TSG_NX])
     if (tsg_reset(&ctl, xhat0) != TSG_STATUS_OK) {
         return -1;
     }
-    for (j = 0; j < TSG_NU; ++j) {
+    for (j = 0; j < EXAMPLE_NU; ++j) {
         u_last[j] = TSG_R(0);
     }
     sample = 0u;
@@ -70,7 +86,7 @@ void TIM2_IRQHandler(void)
     tsg_real_t y[TSG_NY];
     tsg_real_t r[TSG_NX];
     tsg_real_t v[TSG_NX];
-    tsg_real_t u[TSG_NU];
+    tsg_real_t u[TSG_NU_MAX]; /* always large enough; the step writes EXAMPLE_NU entries */
     tsg_status_t st;
 
     board_read_position(y);
@@ -82,7 +98,7 @@ void TIM2_IRQHandler(void)
         board_report_fault(st);
     } else {
         int j;
-        for (j = 0; j < TSG_NU; ++j) {
+        for (j = 0; j < EXAMPLE_NU; ++j) {
             u_last[j] = u[j];
         }
         board_write_actuators(u);
