@@ -107,3 +107,20 @@ def test_actuator_limit_of_a_force_design_acts_on_the_forces():
     sc = parse_scenario(_scenario("duration = 0.05\nx0 = [0.005, 0.015, 0.0, 0.0]\n[actuator]\nu_max = [5.0, 0]\n"))
     r = run(sc)
     assert np.max(np.abs(r.u_applied[:, 0])) <= 5.0 and np.max(np.abs(r.u[:, 0])) > 5.0
+
+
+def test_metrics_have_a_sigma_block_for_a_force_design(force1, paper1):
+    from tsgyro_rt.metrics import comparison_table, compute
+
+    m = compute(force1)
+    sg = m["sigma"]
+    assert set(sg) == set(m["s"]) and all(len(v) == 2 for v in sg.values())
+    want = sigma_band(force1)
+    for j in range(2):
+        lo, hi = sg["final_band"][j]
+        assert max(abs(lo), abs(hi)) == pytest.approx(want[j], rel=1e-6, abs=1e-18)
+        assert max(abs(lo), abs(hi)) <= 1e-10
+    assert sg["settling_time"][0] is not None and sg["settling_time"][0] < 0.467  # T_max of the x axis
+    table = comparison_table(m, None)
+    assert "sigma_x band, last 10 % of run" in table and "sigma (force law)" in table
+    assert "sigma" not in compute(paper1) and "sigma" not in comparison_table(compute(paper1), None)

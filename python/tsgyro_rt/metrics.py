@@ -446,6 +446,12 @@ def comparison_table(m: dict[str, Any], paper: dict[str, Any] | None) -> str:
         p = _fmt_band(pband[j]) if pband else "-"
         rows.append((f"e{j + 1} ({names[j]}) band, last 10 % of run", "s = X_r - Xhat",
                      _fmt_band(s["final_band"][j]), p))
+    for j, ax in enumerate(("x", "y") if "sigma" in m else ()):  # force mode's sliding variable
+        sg = m["sigma"]
+        rows.append((f"sigma_{ax} settling (|sigma| <= {sg['band_used'][j]:g})", "sigma (force law)",
+                     _fmt_t(sg["settling_time"][j]), "not reported"))
+        rows.append((f"sigma_{ax} band, last 10 % of run", "sigma (force law)", _fmt_band(sg["final_band"][j]),
+                     "not reported"))
     for j in range(4):
         rows.append((f"{names[j]} settling (|e| <= {te['band_used'][j]:.3g})", "true X_r - X",
                      _fmt_t(te["settling_time"][j]), "not reported"))

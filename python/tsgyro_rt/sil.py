@@ -564,6 +564,11 @@ def execute(setup: SilSetup, progress: ProgressFn | None = None, inputs: IO[str]
     acc = OnlineMetrics(n, h, np.full(4, sc.s_band), sc.true_band_rel * sc.reference_amplitudes(), budget,
                         module=core)
     signals = _Signals(sc, h, core.dtype)
+    # force mode: the sliding variable sigma = (r_v - xhat_v) + lam (r_p - xhat_p), tracked like s by a
+    # second accumulator fed with X_r = [sigma, 0, 0], X = Xhat = 0 (its "s" is sigma, bit for bit)
+    lam = np.asarray(ctl.params.lam, dtype=float) if ctl.nu == 2 else None
+    acc_sigma = (OnlineMetrics(n, h, np.full(4, sc.s_band), np.ones(4), budget, module=core)
+                 if lam is not None else None)
 
     C = setup.chunk
     Ym = np.empty((C, 2))
@@ -612,6 +617,11 @@ def execute(setup: SilSetup, progress: ProgressFn | None = None, inputs: IO[str]
             t2 = time.perf_counter()
             d_k = dist[:-1:2 * S]
             acc.update(Xr, X[:m], XH[:m], d_k, LH[:m], U[:m], ST[:m], NS[:m])
+            if acc_sigma is not None and lam is not None:
+                sig = np.zeros((m, 4))
+                sig[:, :2] = (Xr[:, 2:] - XH[:m, 2:]) + lam * (Xr[:, :2] - XH[:m, :2])
+                zero = np.zeros((m, 4))
+                acc_sigma.update(sig, zero, zero, d_k, LH[:m], U[:m], ST[:m], NS[:m])
             first = (-k0) % N
             if first < m:
                 r0 = (k0 + first) // N
@@ -647,7 +657,17 @@ def execute(setup: SilSetup, progress: ProgressFn | None = None, inputs: IO[str]
     return SilRun(scenario=sc, t=np.arange(0, n, N) * h, y=tr["y"], X=tr["X"], Xhat=tr["Xhat"], Xr=tr["Xr"],
                   v=tr["v"], u=tr["u"], u_applied=tr["u_applied"], d=tr["d"], lhat=tr["lhat"], status=tr["status"],
                   step_ns=tr["step_ns"], h=h, time_scale=setup.time_scale, precision=sc.precision,
-                  time_split=split, notes=list(setup.notes), trace_every=N, total_steps=n, online=acc.result())
+                  time_split=split, notes=list(setup.notes), trace_every=N, total_steps=n,
+                  online=_with_sigma(acc.result(), acc_sigma))
+
+
+def _with_sigma(online: dict[str, Any], acc_sigma: Any) -> dict[str, Any]:
+    """The online metrics with, for a force design, the ``sigma`` block (the x and y entries of the
+    second accumulator's ``s``, same structure as ``s``)."""
+    if acc_sigma is None:
+        return online
+    s = acc_sigma.result()["s"]
+    return {**online, "sigma": {k: list(v)[:2] for k, v in s.items()}}
 
 
 def progress_printer(stream: Any = None, min_seconds: float = 2.0) -> ProgressFn:
