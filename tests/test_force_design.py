@@ -117,3 +117,15 @@ def test_paper_header_names_its_mode(case1):
     assert "#define TSG_PAPER_CASE1_NU 4" in text
     assert "#define TSG_PAPER_CASE1_ACTUATION TSG_ACTUATION_PAPER" in text
     assert ".actuation" not in text and ".lam" not in text  # the zero of the fields: paper mode
+
+
+def test_synth_of_a_bad_force_design_is_exit_2_and_writes_nothing(tmp_path, capsys):
+    from tsgyro_rt.cli import main
+
+    bad = tmp_path / "bad.toml"
+    bad.write_text(fedit("lambda = [50, 50]\n", ""))
+    h = tmp_path / "bad.h"
+    assert main(["synth", str(bad), "--header", str(h), "--json", str(tmp_path / "bad.json")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("tsgyro-rt: error: ") and "[smc].lambda" in err and err.count("\n") == 1
+    assert not h.exists() and not (tmp_path / "bad.json").exists()

@@ -124,3 +124,13 @@ def test_metrics_have_a_sigma_block_for_a_force_design(force1, paper1):
     table = comparison_table(m, None)
     assert "sigma_x band, last 10 % of run" in table and "sigma (force law)" in table
     assert "sigma" not in compute(paper1) and "sigma" not in comparison_table(compute(paper1), None)
+
+
+def test_offline_metrics_have_the_same_sigma_block(force1):
+    from tsgyro_rt.metrics import compute, compute_offline
+
+    on, off = compute(force1)["sigma"], compute_offline(force1)["sigma"]
+    assert set(on) == set(off)
+    for j in range(2):
+        assert on["final_band"][j] == off["final_band"][j]
+        assert on["settling_time"][j] == pytest.approx(off["settling_time"][j])

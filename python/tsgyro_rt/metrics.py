@@ -395,6 +395,10 @@ def compute_offline(run: SilRun, cap_ns: int = STEP_NS_CAP) -> dict[str, Any]:
             counts[name] = c
     ns = run.step_ns.astype(float)
     budget = run.budget_ns
+    sigma: dict[str, Any] = {}
+    if run.lam is not None:  # force design: sigma = (r_v - xhat_v) + lam (r_p - xhat_p), the x and y entries
+        sg = (run.Xr[:, 2:] - run.Xhat[:, 2:]) + np.asarray(run.lam, dtype=float) * (run.Xr[:, :2] - run.Xhat[:, :2])
+        sigma = {"sigma": _tracking(run.t, sg, s_bands[:2])}
     return {
         **_run_facts(run),
         "duration": float(len(run.t) * run.h),
@@ -402,6 +406,7 @@ def compute_offline(run: SilRun, cap_ns: int = STEP_NS_CAP) -> dict[str, Any]:
         "h": run.h,
         "time_scale": run.time_scale,
         "s": _tracking(run.t, s, s_bands),
+        **sigma,
         "true_error": _tracking(run.t, te, t_bands),
         "estimation_error": {"rms": np.sqrt(np.mean(est[ok] ** 2, axis=0)).tolist(),
                              "max": np.max(np.abs(est[ok]), axis=0).tolist()},

@@ -104,6 +104,8 @@ class SilRun:
         Steps of the run (None: as many as trace rows).
     online : dict or None
         :meth:`tsgyro_rt.metrics.OnlineMetrics.result` of the run.
+    lam : ndarray, shape (2,), or None
+        Lambda of a force design's sliding variable (DESIGN.md section 6.2); None in paper mode.
     """
 
     scenario: Scenario
@@ -127,6 +129,7 @@ class SilRun:
     trace_every: int = 1
     total_steps: int | None = None
     online: dict[str, Any] | None = None
+    lam: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -658,7 +661,7 @@ def execute(setup: SilSetup, progress: ProgressFn | None = None, inputs: IO[str]
                   v=tr["v"], u=tr["u"], u_applied=tr["u_applied"], d=tr["d"], lhat=tr["lhat"], status=tr["status"],
                   step_ns=tr["step_ns"], h=h, time_scale=setup.time_scale, precision=sc.precision,
                   time_split=split, notes=list(setup.notes), trace_every=N, total_steps=n,
-                  online=_with_sigma(acc.result(), acc_sigma))
+                  online=_with_sigma(acc.result(), acc_sigma), lam=lam)
 
 
 def _with_sigma(online: dict[str, Any], acc_sigma: Any) -> dict[str, Any]:
