@@ -29,10 +29,11 @@ def test_deviation_table_is_parsed():
     assert deviations() == {"15.5", "2.5", "21.15"}
 
 
-def test_cppcheck_misra_only_documented_deviations():
+@pytest.mark.parametrize("defines", [[], ["-DTSG_EXAMPLE_FORCE"]])  # the ISR example's force variant too
+def test_cppcheck_misra_only_documented_deviations(defines):
     need("cppcheck")
     p = subprocess.run(["cppcheck", "--addon=misra", "--std=c99", "--enable=warning,style,performance,portability",
-                        "--inline-suppr", "-q", f"-I{CSRC}", f"-I{GAINS}", *map(str, FIRMWARE)],
+                        "--inline-suppr", "-q", f"-I{CSRC}", f"-I{GAINS}", *defines, *map(str, FIRMWARE)],
                        capture_output=True, text=True)
     findings = re.findall(r"^(\S+:\d+:\d+): \w+: .*\[([\w.-]+)\]$", p.stderr, re.MULTILINE)
     assert findings, "cppcheck reported nothing at all: is the MISRA addon running?\n" + p.stderr[-2000:]
