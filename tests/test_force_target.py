@@ -54,3 +54,17 @@ def test_make_cortex_m4f_builds_the_force_step(tmp_path):
                        capture_output=True, text=True)
     assert p.returncode == 0, p.stdout + p.stderr
     assert "force_case1_step.c" in p.stdout and "warning" not in (p.stdout + p.stderr).lower()
+
+
+def test_bench_target_cli_of_the_force_step(tmp_path, capsys):
+    import json
+
+    from tsgyro_rt.cli import main
+
+    _need_cross()
+    out = tmp_path / "t.json"
+    assert main(["bench", "--target", "cortex-m4f", "--header", str(HEADER), "--specialized", "--json",
+                 str(out)]) == 0
+    rep = json.loads(out.read_text())
+    assert rep["step"] == "force_case1_step.c" and rep["host_comparison"]["ok"] and rep["fits_2x_headroom"]
+    assert "bit-identical" in capsys.readouterr().out
