@@ -395,6 +395,10 @@ def compute_offline(run: SilRun, cap_ns: int = STEP_NS_CAP) -> dict[str, Any]:
             counts[name] = c
     ns = run.step_ns.astype(float)
     budget = run.budget_ns
+    sigma: dict[str, Any] = {}
+    if run.lam is not None:  # force design: sigma = (r_v - xhat_v) + lam (r_p - xhat_p), the x and y entries
+        sg = (run.Xr[:, 2:] - run.Xhat[:, 2:]) + np.asarray(run.lam, dtype=float) * (run.Xr[:, :2] - run.Xhat[:, :2])
+        sigma = {"sigma": _tracking(run.t, sg, s_bands[:2])}
     return {
         **_run_facts(run),
         "duration": float(len(run.t) * run.h),
@@ -402,6 +406,7 @@ def compute_offline(run: SilRun, cap_ns: int = STEP_NS_CAP) -> dict[str, Any]:
         "h": run.h,
         "time_scale": run.time_scale,
         "s": _tracking(run.t, s, s_bands),
+        **sigma,
         "true_error": _tracking(run.t, te, t_bands),
         "estimation_error": {"rms": np.sqrt(np.mean(est[ok] ** 2, axis=0)).tolist(),
                              "max": np.max(np.abs(est[ok]), axis=0).tolist()},
@@ -446,6 +451,12 @@ def comparison_table(m: dict[str, Any], paper: dict[str, Any] | None) -> str:
         p = _fmt_band(pband[j]) if pband else "-"
         rows.append((f"e{j + 1} ({names[j]}) band, last 10 % of run", "s = X_r - Xhat",
                      _fmt_band(s["final_band"][j]), p))
+    for j, ax in enumerate(("x", "y") if "sigma" in m else ()):  # force mode's sliding variable
+        sg = m["sigma"]
+        rows.append((f"sigma_{ax} settling (|sigma| <= {sg['band_used'][j]:g})", "sigma (force law)",
+                     _fmt_t(sg["settling_time"][j]), "not reported"))
+        rows.append((f"sigma_{ax} band, last 10 % of run", "sigma (force law)", _fmt_band(sg["final_band"][j]),
+                     "not reported"))
     for j in range(4):
         rows.append((f"{names[j]} settling (|e| <= {te['band_used'][j]:.3g})", "true X_r - X",
                      _fmt_t(te["settling_time"][j]), "not reported"))

@@ -7,7 +7,7 @@ what the numpy reference step reads, so that all three use the same numbers.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -17,12 +17,26 @@ from .design import Design, dob_coefficients  # dob_coefficients: re-exported he
 if TYPE_CHECKING:  # a type only: params (layer 1) does not import synth (layer 2)
     from .synth import SynthesisResult
 
-#: Field order of tsg_params_t.
+#: Field order of the real fields of tsg_params_t that both actuation modes use (then MODE_FIELDS).
 FIELDS = ("A", "L", "inv_xmax2", "inv_ymax2", "eta", "chi", "alpha", "beta", "ad", "bd", "h", "u_max")
+#: ``tsg_params_t.actuation`` of the paper's four-input law (B = I4; the zero of the field).
+ACTUATION_PAPER = 0
+#: ``tsg_params_t.actuation`` of the two-force law (B = [0; I2], DESIGN.md section 6.2).
+ACTUATION_FORCE = 1
+#: Design-file spelling of each actuation mode.
+ACTUATION_NAMES = {ACTUATION_PAPER: "paper", ACTUATION_FORCE: "force"}
+#: Number of control inputs of each actuation mode.
+ACTUATION_NU = {ACTUATION_PAPER: 4, ACTUATION_FORCE: 2}
+#: Entries of eta, chi, alpha, beta and u_max unused in force mode (they must be 0).
+FORCE_UNUSED = ("eta", "chi", "alpha", "beta", "u_max")
+
+#: Fields of tsg_params_t after FIELDS that select the actuation mode (zero: the paper mode);
+#: ``actuation`` is an integer (``uint32_t``), ``lam`` reals.
+MODE_FIELDS = ("actuation", "lam")
 #: Shape of each field of tsg_params_t (``()`` for a scalar).
 SHAPES: dict[str, tuple[int, ...]] = {
     "A": (4, 4, 4), "L": (4, 4, 2), "inv_xmax2": (), "inv_ymax2": (), "eta": (4,), "chi": (4,), "alpha": (4,),
-    "beta": (4,), "ad": (), "bd": (), "h": (), "u_max": (4,)}
+    "beta": (4,), "ad": (), "bd": (), "h": (), "u_max": (4,), "actuation": (), "lam": (2,)}
 
 
 def real_array(value: object, what: str, shape: tuple[int, ...] | None = None, finite: bool = False) -> np.ndarray:
@@ -107,6 +121,55 @@ def check_params(params: "StepParams") -> None:
         raise TsgError(f"expected StepParams, got {type(params).__name__}")
     for name in FIELDS:
         real_array(getattr(params, name), f"StepParams.{name}", SHAPES[name], finite=True)
+    act = params.actuation
+    if isinstance(act, bool) or not isinstance(act, (int, np.integer)) or int(act) not in ACTUATION_NU:
+        raise TsgError(f"StepParams.actuation: expected {ACTUATION_PAPER} (paper) or {ACTUATION_FORCE} (force), "
+                       f"got {act!r}")
+    lam = real_array(params.lam, "StepParams.lam", (2,), finite=True)
+    if int(act) == ACTUATION_PAPER:
+        if np.any(lam != 0.0):
+            raise TsgError("StepParams.lam: must be [0, 0] in paper mode (lambda belongs to force mode)")
+    else:
+        if not np.all(lam > 0.0):
+            raise TsgError(f"StepParams.lam: every entry must be > 0 in force mode, got {lam.tolist()}")
+        for name in FORCE_UNUSED:
+            tail = np.asarray(getattr(params, name), dtype=float)[2:]
+            if np.any(tail != 0.0):
+                raise TsgError(f"StepParams.{name}: entries 3 and 4 must be 0 in force mode (only x and y are "
+                               f"used), got {tail.tolist()}")
+
+
+def input_count(params: "StepParams") -> int:
+    """Number of control inputs of the step: 4 in paper mode, 2 (the forces) in force mode.
+
+    Parameters
+    ----------
+    params : StepParams
+
+    Returns
+    -------
+    int
+    """
+    return 2 if int(params.actuation) == ACTUATION_FORCE else 4
+
+
+def plant_input(params: "StepParams", u: np.ndarray) -> np.ndarray:
+    """The 4-vector the plant model adds to its rows for a step output ``u``.
+
+    Paper mode: ``u`` itself (B = I4). Force mode: ``[0, 0, u1, u2]`` (B = [0; I2]).
+
+    Parameters
+    ----------
+    params : StepParams
+    u : ndarray, shape (nu,)
+
+    Returns
+    -------
+    ndarray, shape (4,)
+    """
+    if int(params.actuation) == ACTUATION_FORCE:
+        return np.array([0.0, 0.0, float(u[0]), float(u[1])])
+    return np.asarray(u, dtype=float)
 
 
 @dataclass(frozen=True)
@@ -127,6 +190,13 @@ class StepParams:
         Sample period, model time.
     u_max : ndarray, shape (4,)
         Per-input limit, 0 = none.
+    actuation : int
+        ``ACTUATION_PAPER`` (0, the default: four inputs, B = I4) or ``ACTUATION_FORCE``
+        (1: two forces, B = [0; I2], DESIGN.md section 6.2). In force mode entries 0, 1 of
+        eta, chi, alpha, beta and u_max are the x and y axes and entries 2, 3 are 0.
+    lam : ndarray, shape (2,)
+        Lambda = diag(lam) of the force-mode sliding variable; [0, 0] in paper mode
+        (``lambda`` is a Python keyword).
     """
 
     A: np.ndarray
@@ -141,6 +211,8 @@ class StepParams:
     bd: float
     h: float
     u_max: np.ndarray
+    actuation: int = ACTUATION_PAPER
+    lam: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
     def with_(self, **changes: object) -> "StepParams":
         """Copy with some fields replaced (e.g. ``bd=0.0`` to switch the DOB off)."""
@@ -165,13 +237,20 @@ def step_params(design: Design, L: np.ndarray, A: np.ndarray) -> StepParams:
     d = design.dob
     ad, bd = dob_coefficients(design.h, d.T, d.zeta, d.delta, d.eps)
     sm = design.smc
-    u_max = np.zeros(4) if sm.u_max is None else np.array(sm.u_max, dtype=float)
+
+    def four(x: np.ndarray | None) -> np.ndarray:
+        """A design array in the 4 entries of tsg_params_t (force mode: x, y, then 0, 0)."""
+        v = np.zeros(4) if x is None else np.array(x, dtype=float)
+        return np.concatenate([v, np.zeros(4 - v.size)])
+
+    force = sm.actuation == "force"
     return StepParams(
         A=np.array(A, dtype=float), L=np.array(L, dtype=float),
         inv_xmax2=1.0 / design.xmax ** 2, inv_ymax2=1.0 / design.ymax ** 2,
-        eta=np.array(sm.eta, dtype=float), chi=np.array(sm.chi, dtype=float),
-        alpha=np.array(sm.alpha, dtype=float), beta=np.array(sm.beta, dtype=float),
-        ad=ad, bd=bd, h=design.h, u_max=u_max)
+        eta=four(sm.eta), chi=four(sm.chi), alpha=four(sm.alpha), beta=four(sm.beta),
+        ad=ad, bd=bd, h=design.h, u_max=four(sm.u_max),
+        actuation=ACTUATION_FORCE if force else ACTUATION_PAPER,
+        lam=np.array(sm.lam, dtype=float) if force and sm.lam is not None else np.zeros(2))
 
 
 def from_synthesis(result: "SynthesisResult") -> StepParams:
@@ -179,5 +258,6 @@ def from_synthesis(result: "SynthesisResult") -> StepParams:
     return step_params(result.design, result.L, result.A)
 
 
-__all__ = ["FIELDS", "SHAPES", "real_array", "real_vector", "check_params", "StepParams", "dob_coefficients", "step_params",
-           "from_synthesis"]
+__all__ = ["FIELDS", "MODE_FIELDS", "SHAPES", "ACTUATION_PAPER", "ACTUATION_FORCE", "ACTUATION_NAMES", "ACTUATION_NU",
+           "FORCE_UNUSED", "input_count", "plant_input", "real_array", "real_vector", "check_params", "StepParams",
+           "dob_coefficients", "step_params", "from_synthesis"]

@@ -104,6 +104,8 @@ class SilRun:
         Steps of the run (None: as many as trace rows).
     online : dict or None
         :meth:`tsgyro_rt.metrics.OnlineMetrics.result` of the run.
+    lam : ndarray, shape (2,), or None
+        Lambda of a force design's sliding variable (DESIGN.md section 6.2); None in paper mode.
     """
 
     scenario: Scenario
@@ -127,6 +129,7 @@ class SilRun:
     trace_every: int = 1
     total_steps: int | None = None
     online: dict[str, Any] | None = None
+    lam: np.ndarray | None = None
 
     @property
     def steps(self) -> int:
@@ -322,6 +325,17 @@ def steps_of(duration: float, h: float) -> int:
     return int(round(ratio))
 
 
+def plant_input_mode(nu: int, plant_actuation: str | None) -> int:
+    """``tsg_sil_config_t.plant_input`` for a controller of ``nu`` inputs and a scenario's ``[plant].actuation``.
+
+    A force design (nu = 2) drives rows 3, 4 (1); a paper design drives all four rows (0),
+    or with ``[plant] actuation = "force"`` the physical plant, u1, u2 dropped (2).
+    """
+    if nu == 2:
+        return 1
+    return 2 if plant_actuation == "force" else 0
+
+
 def build_controller(sc: Scenario) -> tuple[Controller, Coefficients, float]:
     """The controller, the plant's coefficients and the time scale of a scenario.
 
@@ -459,7 +473,16 @@ def prepare(sc: Scenario, duration: float | None = None, trace_every: int | None
     if every < 1:
         raise TsgError(f"trace_every must be >= 1, got {every}")
     check_memory(steps, S, every, plots, available)
+    if len(sc.act_max) != ctl.nu:
+        raise TsgError(f"{sc.source}: [actuator].u_max has {len(sc.act_max)} entries; the controller has "
+                       f"{ctl.nu} inputs ({'force' if ctl.nu == 2 else 'paper'} mode): give {ctl.nu}")
+    if ctl.nu == 2 and sc.plant_actuation == "paper":
+        raise TsgError(f"{sc.source}: [plant].actuation = \"paper\" with a force design: its two forces drive the "
+                       "physical plant (rows 3, 4); leave [plant].actuation out or set it to \"force\"")
     notes: list[str] = []
+    if ctl.nu == 4 and sc.plant_actuation == "force":
+        notes.append("[plant] actuation = \"force\": the paper-mode design runs on the physical plant, "
+                     "u1 and u2 are dropped, u3 and u4 drive the force rows")
     for k in sc.nan_steps:
         if k >= steps:
             notes.append(f"nan_steps: step {k} is past the end of the run ({steps} steps); ignored")
@@ -533,8 +556,9 @@ def execute(setup: SilSetup, progress: ProgressFn | None = None, inputs: IO[str]
     cfg.delay = 1 if sc.delay else 0
     cfg.quant = sc.quantization
     cfg.hold_on_error = 1 if sc.hold_on_error else 0
-    for j in range(4):
+    for j in range(len(sc.act_max)):
         cfg.act_max[j] = float(sc.act_max[j])
+    cfg.plant_input = plant_input_mode(ctl.nu, sc.plant_actuation)
     st = ffi.new("tsg_sil_state_t *")
     for j in range(4):
         st.X[j] = float(sc.x0[j])
@@ -543,6 +567,11 @@ def execute(setup: SilSetup, progress: ProgressFn | None = None, inputs: IO[str]
     acc = OnlineMetrics(n, h, np.full(4, sc.s_band), sc.true_band_rel * sc.reference_amplitudes(), budget,
                         module=core)
     signals = _Signals(sc, h, core.dtype)
+    # force mode: the sliding variable sigma = (r_v - xhat_v) + lam (r_p - xhat_p), tracked like s by a
+    # second accumulator fed with X_r = [sigma, 0, 0], X = Xhat = 0 (its "s" is sigma, bit for bit)
+    lam = np.asarray(ctl.params.lam, dtype=float) if ctl.nu == 2 else None
+    acc_sigma = (OnlineMetrics(n, h, np.full(4, sc.s_band), np.ones(4), budget, module=core)
+                 if lam is not None else None)
 
     C = setup.chunk
     Ym = np.empty((C, 2))
@@ -591,6 +620,11 @@ def execute(setup: SilSetup, progress: ProgressFn | None = None, inputs: IO[str]
             t2 = time.perf_counter()
             d_k = dist[:-1:2 * S]
             acc.update(Xr, X[:m], XH[:m], d_k, LH[:m], U[:m], ST[:m], NS[:m])
+            if acc_sigma is not None and lam is not None:
+                sig = np.zeros((m, 4))
+                sig[:, :2] = (Xr[:, 2:] - XH[:m, 2:]) + lam * (Xr[:, :2] - XH[:m, :2])
+                zero = np.zeros((m, 4))
+                acc_sigma.update(sig, zero, zero, d_k, LH[:m], U[:m], ST[:m], NS[:m])
             first = (-k0) % N
             if first < m:
                 r0 = (k0 + first) // N
@@ -626,7 +660,17 @@ def execute(setup: SilSetup, progress: ProgressFn | None = None, inputs: IO[str]
     return SilRun(scenario=sc, t=np.arange(0, n, N) * h, y=tr["y"], X=tr["X"], Xhat=tr["Xhat"], Xr=tr["Xr"],
                   v=tr["v"], u=tr["u"], u_applied=tr["u_applied"], d=tr["d"], lhat=tr["lhat"], status=tr["status"],
                   step_ns=tr["step_ns"], h=h, time_scale=setup.time_scale, precision=sc.precision,
-                  time_split=split, notes=list(setup.notes), trace_every=N, total_steps=n, online=acc.result())
+                  time_split=split, notes=list(setup.notes), trace_every=N, total_steps=n,
+                  online=_with_sigma(acc.result(), acc_sigma), lam=lam)
+
+
+def _with_sigma(online: dict[str, Any], acc_sigma: Any) -> dict[str, Any]:
+    """The online metrics with, for a force design, the ``sigma`` block (the x and y entries of the
+    second accumulator's ``s``, same structure as ``s``)."""
+    if acc_sigma is None:
+        return online
+    s = acc_sigma.result()["s"]
+    return {**online, "sigma": {k: list(v)[:2] for k, v in s.items()}}
 
 
 def progress_printer(stream: Any = None, min_seconds: float = 2.0) -> ProgressFn:
