@@ -343,10 +343,13 @@ class _StepCounter:
     dis : Disassembly
     entry : int
         Address of tsg_step.
+    lr_sp : tuple of int
+        unicorn's register ids of LR and SP (read when tsg_step is entered).
     """
 
-    def __init__(self, model: CycleModel, dis: Disassembly, entry: int) -> None:
-        self.model, self.dis, self.entry = model, dis, entry
+    def __init__(self, model: CycleModel, dis: Disassembly, entry: int, lr_sp: tuple[int, int] = (0, 0)) -> None:
+        self.model, self.dis, self.entry, self.lr_sp = model, dis, entry, lr_sp
+        self.it_covered = _it_covered(dis)
         self.in_step = False
         self.ret = 0
         self.n = self.base = self.taken = 0
@@ -416,6 +419,57 @@ class _StepCounter:
         """tsg_step returned: record its counts."""
         self.in_step = False
         self.counts.append((self.n, self.base, self.taken))
+
+    def _enter(self, uc: Any) -> None:
+        self.begin(uc.reg_read(self.lr_sp[0]), uc.reg_read(self.lr_sp[1]))
+
+    def on_block(self, uc: Any, start: int, size: int, _: Any) -> None:
+        """unicorn's block hook: charge a basic block of tsg_step (or of what it calls)."""
+        if self.in_step:
+            if start != self.prev_end:
+                self.taken += 1
+            if start == self.ret:
+                self.end()
+            else:
+                info = self.block(start, size)
+                # a block entered by fall-through may pipeline its first load/store with the last one
+                self.charge(info, info.base - int(start == self.prev_end and self.prev_ls and info.first_ls))
+        elif start == self.entry:
+            info = self.block(start, size)
+            self._enter(uc)
+            self.charge(info, info.base)
+        self.prev_end = start + size
+
+    def on_code(self, uc: Any, pc: int, size: int, _: Any) -> None:
+        """unicorn's instruction hook (the slow cross-check of :meth:`on_block`)."""
+        if self.in_step:
+            if pc != self.prev_end:
+                # unicorn reports no hook for an IT-block instruction that fails its condition;
+                # the core still issues it: charge it as executed, as block mode does
+                a = self.prev_end
+                while a < pc and a in self.it_covered:
+                    skipped = self.dis.insns[a]
+                    info = self.instruction(skipped, self.prev_ls)
+                    self.charge(info, info.base)
+                    a += skipped.size
+                if a != pc:
+                    self.taken += 1
+            if pc == self.ret:
+                self.end()
+                self.prev_end = pc + size
+                return
+        elif pc == self.entry:
+            self._enter(uc)
+            self.prev_end, self.prev_ls = -1, False
+        else:
+            self.prev_end = pc + size
+            return
+        ins = self.dis.insns.get(pc)
+        if ins is None:
+            raise TargetError(f"executed 0x{pc:08x}, which is not in the disassembly")
+        info = self.instruction(ins, self.prev_ls and pc == self.prev_end)
+        self.charge(info, info.base)
+        self.prev_end = pc + size
 
 
 def _map_job(uc: Any, Yf: np.ndarray, Rf: np.ndarray, Vf: np.ndarray, x0: np.ndarray) -> dict[str, int]:
@@ -543,60 +597,12 @@ def emulate(elf: str | Path, Y: np.ndarray, R: np.ndarray, V: np.ndarray, xhat0:
     uc.mem_write(stack_low, bytes([STACK_PAINT]) * (stack_top - stack_low))
     _enable_fpu(uc)
 
-    c = _StepCounter(model, dis, entry=syms["tsg_step"] & ~1)
-    insns = dis.insns
-    it_covered = _it_covered(dis)
-
-    def on_block(uc_: Any, start: int, size: int, _: Any) -> None:
-        if c.in_step:
-            if start != c.prev_end:
-                c.taken += 1
-            if start == c.ret:
-                c.end()
-            else:
-                info = c.block(start, size)
-                # a block entered by fall-through may pipeline its first load/store with the last one
-                c.charge(info, info.base - int(start == c.prev_end and c.prev_ls and info.first_ls))
-        elif start == c.entry:
-            info = c.block(start, size)
-            c.begin(uc_.reg_read(A.UC_ARM_REG_LR), uc_.reg_read(A.UC_ARM_REG_SP))
-            c.charge(info, info.base)
-        c.prev_end = start + size
-
-    def on_code(uc_: Any, pc: int, size: int, _: Any) -> None:
-        if c.in_step:
-            if pc != c.prev_end:
-                # unicorn reports no hook for an IT-block instruction that fails its condition;
-                # the core still issues it: charge it as executed, as block mode does
-                a = c.prev_end
-                while a < pc and a in it_covered:
-                    skipped = insns[a]
-                    info = c.instruction(skipped, c.prev_ls)
-                    c.charge(info, info.base)
-                    a += skipped.size
-                if a != pc:
-                    c.taken += 1
-            if pc == c.ret:
-                c.end()
-                c.prev_end = pc + size
-                return
-        elif pc == c.entry:
-            c.begin(uc_.reg_read(A.UC_ARM_REG_LR), uc_.reg_read(A.UC_ARM_REG_SP))
-            c.prev_end, c.prev_ls = -1, False
-        else:
-            c.prev_end = pc + size
-            return
-        ins = insns.get(pc)
-        if ins is None:
-            raise TargetError(f"executed 0x{pc:08x}, which is not in the disassembly")
-        info = c.instruction(ins, c.prev_ls and pc == c.prev_end)
-        c.charge(info, info.base)
-        c.prev_end = pc + size
+    c = _StepCounter(model, dis, entry=syms["tsg_step"] & ~1, lr_sp=(A.UC_ARM_REG_LR, A.UC_ARM_REG_SP))
 
     if mode == "block":
-        uc.hook_add(UC_HOOK_BLOCK, on_block)
+        uc.hook_add(UC_HOOK_BLOCK, c.on_block)
     else:
-        uc.hook_add(UC_HOOK_CODE, on_code)
+        uc.hook_add(UC_HOOK_CODE, c.on_code)
     uc.reg_write(A.UC_ARM_REG_SP, stack_top)
     uc.reg_write(A.UC_ARM_REG_LR, RETURN_ADDR | 1)
     uc.reg_write(A.UC_ARM_REG_R0, addr["job"])
