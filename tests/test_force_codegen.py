@@ -6,24 +6,12 @@ import numpy as np
 import pytest
 
 from conftest import GAINS
+from test_codegen import _outputs  # u, xhat, lhat, status of the cases and the walk, as one array
 from tsgyro_rt.codegen import step_source
 from tsgyro_rt.controller import Controller
 from tsgyro_rt.equivalence import random_cases, random_walk
 from tsgyro_rt.export import header_for_params
 from tsgyro_rt.reference import ReferenceController
-
-
-def _outputs(ctl, cases, walk):
-    rows = []
-    for x0, steps in cases:
-        ctl.reset(x0)
-        for y, r, v in steps:
-            u, st = ctl.step(y, r, v)
-            rows.append(np.r_[u, ctl.xhat, ctl.lhat, float(st)])
-    ctl.reset(None)
-    res = ctl.run(*walk)
-    rows.append(np.c_[res.u, res.xhat, res.lhat, res.status.astype(float)].ravel())
-    return np.concatenate([np.ravel(r) for r in rows])
 
 
 @pytest.fixture(scope="module")

@@ -360,7 +360,7 @@ class _StepCounter:
         self.funcs: dict[str, int] = {}
         self.unknown: dict[str, int] = {}
         self.classes: dict[str, int] = {}
-        self.runs: dict[tuple[int, ...], int] = {}  #: executions of each charged stretch (by its addresses)
+        self.runs: dict[int, int] = {}  #: executions of each charged stretch, by id() of its cached _Charge
         self._blocks: dict[tuple[int, int], _Charge] = {}
         self._insns: dict[tuple[int, bool], _Charge] = {}
 
@@ -401,7 +401,8 @@ class _StepCounter:
         self.n += info.n
         self.base += cycles
         self.prev_ls = info.last_ls
-        self.runs[info.addrs] = self.runs.get(info.addrs, 0) + 1
+        key = id(info)  # cached in _blocks/_insns, so the id stays valid; cheaper to hash than the addresses
+        self.runs[key] = self.runs.get(key, 0) + 1
         for f, k in info.funcs:
             self.funcs[f] = self.funcs.get(f, 0) + k
         for mn in info.unknown:
@@ -419,6 +420,15 @@ class _StepCounter:
         """tsg_step returned: record its counts."""
         self.in_step = False
         self.counts.append((self.n, self.base, self.taken))
+
+    def executed(self) -> dict[int, int]:
+        """Executions per instruction address, from the executions of each charged stretch."""
+        out: dict[int, int] = {}
+        for info in (*self._blocks.values(), *self._insns.values()):
+            k = self.runs.get(id(info), 0)
+            for a in info.addrs:
+                out[a] = out.get(a, 0) + k
+        return {a: k for a, k in out.items() if k}
 
     def _enter(self, uc: Any) -> None:
         self.begin(uc.reg_read(self.lr_sp[0]), uc.reg_read(self.lr_sp[1]))
@@ -629,16 +639,8 @@ def emulate(elf: str | Path, Y: np.ndarray, R: np.ndarray, V: np.ndarray, xhat0:
         stack_measured=int(c.min_sp_entry - lowest),
         by_function={f: k / n for f, k in sorted(c.funcs.items(), key=lambda t: -t[1])},
         by_class={f: k / n for f, k in sorted(c.classes.items(), key=lambda t: -t[1])},
-        unknown=dict(c.unknown), model=model, mode=mode, executed=_executed(c.runs))
+        unknown=dict(c.unknown), model=model, mode=mode, executed=c.executed())
 
-
-def _executed(runs: dict[tuple[int, ...], int]) -> dict[int, int]:
-    """Executions per instruction address from the executions of each charged stretch."""
-    out: dict[int, int] = {}
-    for addrs, k in runs.items():
-        for a in addrs:
-            out[a] = out.get(a, 0) + k
-    return out
 
 
 def _it_covered(dis: Disassembly) -> set[int]:
