@@ -134,3 +134,27 @@ def test_offline_metrics_have_the_same_sigma_block(force1):
     for j in range(2):
         assert on["final_band"][j] == off["final_band"][j]
         assert on["settling_time"][j] == pytest.approx(off["settling_time"][j])
+
+
+def test_the_control_figure_of_a_force_design_shows_its_two_forces(tmp_path, monkeypatch):
+    """u of a force design is the two forces in columns 0, 1: the figure must not label them as position-row inputs."""
+    import matplotlib.pyplot as plt
+
+    from tsgyro_rt import plots
+
+    r = run(load_scenario("force_case1"), duration=0.01)
+    made = []
+    real = plt.subplots
+
+    def spy(*a, **kw):
+        fig, axs = real(*a, **kw)
+        made.append(fig)
+        return fig, axs
+
+    monkeypatch.setattr(plt, "subplots", spy)
+    plots.write_figures(r, tmp_path)
+    fig = made[-1]
+    assert fig._suptitle.get_text().endswith("control inputs")
+    (ax,) = fig.axes
+    assert [ln.get_label() for ln in ax.get_lines()] == ["$u_1$ (x force)", "$u_2$ (y force)"]
+    assert np.max(np.abs(ax.get_lines()[0].get_ydata())) == pytest.approx(np.max(np.abs(r.u[:, 0])))

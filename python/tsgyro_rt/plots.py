@@ -119,20 +119,28 @@ def write_figures(run: SilRun, out: Path, stage: StagedFiles | None = None) -> l
     fig.suptitle(f"{name}: tested and estimated disturbances (paper Figs. 7, 10)")
     save(fig, "disturbance.png")
 
-    fig, axs = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
-    axs[0].plot(t, run.u[:, 2], "C0-", lw=0.8, label="$u_3$ (x force; the paper's $u_1$)")
-    axs[0].plot(t, run.u[:, 3], "C1-", lw=0.8, label="$u_4$ (y force; the paper's $u_2$)")
-    axs[0].set_title("force inputs u3, u4 (on the velocity rows: the paper's position controls)")
-    axs[0].set_ylabel("force input (model units)")
-    axs[1].plot(t, run.u[:, 0], "C0-", lw=0.8, label="$u_1$ (the paper's $u_{\\dot x}$)")
-    axs[1].plot(t, run.u[:, 1], "C1-", lw=0.8, label="$u_2$ (the paper's $u_{\\dot y}$)")
-    axs[1].set_title("inputs u1, u2 on the position rows (the paper's velocity controls)")
-    axs[1].set_ylabel("rate input (model units)")
+    if run.lam is not None:  # force design: u = the two forces, in columns 0, 1
+        fig, ax = plt.subplots(1, 1, figsize=(10, 3.6))
+        axs = [ax]
+        ax.plot(t, run.u[:, 0], "C0-", lw=0.8, label="$u_1$ (x force)")
+        ax.plot(t, run.u[:, 1], "C1-", lw=0.8, label="$u_2$ (y force)")
+        ax.set_title("the two forces (on the velocity rows; force mode, DESIGN.md section 6.2)")
+        ax.set_ylabel("force input (model units)")
+    else:
+        fig, axs = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+        axs[0].plot(t, run.u[:, 2], "C0-", lw=0.8, label="$u_3$ (x force; the paper's $u_1$)")
+        axs[0].plot(t, run.u[:, 3], "C1-", lw=0.8, label="$u_4$ (y force; the paper's $u_2$)")
+        axs[0].set_title("force inputs u3, u4 (on the velocity rows: the paper's position controls)")
+        axs[0].set_ylabel("force input (model units)")
+        axs[1].plot(t, run.u[:, 0], "C0-", lw=0.8, label="$u_1$ (the paper's $u_{\\dot x}$)")
+        axs[1].plot(t, run.u[:, 1], "C1-", lw=0.8, label="$u_2$ (the paper's $u_{\\dot y}$)")
+        axs[1].set_title("inputs u1, u2 on the position rows (the paper's velocity controls)")
+        axs[1].set_ylabel("rate input (model units)")
     for ax in axs:
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
-    axs[1].set_xlabel("time (model units)")
-    fig.suptitle(f"{name}: control inputs (paper Figs. 8-9)")
+    axs[-1].set_xlabel("time (model units)")
+    fig.suptitle(f"{name}: control inputs" + ("" if run.lam is not None else " (paper Figs. 8-9)"))
     save(fig, "control.png")
     return files
 
