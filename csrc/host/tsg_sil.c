@@ -95,7 +95,11 @@ int tsg_sil_run(tsg_instance_t *inst, const tsg_sil_config_t *cfg, tsg_sil_state
         lhat_out[k * 2u + 1u] = (double)inst->lhat[1];
 
         t0 = tsg_clock_ns();
-        status[k] = tsg_step(inst, y, &r[k * 4u], &v[k * 4u], u);
+        if (cfg->step != NULL) {
+            status[k] = cfg->step(cfg->step_ctx, inst, y, &r[k * 4u], &v[k * 4u], u);
+        } else {
+            status[k] = tsg_step(inst, y, &r[k * 4u], &v[k * 4u], u);
+        }
         t1 = tsg_clock_ns();
         step_ns[k] = t1 - t0;
         st->step_ns_sum += t1 - t0;

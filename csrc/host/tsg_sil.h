@@ -25,6 +25,15 @@ typedef struct {
     double a1, a2, b1, b2, c1, c2, d1, d2, e1, e2;
 } tsg_plant_coef_t;
 
+/**
+ * Controller step of the SIL loop (tsg_sil_config_t.step): called once per period in
+ * place of tsg_step(inst, y, r, v, u), with the same arguments and the same meaning of the
+ * returned status. A hook that runs the controller elsewhere (e.g. on an emulated target)
+ * leaves in inst->xhat and inst->lhat the state after its step, which the loop records.
+ */
+typedef uint32_t (*tsg_sil_step_fn)(void *ctx, tsg_instance_t *inst, const tsg_real_t y[2],
+                                    const tsg_real_t r[4], const tsg_real_t v[4], tsg_real_t u[4]);
+
 /** Constant configuration of a SIL run. */
 typedef struct {
     tsg_plant_coef_t coef; /**< the plant's own coefficients */
@@ -39,6 +48,8 @@ typedef struct {
                                 B = I4; TSG_SIL_PLANT_FORCE (1): a force design, u1, u2 on rows 3, 4;
                                 TSG_SIL_PLANT_DROP_U12 (2): a paper design on the physical plant, u3, u4 on rows
                                 3, 4 and u1, u2 dropped */
+    tsg_sil_step_fn step;  /**< controller step; NULL = tsg_step(inst, y, r, v, u) */
+    void *step_ctx;        /**< passed to step as ctx */
 } tsg_sil_config_t;
 
 #define TSG_SIL_PLANT_PAPER 0    /**< tsg_sil_config_t.plant_input: B = I4 */

@@ -83,6 +83,8 @@ tsg_status_t tsg_host_run(tsg_instance_t *inst, size_t n, const tsg_real_t *y, c
 typedef struct {{
     double a1, a2, b1, b2, c1, c2, d1, d2, e1, e2;
 }} tsg_plant_coef_t;
+typedef uint32_t (*tsg_sil_step_fn)(void *ctx, tsg_instance_t *inst, const tsg_real_t y[2],
+                                    const tsg_real_t r[4], const tsg_real_t v[4], tsg_real_t u[4]);
 typedef struct {{
     tsg_plant_coef_t coef;
     double h;
@@ -92,6 +94,8 @@ typedef struct {{
     double act_max[4];
     int hold_on_error;
     int plant_input;
+    tsg_sil_step_fn step;
+    void *step_ctx;
 }} tsg_sil_config_t;
 typedef struct {{
     double X[4];

@@ -524,7 +524,8 @@ def run(sc: Scenario, duration: float | None = None, progress: ProgressFn | None
     return execute(prepare(sc, duration, trace_every), progress, inputs)
 
 
-def execute(setup: SilSetup, progress: ProgressFn | None = None, inputs: IO[str] | None = None) -> SilRun:
+def execute(setup: SilSetup, progress: ProgressFn | None = None, inputs: IO[str] | None = None,
+            step_hook: tuple[Any, Any] | None = None) -> SilRun:
     """Run a prepared scenario: signals, C loop, online metrics and decimated traces, chunk by chunk.
 
     Parameters
@@ -535,6 +536,10 @@ def execute(setup: SilSetup, progress: ProgressFn | None = None, inputs: IO[str]
         ``progress(done, total)`` after each chunk of steps.
     inputs : text file, optional
         Receives the step inputs of every step as a replay CSV (y, r, v).
+    step_hook : (function pointer, void pointer), optional
+        The controller step of the loop in place of ``tsg_step`` (``tsg_sil_config_t.step`` and
+        ``step_ctx``, both cdata of ``setup.ctl.binding.ffi``; the caller keeps what they point
+        to alive), e.g. :class:`tsgyro_rt.pil.PilSession`'s emulated target.
 
     Returns
     -------
@@ -559,6 +564,8 @@ def execute(setup: SilSetup, progress: ProgressFn | None = None, inputs: IO[str]
     for j in range(len(sc.act_max)):
         cfg.act_max[j] = float(sc.act_max[j])
     cfg.plant_input = plant_input_mode(ctl.nu, sc.plant_actuation)
+    if step_hook is not None:
+        cfg.step, cfg.step_ctx = step_hook
     st = ffi.new("tsg_sil_state_t *")
     for j in range(4):
         st.X[j] = float(sc.x0[j])
