@@ -5,6 +5,8 @@
 #   make -C csrc PLATFORM=cortex-m4f    float core for a Cortex-M4F with arm-none-eabi-gcc:
 #                                       build/cortex-m4f/libtsg.a, the benchmark image
 #                                       tsg_bench.elf (core + host/tsg_target_bench.c + newlib libm),
+#                                       the processor-in-the-loop image tsg_pil.elf (the same core
+#                                       objects + host/tsg_target_pil.c: one period per call),
 #                                       and a report: text/data/bss of the core, the frame of
 #                                       tsg_step and its worst-case stack including libm callees
 #
@@ -66,7 +68,9 @@ else ifeq ($(PLATFORM),cortex-m4f)
   PARAMS_INIT := $(shell sed -n 's/^\#define[ \t]*\(TSG_[A-Z0-9_]*_PARAMS_INIT\).*/\1/p' $(HEADER) 2>/dev/null)
   BENCH_DEFS := -I$(SRCDIR) -I$(abspath $(dir $(HEADER))) '-DTSG_TARGET_HEADER="$(notdir $(HEADER))"' \
                 -DTSG_TARGET_PARAMS=$(PARAMS_INIT)
-  GOALS      := $(BUILD)/libtsg.a $(BUILD)/tsg_bench.elf $(BUILD)/tsg_bench.lst report
+  LDFLAGS_PIL := $(ARCH) -nostartfiles --specs=nosys.specs -Wl,--gc-sections -T $(SRCDIR)/host/tsg_target.ld \
+                 -Wl,--entry=tsg_target_pil_step -Wl,--undefined=tsg_target_pil_reset -Wl,-Map=$(BUILD)/tsg_pil.map
+  GOALS      := $(BUILD)/libtsg.a $(BUILD)/tsg_bench.elf $(BUILD)/tsg_bench.lst $(BUILD)/tsg_pil.elf report
 else
   $(error PLATFORM must be host or cortex-m4f, got '$(PLATFORM)')
 endif
@@ -107,6 +111,13 @@ $(BUILD)/tsg_target_bench.o: $(SRCDIR)/host/tsg_target_bench.c $(SRCDIR)/host/ts
 
 $(BUILD)/tsg_bench.elf: $(LIB_OBJS) $(BUILD)/tsg_host.o $(BUILD)/tsg_target_bench.o $(SRCDIR)/host/tsg_target.ld
 	$(CC) $(LDFLAGS_M4) $(LIB_OBJS) $(BUILD)/tsg_host.o $(BUILD)/tsg_target_bench.o -lm -o $@
+
+$(BUILD)/tsg_target_pil.o: $(SRCDIR)/host/tsg_target_pil.c $(SRCDIR)/host/tsg_target_pil.h \
+                           $(SRCDIR)/tsg_ctrl.h $(HEADER) $(BUILD)/flags.txt
+	$(CC) $(ALL_CFLAGS) $(BENCH_DEFS) -c $< -o $@
+
+$(BUILD)/tsg_pil.elf: $(LIB_OBJS) $(BUILD)/tsg_target_pil.o $(SRCDIR)/host/tsg_target.ld
+	$(CC) $(LDFLAGS_PIL) $(LIB_OBJS) $(BUILD)/tsg_target_pil.o -lm -o $@
 
 $(BUILD)/tsg_bench.lst: $(BUILD)/tsg_bench.elf
 	$(OBJDUMP) -d $< > $@

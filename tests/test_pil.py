@@ -1,12 +1,36 @@
-"""Processor-in-the-loop: the SIL loop's controller hook."""
+"""Processor-in-the-loop: the SIL loop's controller hook, the emulated Cortex-M4F in the loop, its cycle
+accounting against the bench's, failures that name the step, and `tsgyro-rt sil --target`."""
 
 from __future__ import annotations
+
+import json
+import re
 
 import numpy as np
 import pytest
 
 from tsgyro_rt import sil
+from tsgyro_rt.cm4 import TargetError
 from tsgyro_rt.scenario import load_scenario
+
+from conftest import GAINS
+from test_target import _need_cross
+
+DURATION = 0.02  # 2,000 steps of paper_case1 (h = 1e-5): a complete run, short
+
+
+def scenario_file(tmp_path, extra: str = "", design: str = "paper_case1"):
+    f = tmp_path / f"{design}_pil.toml"
+    f.write_text(f'name = "{design}_pil"\ndesign = "{GAINS / (design + ".toml")}"\n'
+                 f'header = "{GAINS / (design + ".h")}"\nprecision = "float"\nfast_pow = true\n' + extra)
+    return f
+
+
+def float_setup(sc_or_name, duration: float = DURATION):
+    from tsgyro_rt import pil
+
+    sc, _ = pil.pil_scenario(load_scenario(str(sc_or_name)))
+    return sil.prepare(sc, duration=duration)
 
 
 # --------------------------------------------------------------------------------------
@@ -40,3 +64,161 @@ def test_sil_step_hook_replaces_tsg_step_and_the_loop_records_its_state():
     other = sil.execute(sil.prepare(sil_scenario, duration=1e-3), step_hook=(cb2, ffi.NULL))
     assert np.all(other.u[:, 0] == 7.0)
     assert other.Xhat[1, 0] == pytest.approx(plain.Xhat[1, 0] + 1.0, abs=1e-6)
+
+
+# --------------------------------------------------------------------------------------
+# the emulated target in the loop
+# --------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def case1_pil():
+    _need_cross()
+    from tsgyro_rt import pil
+
+    setup = float_setup("paper_case1")
+    run, res = pil.run(setup)
+    return setup, run, res
+
+
+@pytest.mark.parametrize("design", ["paper_case1", "force_case1"])
+def test_pil_u_is_bit_identical_to_the_host_float_sil_over_a_full_run(tmp_path, design, case1_pil):
+    from tsgyro_rt import pil
+
+    if design == "paper_case1":
+        setup, run, res = case1_pil
+    else:
+        setup = float_setup(scenario_file(tmp_path, design=design))
+        run, res = pil.run(setup)
+    host = sil.execute(float_setup(setup.scenario.source if design != "paper_case1" else "paper_case1"))
+    assert run.steps == host.steps == setup.steps and len(res.cycles) == setup.steps
+    for key in ("u", "Xhat", "lhat", "X", "status", "u_applied", "y"):
+        assert np.array_equal(getattr(run, key), getattr(host, key)), key
+    assert run.online is not None and host.online is not None
+    assert run.online["s"] == host.online["s"]
+
+
+def test_pil_specialized_step_is_bit_identical_and_cheaper(case1_pil):
+    from tsgyro_rt import pil
+
+    setup, run, res = case1_pil
+    s_setup = float_setup("paper_case1")
+    s_run, s_res = pil.run(s_setup, specialized=True)
+    assert s_res.specialized and not res.specialized
+    assert np.array_equal(s_run.u, run.u) and np.array_equal(s_run.Xhat, run.Xhat)
+    assert s_res.cycles.max() < res.cycles.max()
+
+
+def test_native_accounting_equals_the_bench_model_on_the_same_steps(tmp_path):
+    """The native block hook gives, step by step, the instructions, cycles and taken branches that
+    target.emulate (Python block hooks) counts on the same inputs; also per function, class and address."""
+    _need_cross()
+    from tsgyro_rt import pil, target
+
+    # NaN faults and limits give steps of several paths (different cycle counts)
+    sc = scenario_file(tmp_path, "[sensor]\nnan_steps = [0, 1, 5, 77]\nnoise_rms = [1e-4, 1e-4]\n"
+                                 "[actuator]\nu_max = [0.5, 0.5, 0.5, 0.5]\n")
+    setup = float_setup(sc, 0.004)
+    run, res = pil.run(setup)
+    assert len(set(res.cycles.tolist())) > 1
+    image = pil.build_image(setup)
+    emu = target.emulate(image.build.elf, run.y, run.Xr, run.v, np.asarray(setup.scenario.xhat0),
+                         dis=target.disassemble(image.build.elf, target.CROSS + "objdump"))
+    for key in ("instructions", "base_cycles", "taken", "cycles"):
+        assert np.array_equal(getattr(res, key), getattr(emu, key)), key
+    assert np.array_equal(emu.status, run.status)
+    assert res.by_function == pytest.approx(emu.by_function, abs=0) and res.by_class == emu.by_class
+    assert sorted(res.executed.values()) == sorted(emu.executed.values())
+    assert res.stack_bytes_measured == emu.stack_measured
+
+
+def test_pil_figures(case1_pil):
+    setup, run, res = case1_pil
+    block = res.metrics_block()
+    assert block["cycles_max"] == int(res.cycles.max()) and block["cycles_median"] == float(np.median(res.cycles))
+    assert block["budget_cycles"] == pytest.approx(168e6 * setup.h * setup.time_scale)
+    assert block["deadline_misses"] == int(np.sum(res.cycles > block["budget_cycles"]))
+    assert 0 < block["stack_bytes_measured"] <= block["stack_bytes_static"]
+
+
+def test_deadline_misses_count_against_the_budget_at_the_clock(case1_pil):
+    from tsgyro_rt import pil
+
+    setup, run, res = case1_pil
+    slow = float_setup("paper_case1")
+    cyc = int(res.cycles.max())
+    mhz = (cyc - 1) * 1e-6 / (setup.h * setup.time_scale)  # a budget one cycle short of every step
+    _, r2 = pil.run(slow, mhz=mhz)
+    assert r2.deadline_misses == setup.steps
+    assert r2.metrics_block()["budget_cycles"] == pytest.approx(cyc - 1)
+
+
+def _corrupting_progress(session, at: int, what: str):
+    def progress(done, total):
+        if done != at:
+            return
+        if what == "code":  # tsg_step's first instructions overwritten with UDF #255
+            session.uc.mem_write(session.step_addr, b"\xff\xde" * 8)
+            session.uc.ctl_remove_cache(session.step_addr, session.step_addr + 16)
+        else:  # the instance's parameter pointer (mailbox offset 84) into unmapped memory
+            session.uc.mem_write(pil_mailbox() + 84, (0xF000_0000).to_bytes(4, "little"))
+    return progress
+
+
+def pil_mailbox() -> int:
+    from tsgyro_rt import pil
+
+    return pil.MAILBOX
+
+
+@pytest.mark.parametrize("what,pattern", [
+    ("params", r"PIL step 3 faulted in the emulator \(pc 0x0800[0-9a-f]{4}: "
+               r"Invalid memory read \(UC_ERR_READ_UNMAPPED\)\)"),
+    ("code", r"PIL step 3 executed code the cycle model cannot charge \(pc 0x0800[0-9a-f]{4}: "
+             r"block 0x0800[0-9a-f]{4}\+2 ends inside an instruction\)"),
+])
+def test_a_step_that_faults_in_the_emulator_stops_the_run_naming_the_step(what, pattern):
+    _need_cross()
+    from tsgyro_rt import pil
+
+    setup = float_setup("paper_case1", 1e-4)
+    setup.chunk = 3  # the corruption happens between the first and the second call of the C loop
+    image = pil.build_image(setup)
+    session = pil.PilSession(image, setup.steps, np.asarray(setup.scenario.xhat0), 168.0, 1e5)
+    with pytest.raises(TargetError, match=pattern):
+        session.execute(setup, progress=_corrupting_progress(session, 3, what))
+    assert session.steps_done == 3
+
+
+def test_a_step_past_the_cycle_cap_stops_the_run_naming_the_step(tmp_path):
+    _need_cross()
+    from tsgyro_rt import pil
+
+    sc = scenario_file(tmp_path, "[sensor]\nnan_steps = [0, 1, 2]\n")  # the fault path is short
+    setup = float_setup(sc, 1e-4)
+    _, res = pil.run(setup)
+    cheap, full = int(res.cycles[:3].max()), int(res.cycles[3])
+    assert cheap < full
+    with pytest.raises(TargetError, match=rf"PIL step 3 ran past the cycle cap .*cap {cheap} cycles"):
+        pil.run(float_setup(sc, 1e-4), cycle_cap=cheap)
+
+
+def test_block_cap_and_wrong_image_are_errors(tmp_path):
+    _need_cross()
+    from tsgyro_rt import pil
+
+    setup = float_setup("paper_case1", 1e-4)
+    image = pil.build_image(setup)
+    session = pil.PilSession(image, setup.steps, np.zeros(4), 168.0, 1e5, block_cap=5)
+    with pytest.raises(TargetError, match=r"PIL step 0 ran past the block cap"):
+        session.execute(setup)
+    bench = pil.PilImage(build=image.build, elf=image.build.elf, dis=image.dis, header=image.header, step=None)
+    with pytest.raises(TargetError, match=r"symbol tsg_target_pil_step missing; is it a tsgyro-rt PIL image"):
+        pil.PilSession(bench, setup.steps, np.zeros(4), 168.0, 1e5)
+
+
+def test_pil_wants_the_float_fast_pow_setup():
+    from tsgyro_rt import pil
+    from tsgyro_rt.errors import TsgError
+
+    with pytest.raises(TsgError, match="the PIL run needs the float core with fast_pow"):
+        pil.run(sil.prepare(load_scenario("paper_case1"), duration=1e-4))

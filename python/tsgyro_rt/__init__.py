@@ -26,7 +26,7 @@ inside functions; imports under ``if TYPE_CHECKING:`` do not count):
 - L2 synthesis and code generation: synth, export, codegen, artifacts
 - L3 compiled core: _build, controller, replay
 - L4 closed loop and verification: scenario, sil, metrics, plots, equivalence, vectors, fastpow_loop, interop_control
-- L5 timing, target and FMU export: bench, target, cm4, cycle_check, fmu
+- L5 timing, target and FMU export: bench, target, cm4, cycle_check, fmu, pil
 - L6 front ends: cli, and this package's lazy re-exports
 """
 
@@ -43,7 +43,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("synth", "export", "codegen", "artifacts"),
     ("_build", "controller", "replay"),
     ("scenario", "sil", "metrics", "plots", "equivalence", "vectors", "fastpow_loop", "interop_control"),
-    ("bench", "target", "cm4", "cycle_check", "fmu"),
+    ("bench", "target", "cm4", "cycle_check", "fmu", "pil"),
     ("cli", "__init__"),
 )
 

@@ -160,7 +160,7 @@ def default_build_dir(header: Path, opt: str, fast_pow: bool = True, step: Path 
     csrc = csrc_dir()
     files = sorted(csrc.glob("*.[ch]")) + [csrc / n for n in (
         "Makefile", "host/tsg_host.c", "host/tsg_host.h", "host/tsg_target_bench.c", "host/tsg_target_bench.h",
-        "host/tsg_target.ld")]
+        "host/tsg_target.ld", "host/tsg_target_pil.c", "host/tsg_target_pil.h")]
     for path in files:
         h.update(path.name.encode())
         h.update(path.read_bytes())
@@ -509,7 +509,9 @@ def _read_outputs(uc: Any, addr: dict[str, int], n: int) -> dict[str, np.ndarray
     return out
 
 
-def _load_image(uc: Any, elf: Path) -> dict[str, int]:
+def _load_image(uc: Any, elf: Path, need: tuple[str, ...] = ("tsg_target_run", "tsg_step", "__stack_top", "__bss_end"),
+                what: str = "the tsgyro-rt benchmark image") -> dict[str, int]:
+    """Load an image's segments into the emulator's flash and RAM; its symbols (``need`` must be there)."""
     from elftools.elf.elffile import ELFFile
     from elftools.elf.sections import SymbolTableSection
 
@@ -530,9 +532,9 @@ def _load_image(uc: Any, elf: Path) -> dict[str, int]:
         if not isinstance(tab, SymbolTableSection):
             raise TargetError(f"{elf}: no symbol table")
         syms = {s.name: int(s["st_value"]) for s in tab.iter_symbols() if s.name}
-    for need in ("tsg_target_run", "tsg_step", "__stack_top", "__bss_end"):
-        if need not in syms:
-            raise TargetError(f"{elf}: symbol {need} missing; is it the tsgyro-rt benchmark image?")
+    for name in need:
+        if name not in syms:
+            raise TargetError(f"{elf}: symbol {name} missing; is it {what}?")
     return syms
 
 
