@@ -222,3 +222,54 @@ def test_pil_wants_the_float_fast_pow_setup():
 
     with pytest.raises(TsgError, match="the PIL run needs the float core with fast_pow"):
         pil.run(sil.prepare(load_scenario("paper_case1"), duration=1e-4))
+
+
+# --------------------------------------------------------------------------------------
+# the command
+# --------------------------------------------------------------------------------------
+
+def test_cli_sil_target_writes_the_target_block(tmp_path, capsys):
+    _need_cross()
+    from tsgyro_rt.cli import main
+
+    out = tmp_path / "o"
+    assert main(["sil", "paper_case1", "--target", "cortex-m4f", "--mhz", "168", "--duration", str(DURATION),
+                 "--no-plots", "--out", str(out)]) == 0
+    cap = capsys.readouterr()
+    assert "runs the target's float core with -DTSG_FAST_POW" in cap.err
+    assert re.search(r"target cortex-m4f .*cycles per step median \d+ max \d+ of \d+ .*deadline misses 0", cap.out)
+    m = json.loads((out / "metrics.json").read_text())
+    t = m["target"]
+    for key in ("cycles_median", "cycles_max", "budget_cycles", "deadline_misses", "stack_bytes_measured"):
+        assert key in t
+    assert t["budget_cycles"] == pytest.approx(1680.0) and t["deadline_misses"] == 0
+    host = sil.execute(float_setup("paper_case1"))
+    assert np.array_equal(np.load(out / "traces.npz")["u"], host.u)
+
+
+def test_cli_sil_target_failure_is_one_line_and_writes_nothing(tmp_path, capsys, monkeypatch):
+    _need_cross()
+    from tsgyro_rt import pil
+    from tsgyro_rt.cli import main
+
+    monkeypatch.setattr(pil, "DEFAULT_CYCLE_CAP", 10)
+    out = tmp_path / "o"
+    assert main(["sil", str(scenario_file(tmp_path)), "--target", "cortex-m4f", "--specialized", "--duration",
+                 "1e-4", "--save-inputs", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and re.match(r"tsgyro-rt: error: PIL step 0 ran past the cycle cap .*cap 10 cycles", err[0])
+    assert not out.exists() or not any(out.iterdir())
+
+
+@pytest.mark.parametrize("args,pattern", [
+    (["--mhz", "100"], r"--mhz is an option of --target cortex-m4f"),
+    (["--specialized"], r"--specialized is an option of --target cortex-m4f"),
+    (["--target", "cortex-m4f", "--mhz", "0"], r"--mhz must be a finite number > 0, got 0"),
+])
+def test_cli_sil_target_options(tmp_path, capsys, args, pattern):
+    from tsgyro_rt.cli import main
+
+    out = tmp_path / "o"
+    assert main(["sil", "paper_case1", "--duration", "1e-4", "--no-plots", "--out", str(out), *args]) == 2
+    assert re.search(pattern, capsys.readouterr().err)
+    assert not out.exists()

@@ -215,6 +215,17 @@ def _cmd_sil(args: argparse.Namespace) -> int:
     from .export import StagedFiles, check_output_dir, child_path
 
     sc = load_scenario(args.scenario)
+    pil_notes: list[str] = []
+    if args.target is None:
+        for opt, given in (("--mhz", args.mhz is not None), ("--specialized", args.specialized)):
+            if given:
+                raise TsgError(f"{opt} is an option of --target cortex-m4f (processor-in-the-loop)")
+    else:
+        from . import pil
+
+        if args.mhz is not None and not (args.mhz > 0 and math.isfinite(args.mhz)):
+            raise TsgError(f"--mhz must be a finite number > 0, got {args.mhz}")
+        sc, pil_notes = pil.pil_scenario(sc)
     if args.duration is not None and not (args.duration > 0 and math.isfinite(args.duration)):
         raise TsgError(f"--duration must be a finite number > 0, got {args.duration}")
     if args.trace_every is not None and not 1 <= args.trace_every < 2 ** 53:
@@ -225,7 +236,7 @@ def _cmd_sil(args: argparse.Namespace) -> int:
     print(f"sil {sc.name}: design {sc.design.name}" + (f", header {sc.header.name}" if sc.header else "")
           + f", {sc.precision}, {setup.steps * setup.h:g} model time ({setup.steps:,} steps"
           + (f", traces keep every {setup.trace_every}-th" if setup.trace_every > 1 else "") + ")")
-    for note in setup.notes:
+    for note in pil_notes + setup.notes:
         print(f"tsgyro-rt: warning: {note}", file=sys.stderr)
     # every output goes to a temporary name and is renamed into place at the end: all or nothing
     scenario_file = None if args.scenario in BUILTIN else Path(args.scenario)
@@ -238,6 +249,12 @@ def _cmd_sil(args: argparse.Namespace) -> int:
     print(metrics.comparison_table(m, sc.paper))
     for line in metrics.summary_lines(m):
         print(line)
+    if "target" in m:
+        t = m["target"]
+        print(f"target {t['target']} ({t['step']} step, emulated): cycles per step median {t['cycles_median']:.0f} "
+              f"max {t['cycles_max']} of {t['budget_cycles']:.0f} at {t['mhz']:g} MHz, deadline misses "
+              f"{t['deadline_misses']}, stack {t['stack_bytes_measured']} bytes measured (the host step times "
+              "above are the emulator's)")
     print(f"wrote {out}/: {', '.join(written)}")
     stale = sorted(p.name for p in out.glob("*") if p.name not in written and p.name in _SIL_FILES)
     if stale:
@@ -259,13 +276,28 @@ def _sil_outputs(args: argparse.Namespace, setup: SilSetup, out: Path,
     from . import metrics, sil
 
     written = ["traces.npz", "metrics.json"]
+    target: dict[str, Any] | None = None
+
+    def execute(inputs: Any = None) -> Any:
+        nonlocal target
+        if args.target is None:
+            return sil.execute(setup, progress=sil.progress_printer(), inputs=inputs)
+        from . import pil
+
+        run, res = pil.run(setup, mhz=pil.DEFAULT_MHZ if args.mhz is None else args.mhz,
+                           specialized=args.specialized, progress=sil.progress_printer(), inputs=inputs)
+        target = res.metrics_block()
+        return run
+
     if args.save_inputs:
         with stage.path(out / "inputs.csv").open("w", encoding="utf-8", newline="\n") as fh:
-            run = sil.execute(setup, progress=sil.progress_printer(), inputs=fh)
+            run = execute(fh)
         written.append("inputs.csv")
     else:
-        run = sil.execute(setup, progress=sil.progress_printer())
+        run = execute()
     m = metrics.compute(run)
+    if target is not None:
+        m["target"] = target
     with stage.path(out / "traces.npz").open("wb") as fh:
         run.save_npz(fh)
     stage.path(out / "metrics.json").write_text(json.dumps(m, indent=1) + "\n", encoding="utf-8")
@@ -495,6 +527,14 @@ def build_parser() -> argparse.ArgumentParser:
                    help="keep every N-th step in traces.npz and the figures (default: the scenario's "
                         "trace_every, else 1 up to 200,000 steps and as many as keep 200,000 rows beyond; the "
                         "metrics always cover every step)")
+    p.add_argument("--target", choices=("cortex-m4f",),
+                   help="processor-in-the-loop: run the controller on the emulated Cortex-M4F (float core, "
+                        "-DTSG_FAST_POW, as `bench --target`) every period, the plant on the host; metrics.json "
+                        "gets a target block (cycles, budget, deadline misses, stack)")
+    p.add_argument("--mhz", type=_real, default=None, help="--target: core clock in MHz of the budget (default 168)")
+    p.add_argument("--specialized", action="store_true",
+                   help="--target: run the design-specialized step (as `tsgyro-rt synth --step` writes it) instead "
+                        "of the generic tsg_step")
     p.set_defaults(func=_cmd_sil)
     p = sub.add_parser("bench", help="time one C step against the real-time budget (DESIGN.md section 8)",
                        description="Time the compiled C step over a recorded input trace (default: the case-1 "
