@@ -67,6 +67,95 @@ def test_sil_step_hook_replaces_tsg_step_and_the_loop_records_its_state():
 
 
 # --------------------------------------------------------------------------------------
+# the native block hook against the Python one, on a synthetic block sequence (no emulator)
+# --------------------------------------------------------------------------------------
+
+LR, SP = 1001, 1002  # register ids of the fake engine
+
+
+def _synthetic():
+    from tsgyro_rt.cm4 import Disassembly, Insn
+
+    code = [(0x1000, "ldr", "r0, [r1]"), (0x1002, "ldr", "r2, [r1, #4]"), (0x1004, "str", "r0, [r1]"),
+            (0x1006, "adds", "r0, #1"), (0x1008, "ldr", "r3, [r1, #8]"), (0x100a, "bx", "lr")]
+    insns = {a: Insn(a, 2, m, o, "tsg_step", m) for a, m, o in code}
+    dis = Disassembly(insns, {"tsg_step": (0x1000, 0x100c)})
+    # two calls: fall-through pipelining (ldr -> ldr, str -> ldr), a loop back (taken), a block
+    # entered by a taken branch, a fall-through without pipelining, the harness between them
+    steps = [(0x2000_1F00, [(0x1000, 2), (0x1002, 4), (0x1006, 2), (0x1000, 4), (0x1004, 2), (0x1008, 4),
+                            (0x2000, 2)]),
+             (0x2000_1E80, [(0x3000, 8), (0x1000, 6), (0x1006, 6), (0x2000, 2)])]
+    return dis, steps
+
+
+def _native(dis, steps, cycle_cap=1_000_000):
+    from tsgyro_rt import pil
+    from tsgyro_rt.cm4 import CycleModel
+
+    nat = pil.NativeCounter(CycleModel(), dis, 0x1000, len(steps), cycle_cap=cycle_cap)
+    ffi, ctx = nat.ffi, nat.ctx
+    regs = {LR: 0x2001, SP: 0}
+    stops = []
+
+    def reg_read(uc, regid, value):
+        ffi.cast("uint32_t *", value)[0] = regs[regid]
+        return 0
+
+    keep = [ffi.callback("tsg_uc_reg_read_fn", reg_read),
+            ffi.callback("tsg_uc_emu_stop_fn", lambda uc: stops.append(1) or 0)]
+    ctx.api.reg_read, ctx.api.emu_stop = keep
+    ctx.api.reg_lr, ctx.api.reg_sp = LR, SP
+    ctx.prev_end = 0xFFFF_FFFF
+    for sp, blocks in steps:
+        regs[SP] = sp
+        for start, size in blocks:
+            nat.mod.lib.tsg_pil_block_hook(ffi.NULL, start, size, ctx)
+        if ctx.fail:
+            break
+        ctx.k += 1
+    return nat, stops, keep
+
+
+def test_native_block_hook_counts_as_the_python_block_hook():
+    from tsgyro_rt.cm4 import CycleModel
+    from tsgyro_rt.target import _StepCounter
+
+    dis, steps = _synthetic()
+    py = _StepCounter(CycleModel(), dis, entry=0x1000, lr_sp=(LR, SP))
+
+    class FakeUc:
+        sp = 0
+
+        def reg_read(self, regid):
+            return 0x2001 if regid == LR else self.sp
+
+    uc = FakeUc()
+    for sp, blocks in steps:
+        uc.sp = sp
+        for start, size in blocks:
+            py.on_block(uc, start, size, None)
+    nat, stops, _ = _native(dis, steps)
+    ins, base, taken = nat.counts(len(steps))
+    assert [tuple(c) for c in py.counts] == list(zip(ins.tolist(), base.tolist(), taken.tolist()))
+    assert py.counts[0][1] < sum(CycleModel().cost(dis.insns[a]) for a in (0x1000, 0x1002, 0x1004, 0x1006, 0x1000,
+                                                                          0x1002, 0x1004, 0x1008, 0x100a))  # pipelined
+    funcs, classes, executed = nat.breakdown()
+    assert funcs == py.funcs and classes == py.classes and executed == py.executed()
+    assert nat.ctx.min_sp == py.min_sp_entry == 0x2000_1E80
+    assert not stops and nat.ctx.fail == 0
+
+
+def test_native_block_hook_stops_the_emulation_past_the_cycle_cap():
+    dis, steps = _synthetic()
+    full, _, _ = _native(dis, steps)
+    first = int(full.counts(1)[1][0] + 2 * full.counts(1)[2][0])
+    nat, stops, _ = _native(dis, steps, cycle_cap=first - 1)
+    assert nat.ctx.fail == 2 and nat.ctx.fail_step == 0 and stops == [1]
+    nat, stops, _ = _native(dis, steps, cycle_cap=first)  # the cap is inclusive
+    assert nat.ctx.fail == 0 and not stops
+
+
+# --------------------------------------------------------------------------------------
 # the emulated target in the loop
 # --------------------------------------------------------------------------------------
 

@@ -45,8 +45,8 @@ from .sil import ProgressFn, SilRun, SilSetup, execute
 from .target import (CROSS, FLASH_BASE, FLASH_SIZE, RAM_BASE, RAM_SIZE, RETURN_ADDR, STACK_PAINT, TRACE_BASE,
                      BuildInfo, _enable_fpu, _load_image, _StepCounter, cross_build)
 
-__all__ = ["TARGETS", "DEFAULT_MHZ", "DEFAULT_CYCLE_CAP", "DEFAULT_BLOCK_CAP", "PilImage", "PilSession",
-           "PilResult", "pil_scenario", "build_image", "host_module", "run"]
+__all__ = ["TARGETS", "DEFAULT_MHZ", "DEFAULT_CYCLE_CAP", "DEFAULT_BLOCK_CAP", "PilImage", "NativeCounter",
+           "PilSession", "PilResult", "pil_scenario", "build_image", "host_module", "run"]
 
 #: Targets of ``tsgyro-rt sil --target``.
 TARGETS = ("cortex-m4f",)
@@ -351,6 +351,107 @@ class PilResult:
         }
 
 
+class NativeCounter:
+    """The state of the native block hook: its ``tsg_pil_ctx_t``, tables and per-step arrays.
+
+    Blocks are priced by :meth:`tsgyro_rt.target._StepCounter.block` (the bench's code) on
+    their first sight, through a cffi callback; the counts per block and per step are kept
+    in numpy arrays the C hook writes. The unicorn part of the context (``uc``, ``api``,
+    ``entry``, ``mailbox``, ...) is set by :class:`PilSession`.
+
+    Parameters
+    ----------
+    model : CycleModel
+    dis : Disassembly
+    step_addr : int
+        Address of ``tsg_step``.
+    steps : int
+        Capacity of the per-step arrays.
+    cycle_cap, block_cap : int
+    """
+
+    def __init__(self, model: CycleModel, dis: Disassembly, step_addr: int, steps: int,
+                 cycle_cap: int = DEFAULT_CYCLE_CAP, block_cap: int = DEFAULT_BLOCK_CAP) -> None:
+        self.counter = _StepCounter(model, dis, entry=step_addr)
+        self.charges: list[Any] = []
+        self.miss_error: str | None = None
+        self.mod = host_module()
+        ffi = self.ffi = self.mod.ffi
+        self.arrays = {
+            "keys": np.zeros(TABLE_SLOTS, dtype=np.uint64), "slot_id": np.zeros(TABLE_SLOTS, dtype=np.int32),
+            "blk_n": np.zeros(MAX_BLOCKS, dtype=np.uint32), "blk_base": np.zeros(MAX_BLOCKS, dtype=np.uint32),
+            "blk_first_ls": np.zeros(MAX_BLOCKS, dtype=np.uint8), "blk_last_ls": np.zeros(MAX_BLOCKS, dtype=np.uint8),
+            "blk_runs": np.zeros(MAX_BLOCKS, dtype=np.uint64), "instructions": np.zeros(steps, dtype=np.uint32),
+            "base_cycles": np.zeros(steps, dtype=np.uint32), "taken": np.zeros(steps, dtype=np.uint32)}
+        ctx = self.ctx = ffi.new("tsg_pil_ctx_t *")
+        for key, ctype in (("keys", "uint64_t *"), ("slot_id", "int32_t *"), ("blk_n", "uint32_t *"),
+                           ("blk_base", "uint32_t *"), ("blk_first_ls", "uint8_t *"), ("blk_last_ls", "uint8_t *"),
+                           ("blk_runs", "uint64_t *"), ("instructions", "uint32_t *"),
+                           ("base_cycles", "uint32_t *"), ("taken", "uint32_t *")):
+            setattr(ctx, key, ffi.cast(ctype, self.arrays[key].ctypes.data))
+        ctx.table_size = TABLE_SLOTS
+        ctx.max_blocks = MAX_BLOCKS
+        ctx.capacity = steps
+        ctx.min_sp = 0xFFFF_FFFF
+        ctx.step_addr = step_addr
+        ctx.refill = model.refill
+        ctx.cycle_cap = cycle_cap
+        ctx.block_cap = block_cap
+        self._miss = ffi.callback("tsg_pil_miss_fn", self._on_miss, error=-1)
+        ctx.miss = self._miss
+
+    @property
+    def hook_address(self) -> int:
+        """Address of ``tsg_pil_block_hook`` (for ``uc_hook_add``)."""
+        return int(self.ffi.cast("uintptr_t", self.ffi.addressof(self.mod.lib, "tsg_pil_block_hook")))
+
+    @property
+    def ctx_address(self) -> int:
+        """Address of the ``tsg_pil_ctx_t`` (the hooks' user data)."""
+        return int(self.ffi.cast("uintptr_t", self.ctx))
+
+    def _on_miss(self, user: Any, start: int, size: int) -> int:
+        """The charge of a new translated block (the bench's own :meth:`_StepCounter.block`) into the tables."""
+        try:
+            info = self.counter.block(start, size)
+        except Exception as exc:  # reported by PilSession.check(): a block hook cannot raise into unicorn
+            self.miss_error = str(exc)
+            return -1
+        i = len(self.charges)
+        if i >= MAX_BLOCKS:
+            self.miss_error = f"more than {MAX_BLOCKS} distinct translated blocks"
+            return -1
+        a = self.arrays
+        a["blk_n"][i], a["blk_base"][i] = info.n, info.base
+        a["blk_first_ls"][i], a["blk_last_ls"][i] = int(info.first_ls), int(info.last_ls)
+        self.charges.append(info)
+        return i
+
+    def counts(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Instructions, base cycles and taken branches of the first ``k`` steps (int64)."""
+        a = self.arrays
+        return (a["instructions"][:k].astype(np.int64), a["base_cycles"][:k].astype(np.int64),
+                a["taken"][:k].astype(np.int64))
+
+    def breakdown(self) -> tuple[dict[str, int], dict[str, int], dict[int, int]]:
+        """Instructions by function and by class, and executions by address, over the steps so far."""
+        funcs: dict[str, int] = {}
+        classes: dict[str, int] = {}
+        executed: dict[int, int] = {}
+        runs = self.arrays["blk_runs"]
+        for i, info in enumerate(self.charges):
+            r = int(runs[i])
+            if r == 0:
+                continue
+            for f, m in info.funcs:
+                funcs[f] = funcs.get(f, 0) + m * r
+            for cl, m in info.classes:
+                classes[cl] = classes.get(cl, 0) + m * r
+            for addr in info.addrs:
+                executed[addr] = executed.get(addr, 0) + r
+        return funcs, classes, executed
+
+
 class PilSession:
     """One PIL run's emulator: the image loaded and reset, the native hooks armed.
 
@@ -417,21 +518,11 @@ class PilSession:
         # paint the stack after the reset: the high-water mark is that of the steps
         uc.mem_write(self.stack_low, bytes([STACK_PAINT]) * (self.stack_top - self.stack_low))
 
-        self.counter = _StepCounter(self.model, image.dis, entry=self.step_addr)
-        self.charges: list[Any] = []
-        self._miss_error: str | None = None
-        mod = host_module()
-        self.mod = mod
-        ffi = mod.ffi
-        self.ffi = ffi
-        self._arrays = {
-            "keys": np.zeros(TABLE_SLOTS, dtype=np.uint64), "slot_id": np.zeros(TABLE_SLOTS, dtype=np.int32),
-            "blk_n": np.zeros(MAX_BLOCKS, dtype=np.uint32), "blk_base": np.zeros(MAX_BLOCKS, dtype=np.uint32),
-            "blk_first_ls": np.zeros(MAX_BLOCKS, dtype=np.uint8), "blk_last_ls": np.zeros(MAX_BLOCKS, dtype=np.uint8),
-            "blk_runs": np.zeros(MAX_BLOCKS, dtype=np.uint64), "instructions": np.zeros(steps, dtype=np.uint32),
-            "base_cycles": np.zeros(steps, dtype=np.uint32), "taken": np.zeros(steps, dtype=np.uint32)}
-        ctx = ffi.new("tsg_pil_ctx_t *")
+        native = NativeCounter(self.model, image.dis, self.step_addr, steps, self.cycle_cap, self.block_cap)
+        self.native = native
+        self.mod, self.ffi, ctx = native.mod, native.ffi, native.ctx
         self.ctx = ctx
+        ffi = self.ffi
         ctx.uc = ffi.cast("void *", uc._uch.value)
 
         def fn(name: str, ctype: str) -> Any:
@@ -446,49 +537,15 @@ class PilSession:
         ctx.api.reg_r0, ctx.api.reg_sp = A.UC_ARM_REG_R0, A.UC_ARM_REG_SP
         ctx.api.reg_lr, ctx.api.reg_pc = A.UC_ARM_REG_LR, A.UC_ARM_REG_PC
         ctx.entry = syms["tsg_target_pil_step"] & ~1
-        ctx.step_addr = self.step_addr
         ctx.return_addr = RETURN_ADDR
         ctx.stack_top = self.stack_top
         ctx.mailbox = MAILBOX
-        ctx.refill = self.model.refill
-        ctx.cycle_cap = self.cycle_cap
-        ctx.block_cap = self.block_cap
-        self._miss = ffi.callback("tsg_pil_miss_fn", self._on_miss, error=-1)
-        ctx.miss = self._miss
-        for key, ctype in (("keys", "uint64_t *"), ("slot_id", "int32_t *"), ("blk_n", "uint32_t *"),
-                           ("blk_base", "uint32_t *"), ("blk_first_ls", "uint8_t *"), ("blk_last_ls", "uint8_t *"),
-                           ("blk_runs", "uint64_t *"), ("instructions", "uint32_t *"),
-                           ("base_cycles", "uint32_t *"), ("taken", "uint32_t *")):
-            setattr(ctx, key, ffi.cast(ctype, self._arrays[key].ctypes.data))
-        ctx.table_size = TABLE_SLOTS
-        ctx.max_blocks = MAX_BLOCKS
-        ctx.capacity = steps
-        ctx.min_sp = 0xFFFF_FFFF
         hook = ctypes.c_size_t()
-        native = int(ffi.cast("uintptr_t", ffi.addressof(mod.lib, "tsg_pil_block_hook")))
         # begin 1 > end 0: every address (unicorn's convention)
-        status = uclib.uc_hook_add(uc._uch, ctypes.byref(hook), UC_HOOK_BLOCK, ctypes.c_void_p(native),
-                                   ctypes.c_void_p(int(ffi.cast("uintptr_t", ctx))), ctypes.c_uint64(1),
-                                   ctypes.c_uint64(0))
+        status = uclib.uc_hook_add(uc._uch, ctypes.byref(hook), UC_HOOK_BLOCK, ctypes.c_void_p(native.hook_address),
+                                   ctypes.c_void_p(native.ctx_address), ctypes.c_uint64(1), ctypes.c_uint64(0))
         if status != 0:
             raise TargetError(f"unicorn refused the native block hook: {UcError(status)}")
-
-    def _on_miss(self, user: Any, start: int, size: int) -> int:
-        """The charge of a new translated block (the bench's own :meth:`_StepCounter.block`) into the tables."""
-        try:
-            info = self.counter.block(start, size)
-        except Exception as exc:  # reported by check(): a block hook cannot raise into unicorn
-            self._miss_error = str(exc)
-            return -1
-        i = len(self.charges)
-        if i >= MAX_BLOCKS:
-            self._miss_error = f"more than {MAX_BLOCKS} distinct translated blocks"
-            return -1
-        a = self._arrays
-        a["blk_n"][i], a["blk_base"][i] = info.n, info.base
-        a["blk_first_ls"][i], a["blk_last_ls"][i] = int(info.first_ls), int(info.last_ls)
-        self.charges.append(info)
-        return i
 
     def step_hook(self, ffi: Any) -> tuple[Any, Any]:
         """``(tsg_sil_config_t.step, step_ctx)`` as cdata of the SIL module's ``ffi``.
@@ -497,7 +554,7 @@ class PilSession:
         """
         own = self.ffi
         fn = ffi.cast("tsg_sil_step_fn", int(own.cast("uintptr_t", own.addressof(self.mod.lib, "tsg_pil_step"))))
-        return fn, ffi.cast("void *", int(self.ffi.cast("uintptr_t", self.ctx)))
+        return fn, ffi.cast("void *", self.native.ctx_address)
 
     @property
     def steps_done(self) -> int:
@@ -523,8 +580,8 @@ class PilSession:
             msg += f"; cap {self.cycle_cap} cycles"
         elif c.fail == 3:
             msg += f"; cap {self.block_cap} blocks per call"
-        elif c.fail == 6 and self._miss_error:
-            msg += f": {self._miss_error}"
+        elif c.fail == 6 and self.native.miss_error:
+            msg += f": {self.native.miss_error}"
         raise TargetError(msg + "); nothing written")
 
     def execute(self, setup: SilSetup, progress: ProgressFn | None = None,
@@ -555,26 +612,10 @@ class PilSession:
     def result(self) -> PilResult:
         """The figures of the steps run so far."""
         k = self.steps_done
-        a = self._arrays
-        ins = a["instructions"][:k].astype(np.int64)
-        base = a["base_cycles"][:k].astype(np.int64)
-        taken = a["taken"][:k].astype(np.int64)
+        ins, base, taken = self.native.counts(k)
         stack = bytes(self.uc.mem_read(self.stack_low, self.stack_top - self.stack_low))
         lowest = next((i for i, b in enumerate(stack) if b != STACK_PAINT), len(stack)) + self.stack_low
-        funcs: dict[str, int] = {}
-        classes: dict[str, int] = {}
-        executed: dict[int, int] = {}
-        runs = a["blk_runs"]
-        for i, info in enumerate(self.charges):
-            r = int(runs[i])
-            if r == 0:
-                continue
-            for f, m in info.funcs:
-                funcs[f] = funcs.get(f, 0) + m * r
-            for cl, m in info.classes:
-                classes[cl] = classes.get(cl, 0) + m * r
-            for addr in info.addrs:
-                executed[addr] = executed.get(addr, 0) + r
+        funcs, classes, executed = self.native.breakdown()
         n = max(k, 1)
         return PilResult(
             instructions=ins, base_cycles=base, taken=taken, cycles=base + self.model.refill * taken,
