@@ -24,6 +24,12 @@ def _setup(duration: float = STEPS_DURATION) -> sil.SilSetup:
     return sil.prepare(sc, duration=duration)
 
 
+def _per_s(benchmark: Any, steps: int) -> float | None:
+    """Steps per second of the median round (None under --benchmark-disable: no statistics)."""
+    stats = getattr(benchmark, "stats", None)
+    return steps / stats.stats.median if stats is not None else None
+
+
 def _bench_pil(benchmark: Any, specialized: bool) -> None:
     setup = _setup()
     image = pil.build_image(setup, specialized)  # the cross build, once
@@ -39,7 +45,7 @@ def _bench_pil(benchmark: Any, specialized: bool) -> None:
     res = sessions[-1].result()
     benchmark.extra_info.update({
         "steps": run.steps,
-        "steps_per_s": run.steps / benchmark.stats.stats.median,
+        "steps_per_s": _per_s(benchmark, run.steps),
         "c_loop_steps_per_s_last": run.time_split["c_loop_steps_per_s"],
         "target_us_per_step_last": run.time_split["step_s"] / run.steps * 1e6,
         "cycles_median": float(np.median(res.cycles)),
@@ -66,4 +72,4 @@ def test_open_loop_emulation_with_python_hooks(benchmark):
     emu = benchmark.pedantic(target.emulate, args=(build.elf, Y, R, V, x0), kwargs={"dis": dis}, rounds=3,
                              iterations=1)
     benchmark.extra_info.update({"steps": len(emu.cycles),
-                                 "steps_per_s": len(emu.cycles) / benchmark.stats.stats.median})
+                                 "steps_per_s": _per_s(benchmark, len(emu.cycles))})
