@@ -362,3 +362,45 @@ def test_cli_sil_target_options(tmp_path, capsys, args, pattern):
     assert main(["sil", "paper_case1", "--duration", "1e-4", "--no-plots", "--out", str(out), *args]) == 2
     assert re.search(pattern, capsys.readouterr().err)
     assert not out.exists()
+
+
+# --------------------------------------------------------------------------------------
+# the C files: strict builds, no state
+# --------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("cc", ["gcc", "clang"])
+@pytest.mark.parametrize("opt", ["-O0", "-O2"])
+@pytest.mark.parametrize("src,flags,allowed", [
+    ("host/tsg_pil_host.c", ["-DTSG_USE_FLOAT"], {"memcpy"}),
+    ("host/tsg_target_pil.c", ["-DTSG_USE_FLOAT"], {"tsg_init", "tsg_reset", "tsg_step"}),
+    ("host/tsg_target_pil.c", [], {"tsg_init", "tsg_reset", "tsg_step"}),
+])
+def test_pil_c_files_build_strictly_without_state(tmp_path, cc, opt, src, flags, allowed):
+    import shutil
+    import subprocess
+
+    from conftest import CSRC
+    from test_c_build import STRICT
+
+    if shutil.which(cc) is None:
+        pytest.fail(f"{cc} is not installed; `make test` installs it (apt-get install {cc})")
+    obj = tmp_path / "x.o"
+    defs = [f"-I{CSRC}", f"-I{GAINS}", '-DTSG_TARGET_HEADER="paper_case1.h"',
+            "-DTSG_TARGET_PARAMS=TSG_PAPER_CASE1_PARAMS_INIT"]
+    p = subprocess.run([cc, *STRICT, opt, *flags, *defs, "-c", str(CSRC / src), "-o", str(obj)],
+                       capture_output=True, text=True)
+    assert p.returncode == 0 and p.stderr == "", p.stderr
+    out = subprocess.run(["nm", str(obj)], capture_output=True, text=True, check=True).stdout
+    syms = [(f[-2], f[-1]) for f in (ln.split() for ln in out.splitlines()) if len(f) >= 2]
+    assert not [n for k, n in syms if k in "BbDdCGgSsVv"], out  # no globals with state
+    assert {n for k, n in syms if k == "U"} <= allowed, out     # no malloc, no stdio
+
+
+def test_pil_host_file_refuses_the_double_build(tmp_path):
+    import subprocess
+
+    from conftest import CSRC
+
+    p = subprocess.run(["gcc", "-std=c99", f"-I{CSRC}", "-c", str(CSRC / "host/tsg_pil_host.c"), "-o",
+                        str(tmp_path / "x.o")], capture_output=True, text=True)
+    assert p.returncode != 0 and "built with -DTSG_USE_FLOAT" in p.stderr
