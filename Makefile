@@ -22,7 +22,7 @@ all: test
 $(STAMP): pyproject.toml setup.py python/tsgyro_rt/_build.py $(wildcard csrc/*.c csrc/*.h csrc/host/*.c csrc/host/*.h)
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip setuptools wheel
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m pip install --quiet -e '.[test,campaign]'
 	touch $@
 
 ## demo: synthesize the paper design (header, JSON, report, specialized step) and run the paper's case 1 in the loop, to $(OUT)/

@@ -4,7 +4,8 @@ Data flow: TOML design (:mod:`.design`) -> T-S model (:mod:`.model`) -> LMI
 synthesis and verification (:mod:`.synth`) -> C header, JSON report and specialized
 step (:mod:`.export`, :mod:`.codegen`, :mod:`.artifacts`) -> compiled C step
 (:mod:`.controller`) -> SIL, verification (:mod:`.sil`, :mod:`.metrics`) -> timing
-and target (:mod:`.bench`, :mod:`.target`), FMI 2.0 FMU (:mod:`.fmu`) -> command line
+and target (:mod:`.bench`, :mod:`.target`), FMI 2.0 FMU (:mod:`.fmu`), campaigns
+(:mod:`.campaign`) -> command line
 (:mod:`.cli`).
 
 The main entry points are importable from the package itself (loaded on first use,
@@ -26,7 +27,7 @@ inside functions; imports under ``if TYPE_CHECKING:`` do not count):
 - L2 synthesis and code generation: synth, export, codegen, artifacts
 - L3 compiled core: _build, controller, replay
 - L4 closed loop and verification: scenario, sil, metrics, plots, equivalence, vectors, fastpow_loop, interop_control
-- L5 timing, target and FMU export: bench, target, cm4, cycle_check, fmu
+- L5 timing, target, FMU export and campaigns: bench, target, cm4, cycle_check, fmu, campaign
 - L6 front ends: cli, and this package's lazy re-exports
 """
 
@@ -43,7 +44,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("synth", "export", "codegen", "artifacts"),
     ("_build", "controller", "replay"),
     ("scenario", "sil", "metrics", "plots", "equivalence", "vectors", "fastpow_loop", "interop_control"),
-    ("bench", "target", "cm4", "cycle_check", "fmu"),
+    ("bench", "target", "cm4", "cycle_check", "fmu", "campaign"),
     ("cli", "__init__"),
 )
 

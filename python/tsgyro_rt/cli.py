@@ -38,6 +38,7 @@ examples:
   tsgyro-rt sil paper_case1 --out out/sil/paper_case1
   tsgyro-rt bench --header gains/paper_case1.h --precision float --instructions --json out/bench_float.json
   tsgyro-rt fmu gains/paper_case1.toml --out out/paper_case1.fmu
+  tsgyro-rt campaign stiffness_spread.toml --out out/campaign/stiffness_spread
 """
 
 
@@ -333,6 +334,73 @@ def _cmd_fmu(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_campaign(args: argparse.Namespace) -> int:
+    """``campaign``: run a campaign file (or one of its runs with --only) and print its report."""
+    from . import campaign
+
+    if args.runs is not None and not 1 <= args.runs <= campaign.MAX_RUNS:
+        raise TsgError(f"--runs must be in [1, {campaign.MAX_RUNS}], got {args.runs}")
+    if args.workers is not None and not 1 <= args.workers <= 4096:
+        raise TsgError(f"--workers must be in [1, 4096], got {args.workers}")
+    if args.scheduler is not None and args.workers is not None:
+        raise TsgError("--workers sizes the local process pool; a Dask cluster (--scheduler) has its own workers")
+    camp = campaign.load_campaign(args.file, args.runs)
+    out = Path(args.out) if args.out else Path("out") / "campaign" / camp.name
+    if args.only is not None:
+        return _campaign_only(args, camp, out)
+    executor = None
+    if args.scheduler is not None:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise TsgError(f"--scheduler needs dask distributed: {campaign.EXTRA_INSTALL}") from None
+        try:
+            executor = Client(args.scheduler, timeout=30)
+        except (OSError, TimeoutError) as exc:
+            raise TsgError(f"--scheduler {args.scheduler}: cannot connect ({exc})") from None
+    print(f"campaign {camp.name}: {camp.runs:,} runs of {camp.scenario} ({camp.duration:g} model time each)"
+          + (f" on {args.scheduler}" if args.scheduler else ""))
+    try:
+        res = campaign.run_campaign(args.file, out, executor, resume=args.resume, runs=args.runs,
+                                    workers=args.workers, plots=not args.no_plots,
+                                    progress=campaign.progress_printer())
+    finally:
+        if executor is not None:
+            executor.close()
+    print(campaign.report_text(res.summary), end="")
+    print(f"wrote {out}/: runs/ (Parquet), summary.json, report.txt, worst/"
+          + ("" if args.no_plots else ", figures/"))
+    if res.summary["failed_chunks"]:
+        print(f"tsgyro-rt: warning: {len(res.summary['failed_chunks'])} chunks failed twice; their runs are "
+              "missing (see summary.json failed_chunks; --resume retries them)", file=sys.stderr)
+    return 0
+
+
+def _campaign_only(args: argparse.Namespace, camp: Any, out: Path) -> int:
+    """``campaign --only RUN``: one run as a sil run (traces, metrics, figures, and its scenario file)."""
+    from . import campaign, metrics, sil
+    from .export import StagedFiles, check_output_dir
+
+    if not 0 <= args.only < camp.runs:
+        raise TsgError(f"--only: run {args.only} is not a run of {camp.name} (0 to {camp.runs - 1})")
+    target = out / f"run{args.only}"
+    check_output_dir(target)
+    sc = campaign.run_scenario(camp, args.only)
+    setup = sil.prepare(sc, duration=camp.duration, plots=not args.no_plots)
+    print(f"campaign {camp.name}, run {args.only}: sil {sc.name} ({setup.steps:,} steps)")
+    sil_args = argparse.Namespace(save_inputs=False, no_plots=args.no_plots)
+    with StagedFiles(inputs=(Path(args.file),)) as stage:
+        stage.path(target / "scenario.toml").write_text(campaign.run_scenario_text(camp, args.only),
+                                                        encoding="utf-8")
+        m, written = _sil_outputs(sil_args, setup, target, stage)
+        stage.commit()
+    print(metrics.comparison_table(m, sc.paper))
+    for line in metrics.summary_lines(m):
+        print(line)
+    print(f"wrote {target}/: scenario.toml, {', '.join(written)}")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     import tempfile
 
@@ -558,6 +626,28 @@ def build_parser() -> argparse.ArgumentParser:
                    help="use the design-specialized step (as `tsgyro-rt synth --step` writes it) instead of the "
                         "generic tsg_step")
     p.set_defaults(func=_cmd_fmu)
+
+    p = sub.add_parser("campaign", help="Monte Carlo / grid campaign of a scenario: Parquet rows, yield report",
+                       description="Run a campaign file (docs/campaigns.md): many runs of one scenario with "
+                                   "parameters drawn or on a grid, in chunks on a local process pool or a Dask "
+                                   "cluster. Writes DIR/runs/*.parquet (one row per run), summary.json, "
+                                   "report.txt, figures/ and worst/*.toml (scenario files of the 5 runs with "
+                                   "the largest true_position_max, for `tsgyro-rt sil`). Needs the 'campaign' "
+                                   "extra (pip install 'tsgyro-rt[campaign]').")
+    p.add_argument("file", metavar="FILE.toml", help="campaign file")
+    p.add_argument("--out", metavar="DIR", help="output folder (default out/campaign/NAME; must not exist "
+                                                "unless --resume)")
+    p.add_argument("--runs", type=_count, metavar="N", help="samples (per grid point) instead of the file's runs")
+    p.add_argument("--workers", type=_count, metavar="N", help="processes of the local pool (default: the CPU "
+                                                               "count)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="run on a Dask distributed cluster, e.g. "
+                                                          "tcp://host:8786 (workers need tsgyro-rt installed)")
+    p.add_argument("--resume", action="store_true", help="finish the campaign in DIR: skip the chunks written "
+                                                         "(the campaign file must be unchanged)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--only", type=_count, metavar="RUN", help="re-run run RUN alone as a sil run (traces, "
+                                                              "metrics, figures) into DIR/runRUN/")
+    p.set_defaults(func=_cmd_campaign)
     return ap
 
 

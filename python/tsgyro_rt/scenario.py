@@ -389,6 +389,33 @@ def parse_scenario(text: str, source: str = "<memory>", base: Path | None = None
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise DesignError(f"{source}: TOML syntax error: {exc}") from None
+    return scenario_from_data(data, source, base)
+
+
+def scenario_from_data(data: dict[str, Any], source: str = "<memory>", base: Path | None = None) -> Scenario:
+    """Validate an already-parsed scenario document (the dict ``tomllib`` gives) into a Scenario.
+
+    The same checks and messages as :func:`parse_scenario`, which calls it; campaigns use it
+    to build each run's scenario from the base document with the run's values set.
+
+    Parameters
+    ----------
+    data : dict
+        The TOML document (not modified).
+    source : str
+        Name for messages.
+    base : Path, optional
+        Folder that relative paths are resolved against (default: the current folder).
+
+    Returns
+    -------
+    Scenario
+
+    Raises
+    ------
+    DesignError
+        Naming the source and the key.
+    """
     r = TableReader(source, data)
     r.check_keys("", data, _TOP_KEYS + _SECTIONS)
     return Scenario(**_top_level(r, data, Path.cwd() if base is None else base), **_reference(r, data),
@@ -669,4 +696,5 @@ def load_scenario(name_or_path: str) -> Scenario:
 
 __all__ = ["paper_reference", "SineDisturbance", "CASE1_DISTURBANCE", "CASE1_X0", "discrete_rate",
            "reference_closed_loop", "SCENARIO_NAME_RE", "RATES", "DIST_KINDS", "UNCERTAIN", "DisturbanceTerm",
-           "NoiseStream", "DisturbanceStream", "Scenario", "parse_scenario", "BUILTIN", "load_scenario"]
+           "NoiseStream", "DisturbanceStream", "Scenario", "parse_scenario", "scenario_from_data", "BUILTIN",
+           "load_scenario"]

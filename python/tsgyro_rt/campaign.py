@@ -1,0 +1,1243 @@
+"""Campaigns: Monte Carlo and grid runs of one scenario, on any executor, with Parquet results and a yield report.
+
+A campaign file (docs/campaigns.md) names a scenario (a built-in or a scenario file),
+the parameters that vary from run to run (``[vary]``: normal, uniform or choice;
+``[grid]``: full factorial, each point crossed with ``runs`` samples) and a pass
+criterion (``[spec]``). The campaign is a pure function of its file:
+
+- run ``r`` of a campaign of seed ``S`` has the seed ``run_seed(S, r)``, the
+  ``r + 1``-th output of a SplitMix64 stream started at ``S``, shifted right by one
+  bit (63 bits, so that it is a TOML integer). That seed is the run's
+  ``[sensor] seed``; the ``i``-th ``noise`` disturbance term gets the ``i + 2``-th
+  output of a SplitMix64 stream started at the run's seed (shifted likewise); the
+  first output of that stream seeds the run's own SplitMix64 draws of its ``[vary]``
+  values (:func:`run_values`), key by key in file order;
+- the controller is shared by every run (keys that would change it are refused).
+
+Runs are split into chunks (one chunk is one task of the executor: the package's own
+process pool, any ``concurrent.futures``-style executor, or a ``dask.distributed.Client``);
+the driver, not the workers, writes every file: one Parquet file per finished chunk under
+``DIR/runs/`` (temporary name, then renamed), ``manifest.json`` (the file hash that
+``resume`` checks), and at the end ``summary.json``, ``report.txt``, the figures and
+``worst/*.toml`` (scenario files that reproduce the runs with the largest
+``true_position_max`` under ``tsgyro-rt sil``).
+
+The per-run evaluation is behind one function, :func:`_evaluate`; the row columns are
+mapped from its result by :func:`_row`.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import hashlib
+import itertools
+import json
+import math
+import os
+import queue
+import sys
+import time
+import tomllib
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from .design import TableReader, load_design, read_toml_text
+from .errors import DesignError, TsgError
+from .resources import gains_dir
+from .scenario import BUILTIN, UNCERTAIN, Scenario, scenario_from_data
+
+#: The pip command that installs what campaigns need beyond the package.
+EXTRA_INSTALL = "pip install 'tsgyro-rt[campaign]'"
+#: SplitMix64 increment (the golden ratio in 64 bits).
+GAMMA = 0x9E3779B97F4A7C15
+MASK64 = (1 << 64) - 1
+#: Largest number of runs of a campaign (grid points times samples).
+MAX_RUNS = 2 ** 31
+#: Default chunk: about this many chunks per worker, at most :data:`MAX_CHUNK` runs each.
+CHUNKS_PER_WORKER = 4
+MAX_CHUNK = 256
+#: Number of worst runs written as scenario files.
+WORST = 5
+#: Quantiles of summary.json (percent).
+QUANTILES = (0, 50, 95, 99, 100)
+#: Two-sided 95 % normal quantile of the Wilson interval.
+Z95 = 1.959963984540054
+#: Keys that would change the controller, shared by every run.
+CONTROLLER_KEYS = ("design", "header", "dob", "precision", "fast_pow")
+#: Keys every run shares by construction (the campaign sets duration itself).
+SHARED_KEYS = ("name", "duration", "substeps", "trace_every")
+#: Variable keys of the scenario format: number of elements (0: a number), or the value type.
+_SHAPES: dict[str, int | str] = {
+    "x0": 4, "xhat0": 4, "rate": "str",
+    "reference.amplitude": 2, "reference.frequency": 2,
+    **{f"plant_uncertainty.{k}": 0 for k in UNCERTAIN},
+    "sensor.noise_rms": 2, "sensor.quantization": 0, "sensor.delay": "bool", "sensor.on_error": "str",
+    "actuator.u_max": "nu", "plant.actuation": "str", "metrics.s_band": 0, "metrics.true_band": 0,
+}
+#: Variable keys of a ``[[disturbance]]`` term (``disturbance.I.KEY``).
+_DIST_SHAPES: dict[str, int] = {"amplitude": 2, "frequency": 2, "phase": 2, "time": 0, "rms": 2, "bandwidth": 0}
+#: Timing columns: measurements of the host, not part of a campaign's determinism.
+TIMING_COLUMNS = ("step_ns_median", "step_ns_max", "deadline_misses")
+#: Error bits of a step status (the fault path's), counted by ``status_errors``.
+ERROR_STATUS = ("ERR_INPUT", "ERR_NUMERIC", "ERR_ARG")
+
+
+# --------------------------------------------------------------------------------------
+# Seeds and draws
+# --------------------------------------------------------------------------------------
+
+def splitmix64(state: int) -> int:
+    """The SplitMix64 output for the state ``state`` (the state is advanced by GAMMA first).
+
+    ``splitmix64(s + i * GAMMA)`` is the ``i + 1``-th output of the stream started at ``s``.
+    """
+    z = (state + GAMMA) & MASK64
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & MASK64
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & MASK64
+    return z ^ (z >> 31)
+
+
+def _nth(seed: int, n: int) -> int:
+    """The n-th output (1-based) of the SplitMix64 stream started at ``seed``, shifted to 63 bits."""
+    return splitmix64((seed + (n - 1) * GAMMA) & MASK64) >> 1
+
+
+def run_seed(campaign_seed: int, run: int) -> int:
+    """Seed of run ``run``: the ``run + 1``-th SplitMix64 output from the campaign seed, >> 1."""
+    return _nth(campaign_seed, run + 1)
+
+
+def draw_seed(seed: int) -> int:
+    """Seed of a run's own draws of its [vary] values: the first output from the run's seed, >> 1."""
+    return _nth(seed, 1)
+
+
+def noise_seed(seed: int, term: int) -> int:
+    """Seed of the ``term``-th ``noise`` disturbance term of a run: output ``term + 2`` from its seed, >> 1."""
+    return _nth(seed, term + 2)
+
+
+class _Draws:
+    """Uniform and normal draws from a SplitMix64 stream (documented, independent of numpy's generators)."""
+
+    def __init__(self, seed: int) -> None:
+        self._state = seed & MASK64
+
+    def uniform(self) -> float:
+        """The next draw in [0, 1): the top 53 bits of the next output times 2^-53."""
+        out = splitmix64(self._state)
+        self._state = (self._state + GAMMA) & MASK64
+        return (out >> 11) * 2.0 ** -53
+
+    def normal(self) -> float:
+        """A standard normal draw (Box-Muller of two uniforms, the cosine branch)."""
+        u1 = 1.0 - self.uniform()  # in (0, 1]
+        u2 = self.uniform()
+        return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+
+
+# --------------------------------------------------------------------------------------
+# The campaign file
+# --------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Param:
+    """A varied key: ``normal``/``uniform``/``choice`` (``[vary]``) or ``grid`` ([grid]).
+
+    Attributes
+    ----------
+    key : str
+        Dotted path into the scenario format.
+    kind : str
+    args : tuple
+        [mean, sd], [low, high], or the values (choice and grid).
+    size : int
+        Elements of a vector key; 0 for a number, -1 for a string or boolean key.
+    """
+
+    key: str
+    kind: str
+    args: tuple[Any, ...]
+    size: int
+
+    @property
+    def columns(self) -> list[str]:
+        """Its row columns: the key, or ``key[i]`` per element of a vector key."""
+        return [f"{self.key}[{i}]" for i in range(self.size)] if self.size > 0 else [self.key]
+
+    def column_values(self, value: Any) -> list[Any]:
+        """A value of the key as its column values."""
+        return [float(x) for x in value] if self.size > 0 else [value]
+
+
+@dataclass(frozen=True)
+class Campaign:
+    """A validated campaign file (:func:`parse_campaign`).
+
+    Attributes
+    ----------
+    name : str
+    source : str
+        The campaign file, for messages.
+    scenario : str
+        The scenario as the file names it.
+    base : Path
+        Folder that the scenario's relative paths are resolved against.
+    document : dict
+        The scenario's TOML document.
+    samples : int
+        ``runs``: samples (per grid point with [grid]).
+    seed : int
+    duration : float
+    chunk : int or None
+        Runs per task (None: chosen from the runs and the workers).
+    vary, grid : tuple of Param
+    after : float
+    spec : dict
+        Column -> upper limit.
+    force : bool
+        Whether the design is a force design (two inputs, sigma instead of s).
+    sha256 : str
+        Of the campaign file and the scenario file (what ``resume`` checks).
+    """
+
+    name: str
+    source: str
+    scenario: str
+    base: Path
+    document: dict[str, Any]
+    samples: int
+    seed: int
+    duration: float
+    chunk: int | None
+    vary: tuple[Param, ...]
+    grid: tuple[Param, ...]
+    after: float
+    spec: dict[str, float]
+    force: bool
+    sha256: str = ""
+
+    @property
+    def points(self) -> int:
+        """Grid points (1 without [grid])."""
+        return math.prod(len(p.args) for p in self.grid)
+
+    @property
+    def runs(self) -> int:
+        """All runs: grid points times samples."""
+        return self.points * self.samples
+
+    @property
+    def nu(self) -> int:
+        """Inputs of the controller."""
+        return 2 if self.force else 4
+
+    @property
+    def param_columns(self) -> list[str]:
+        """Columns of the varied keys, [grid] first."""
+        return [c for p in (*self.grid, *self.vary) for c in p.columns]
+
+    @property
+    def metric_columns(self) -> list[str]:
+        """Columns of the run's metrics (the timing ones included), in row order."""
+        return metric_columns(self.force)
+
+
+def metric_columns(force: bool) -> list[str]:
+    """The metric columns of a row for a paper (``force`` false) or force design, in row order."""
+    s, nu = ("sigma", 2) if force else ("s", 4)
+    return ([f"{s}_settling[{i}]" for i in range(2 if force else 4)]
+            + [f"true_error_max[{i}]" for i in range(4)] + ["true_position_max"]
+            + [f"dob_error_rms[{i}]" for i in range(2)] + [f"control_rms[{i}]" for i in range(nu)]
+            + ["status_errors", *TIMING_COLUMNS])
+
+
+def _check_number(r: TableReader, where: str, v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
+        raise r.fail(where, f"must be a finite number, got {v!r:.60}")
+    return float(v)
+
+
+def _shape(r: TableReader, where: str, key: str, doc: dict[str, Any], nu: int) -> int:
+    """Elements of a variable key (0 a number, -1 a string or boolean), or DesignError naming it."""
+    parts = key.split(".")
+    if parts[0] in CONTROLLER_KEYS:
+        raise r.fail(where, f"{parts[0]!r} would change the controller, which every run of a campaign shares; "
+                            "run one campaign per controller")
+    if parts[0] in SHARED_KEYS:
+        raise r.fail(where, f"{parts[0]!r} is shared by every run (set the campaign's duration at its top level)")
+    if key == "sensor.seed" or (parts[0] == "disturbance" and parts[-1] == "seed"):
+        raise r.fail(where, "seeds are set by the campaign from each run's seed (see the campaign's seed)")
+    if parts[0] == "disturbance":
+        terms = doc.get("disturbance")
+        if len(parts) != 3 or not parts[1].isdigit() or parts[2] not in _DIST_SHAPES:
+            raise r.fail(where, f"a disturbance key is disturbance.I.KEY with KEY one of {', '.join(_DIST_SHAPES)}")
+        i = int(parts[1])
+        if not isinstance(terms, list) or i >= len(terms):
+            raise r.fail(where, f"the scenario has no [[disturbance]] term {i} (terms are numbered from 0)")
+        kind = terms[i].get("kind") if isinstance(terms[i], dict) else None
+        allowed = {"sine": ("amplitude", "frequency", "phase"), "step": ("amplitude", "time"),
+                   "noise": ("rms", "bandwidth")}.get(str(kind), ())
+        if parts[2] not in allowed:
+            raise r.fail(where, f"a {kind} term has no {parts[2]!r} (it has: {', '.join(allowed)})")
+        return _DIST_SHAPES[parts[2]]
+    if key not in _SHAPES:
+        raise r.fail(where, f"not a variable scenario key (use one of: {', '.join(_SHAPES)}, disturbance.I.KEY)")
+    s = _SHAPES[key]
+    return nu if s == "nu" else (-1 if isinstance(s, str) else int(s))
+
+
+def _check_value(r: TableReader, where: str, v: Any, size: int, key: str) -> Any:
+    """A value of a key (choice or grid entry) of the right type and shape."""
+    if size > 0:
+        if not isinstance(v, list) or len(v) != size:
+            raise r.fail(where, f"{key} takes a list of {size} numbers, got {v!r:.60}")
+        return [_check_number(r, where, x) for x in v]
+    if size == 0:
+        return _check_number(r, where, v)
+    want = bool if _SHAPES.get(key) == "bool" else str
+    if not isinstance(v, want):
+        raise r.fail(where, f"{key} takes {'true or false' if want is bool else 'a string'}, got {v!r:.60}")
+    return v
+
+
+def _param(r: TableReader, key: str, spec: Any, doc: dict[str, Any], nu: int) -> Param:
+    """One [vary] entry."""
+    where = f"[vary].{key!r}" if "." in key else f"[vary].{key}"
+    size = _shape(r, where, key, doc, nu)
+    if not isinstance(spec, dict) or len(spec) != 1 or next(iter(spec)) not in ("normal", "uniform", "choice"):
+        raise r.fail(where, "must be one of { normal = [mean, sd] }, { uniform = [low, high] }, "
+                            "{ choice = [value, ...] }")
+    kind, args = next(iter(spec.items()))
+    w = f"{where}.{kind}"
+    if kind == "choice":
+        if not isinstance(args, list) or not args:
+            raise r.fail(w, "must be a non-empty list of values")
+        return Param(key, kind, tuple(_check_value(r, f"{w}[{i}]", v, size, key) for i, v in enumerate(args)), size)
+    if size < 0:
+        raise r.fail(w, f"{key} is not a number; use choice")
+    if not isinstance(args, list) or len(args) != 2:
+        raise r.fail(w, f"must be a list of 2 numbers ({'[mean, sd]' if kind == 'normal' else '[low, high]'})")
+    a, b = (_check_number(r, w, x) for x in args)
+    if kind == "normal" and b < 0:
+        raise r.fail(w, f"the standard deviation must be >= 0, got {b!r}")
+    if kind == "uniform" and b < a:
+        raise r.fail(w, f"low must be <= high, got [{a!r}, {b!r}]")
+    return Param(key, kind, (a, b), size)
+
+
+def _grid_param(r: TableReader, key: str, values: Any, doc: dict[str, Any], nu: int) -> Param:
+    """One [grid] entry: a list of values."""
+    where = f"[grid].{key!r}" if "." in key else f"[grid].{key}"
+    size = _shape(r, where, key, doc, nu)
+    if not isinstance(values, list) or not values:
+        raise r.fail(where, "must be a non-empty list of values")
+    return Param(key, "grid", tuple(_check_value(r, f"{where}[{i}]", v, size, key) for i, v in enumerate(values)),
+                 size)
+
+
+def _scenario_document(r: TableReader, name: str, base: Path) -> tuple[dict[str, Any], Path, str, bytes]:
+    """The scenario's TOML document, its base folder, its source name and bytes."""
+    if name in BUILTIN:
+        return tomllib.loads(BUILTIN[name]), gains_dir(), f"<built-in {name}>", BUILTIN[name].encode()
+    p = Path(name)
+    p = p if p.is_absolute() else base / p
+    if not p.is_file():
+        raise r.fail("scenario", f"neither a built-in scenario ({', '.join(BUILTIN)}) nor a file: {p}")
+    raw, text = read_toml_text(p, "scenario file")
+    try:
+        return tomllib.loads(text), p.resolve().parent, str(p), raw
+    except tomllib.TOMLDecodeError as exc:
+        raise DesignError(f"{p}: TOML syntax error: {exc}") from None
+
+
+def parse_campaign(text: str, source: str = "<memory>", base: Path | None = None,
+                   runs: int | None = None) -> Campaign:
+    """Parse and validate a campaign file (docs/campaigns.md).
+
+    Parameters
+    ----------
+    text : str
+    source : str
+        Name for messages.
+    base : Path, optional
+        Folder that a scenario file is resolved against (default: the current folder).
+    runs : int, optional
+        Overrides the file's ``runs``.
+
+    Returns
+    -------
+    Campaign
+
+    Raises
+    ------
+    DesignError
+        Naming the file and the key: a syntax error, an unknown or missing key, a design
+        key in [vary] or [grid], a bad distribution, a [spec] on an unknown column, or a
+        scenario that is not valid itself.
+    """
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise DesignError(f"{source}: TOML syntax error: {exc}") from None
+    r = TableReader(source, data)
+    r.check_keys("", data, ("name", "scenario", "runs", "seed", "duration", "chunk", "vary", "grid", "spec"))
+    from .scenario import SCENARIO_NAME_RE
+
+    name = r.string(data, "", "name", None)
+    if not SCENARIO_NAME_RE.fullmatch(name):
+        raise r.fail("name", f"must be 1 to 100 letters, digits, '_', '-' or '.', not starting with '.' or '-' "
+                             f"(it names the output folder), got {name!r}")
+    doc, sbase, ssource, _ = _scenario_document(r, r.string(data, "", "scenario", None),
+                                                Path.cwd() if base is None else base)
+    base_sc = scenario_from_data(doc, ssource, sbase)  # the scenario itself must be valid
+    force = load_design(base_sc.design).smc.actuation == "force"
+    samples = r.integer(data, "", "runs", 1, minimum=1) if runs is None else runs
+    if samples < 1:
+        raise TsgError(f"--runs must be >= 1, got {samples}")
+    seed = r.integer(data, "", "seed", 0)
+    if seed >= 1 << 64:
+        raise r.fail("seed", "must be below 2^64")
+    duration = r.number(data, "", "duration", default=base_sc.duration, positive=True)
+    chunk = r.integer(data, "", "chunk", 1, minimum=1) if "chunk" in data else None
+    nu = 2 if force else 4
+    vary_t = data.get("vary", {})
+    grid_t = data.get("grid", {})
+    for sect, t in (("vary", vary_t), ("grid", grid_t)):
+        if not isinstance(t, dict):
+            raise r.fail(f"[{sect}]", "must be a table")
+    vary = tuple(_param(r, k, v, doc, nu) for k, v in vary_t.items())
+    grid = tuple(_grid_param(r, k, v, doc, nu) for k, v in grid_t.items())
+    for p in grid:
+        if p.key in vary_t:
+            raise r.fail(f"[grid].{p.key!r}", "is in [vary] too; a key is either drawn or on the grid")
+    after, spec = _spec(r, data, duration, force)
+    camp = Campaign(name=name, source=source, scenario=str(data["scenario"]), base=sbase, document=doc,
+                    samples=samples, seed=seed, duration=duration, chunk=chunk, vary=vary, grid=grid, after=after,
+                    spec=spec, force=force)
+    if camp.runs > MAX_RUNS:
+        raise r.fail("runs", f"{camp.points} grid points x {samples} samples = {camp.runs} runs, more than "
+                             f"{MAX_RUNS}")
+    return camp
+
+
+def _spec(r: TableReader, data: dict[str, Any], duration: float, force: bool) -> tuple[float, dict[str, float]]:
+    """``[spec]``: ``after`` and an upper limit per listed metric column."""
+    t = data.get("spec", {})
+    if not isinstance(t, dict):
+        raise r.fail("[spec]", "must be a table")
+    allowed = metric_columns(force)
+    after = r.number(t, "spec", "after", default=0.0, nonneg=True) if "after" in t else 0.0
+    if after >= duration:
+        raise r.fail("[spec].after", f"must be below the duration ({duration:g}), got {after:g}")
+    spec: dict[str, float] = {}
+    for k, v in t.items():
+        if k == "after":
+            continue
+        if k not in allowed:
+            raise r.fail(f"[spec].{k!r}", f"not a metric column (use one of: after, {', '.join(allowed)})")
+        spec[k] = _check_number(r, f"[spec].{k!r}", v)
+    return after, spec
+
+
+def load_campaign(path: str | Path, runs: int | None = None) -> Campaign:
+    """Read and validate a campaign file; the scenario file is resolved relative to it.
+
+    Parameters
+    ----------
+    path : str or Path
+    runs : int, optional
+        Overrides the file's ``runs``.
+
+    Returns
+    -------
+    Campaign
+        With ``sha256`` of the campaign file and of the scenario (file or built-in text).
+
+    Raises
+    ------
+    DesignError
+        See :func:`parse_campaign`.
+    """
+    p = Path(path)
+    raw, text = read_toml_text(p, "campaign file")
+    camp = parse_campaign(text, str(p), p.resolve().parent, runs)
+    _, _, _, sraw = _scenario_document(TableReader(str(p), {}), camp.scenario, p.resolve().parent)
+    h = hashlib.sha256(hashlib.sha256(raw).digest() + hashlib.sha256(sraw).digest()).hexdigest()
+    return dataclasses.replace(camp, sha256=h)
+
+
+# --------------------------------------------------------------------------------------
+# One run: its values, its scenario
+# --------------------------------------------------------------------------------------
+
+def run_values(camp: Campaign, run: int) -> tuple[int, dict[str, Any]]:
+    """The seed of a run and the value of each varied key (grid point, then draws).
+
+    Run ``r`` is sample ``r % runs`` of grid point ``r // runs`` (points in the order of
+    ``itertools.product`` over the [grid] lists, the first key slowest). The draws come
+    from a SplitMix64 stream seeded with :func:`draw_seed` of the run's seed, key by key
+    in the order of [vary]: ``normal`` takes two uniforms per element (Box-Muller),
+    ``uniform`` one (``low + (high - low) u``), ``choice`` one (index ``floor(u n)``).
+
+    Returns
+    -------
+    seed : int
+    values : dict
+        Key -> value (a float, a list of floats, or the chosen value).
+    """
+    if not 0 <= run < camp.runs:
+        raise TsgError(f"run {run} is not a run of campaign {camp.name} (0 to {camp.runs - 1})")
+    seed = run_seed(camp.seed, run)
+    values: dict[str, Any] = {}
+    point = run // camp.samples
+    lens = [len(p.args) for p in camp.grid]
+    idx = []
+    for n in reversed(lens):
+        idx.append(point % n)
+        point //= n
+    for p, i in zip(camp.grid, reversed(idx)):
+        values[p.key] = p.args[i]
+    d = _Draws(draw_seed(seed))
+    for p in camp.vary:
+        k = max(p.size, 1)
+        if p.kind == "choice":
+            values[p.key] = p.args[min(int(d.uniform() * len(p.args)), len(p.args) - 1)]
+            continue
+        a, b = p.args
+        xs = [a + b * d.normal() if p.kind == "normal" else a + (b - a) * d.uniform() for _ in range(k)]
+        values[p.key] = xs if p.size > 0 else xs[0]
+    return seed, values
+
+
+def run_document(camp: Campaign, run: int) -> tuple[int, dict[str, Any], dict[str, Any]]:
+    """The scenario document of a run: the base one with the run's values, seeds and duration.
+
+    ``x0`` varied sets ``xhat0`` too, unless ``xhat0`` is varied itself. Relative paths
+    of the document stay relative (to ``camp.base``).
+
+    Returns
+    -------
+    seed : int
+    values : dict
+        See :func:`run_values`.
+    document : dict
+    """
+    seed, values = run_values(camp, run)
+    doc = copy.deepcopy(camp.document)
+    for key, v in values.items():
+        parts = key.split(".")
+        if parts[0] == "disturbance":
+            doc["disturbance"][int(parts[1])][parts[2]] = copy.deepcopy(v)
+        elif len(parts) == 2:
+            sect = doc.setdefault(parts[0], {})
+            sect[parts[1]] = copy.deepcopy(v)
+        else:
+            doc[key] = copy.deepcopy(v)
+    if "x0" in values and "xhat0" not in values:
+        doc["xhat0"] = list(values["x0"])
+    doc.setdefault("sensor", {})["seed"] = seed
+    for i, term in enumerate(t for t in doc.get("disturbance", []) if t.get("kind") == "noise"):
+        term["seed"] = noise_seed(seed, i)
+    doc["duration"] = camp.duration
+    doc["name"] = f"{camp.name}_run{run}"
+    return seed, values, doc
+
+
+def run_scenario(camp: Campaign, run: int) -> Scenario:
+    """The scenario of one run (DesignError for an invalid sample, naming the key)."""
+    _, _, doc = run_document(camp, run)
+    return scenario_from_data(doc, f"{camp.source}: run {run}", camp.base)
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        return repr(v) if math.isfinite(v) else ("nan" if math.isnan(v) else ("inf" if v > 0 else "-inf"))
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{json.dumps(k)} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    raise TypeError(f"cannot write {type(v).__name__} as TOML")
+
+
+def toml_text(doc: dict[str, Any]) -> str:
+    """A scenario document as TOML text (top-level keys, then tables, then arrays of tables)."""
+    lines = [f"{k} = {_toml_value(v)}" for k, v in doc.items() if not isinstance(v, (dict, list))
+             or (isinstance(v, list) and not (v and all(isinstance(x, dict) for x in v)))]
+    for k, v in doc.items():
+        if isinstance(v, dict):
+            lines += ["", f"[{k}]"] + [f"{kk} = {_toml_value(x)}" for kk, x in v.items()]
+    for k, v in doc.items():
+        if isinstance(v, list) and v and all(isinstance(x, dict) for x in v):
+            for t in v:
+                lines += ["", f"[[{k}]]"] + [f"{kk} = {_toml_value(x)}" for kk, x in t.items()]
+    return "\n".join(lines) + "\n"
+
+
+def run_scenario_text(camp: Campaign, run: int) -> str:
+    """A scenario file that reproduces run ``run`` with ``tsgyro-rt sil`` (absolute design and header paths)."""
+    seed, values, doc = run_document(camp, run)
+    for key in ("design", "header"):
+        if key in doc:
+            p = Path(doc[key])
+            doc[key] = (p if p.is_absolute() else camp.base / p).resolve().as_posix()
+    head = (f"# campaign {camp.name} ({camp.source}), run {run} of {camp.runs}, seed {seed}\n"
+            f"# reproduce: tsgyro-rt sil THIS_FILE.toml\n"
+            + "".join(f"# {k} = {_toml_value(v)}\n" for k, v in values.items()))
+    return head + toml_text(doc)
+
+
+# --------------------------------------------------------------------------------------
+# Evaluation and rows
+# --------------------------------------------------------------------------------------
+
+def _evaluate(scenarios: Sequence[Scenario], duration: float, after: float) -> list[dict[str, Any]]:
+    """The metrics of each scenario: exactly what ``batch.run_batch(scenarios, duration, after)`` returns.
+
+    One dict per scenario, in order: ``SilRun.online`` of the run, plus
+    ``true_error_after_max`` (max over steps k with k h >= after of |X_r - X| per
+    component, NaN if any NaN there) and ``error`` (None).
+    """
+    from .sil import run as sil_run
+
+    out = []
+    for sc in scenarios:
+        r = sil_run(sc, duration, trace_every=1)
+        assert r.online is not None
+        E = np.abs(r.Xr - r.X)[r.t >= after]
+        mx = [math.nan if np.isnan(E[:, j]).any() else float(E[:, j].max()) for j in range(4)]
+        out.append({**r.online, "true_error_after_max": mx, "error": None})
+    return out
+
+
+def _nan_max(xs: Sequence[float]) -> float:
+    return math.nan if any(math.isnan(x) for x in xs) else max(xs)
+
+
+def _passes(camp: Campaign, row: dict[str, Any]) -> bool:
+    """Whether every criterion of [spec] holds (a missing or NaN value fails)."""
+    if row["error"] is not None:
+        return False
+    for col, limit in camp.spec.items():
+        v = row[col]
+        if v is None or (isinstance(v, float) and math.isnan(v)) or not v <= limit:
+            return False
+    return True
+
+
+def _row(camp: Campaign, run: int, seed: int, values: dict[str, Any], res: dict[str, Any] | None,
+         error: str | None) -> dict[str, Any]:
+    """The row of a run from its values and the result of :func:`_evaluate` (None with an error)."""
+    row: dict[str, Any] = {"run": run, "seed": seed}
+    for p in (*camp.grid, *camp.vary):
+        row.update(zip(p.columns, p.column_values(values[p.key])))
+    for c in camp.metric_columns:
+        row[c] = None
+    err = error if error is not None else (res or {}).get("error")
+    if res is not None and err is None:
+        s_key = "sigma" if camp.force else "s"
+        for i, v in enumerate(res[s_key]["settling_time"]):
+            row[f"{s_key}_settling[{i}]"] = None if v is None else float(v)
+        tmax = [float(x) for x in res["true_error_after_max"]]
+        for i in range(4):
+            row[f"true_error_max[{i}]"] = tmax[i]
+        row["true_position_max"] = _nan_max(tmax[:2])
+        for i in range(2):
+            row[f"dob_error_rms[{i}]"] = float(res["dob_error_rms"][i])
+        for i in range(camp.nu):
+            row[f"control_rms[{i}]"] = float(res["control"]["rms"][i])
+        row["status_errors"] = int(sum(res["status_counts"].get(k, 0) for k in ERROR_STATUS))
+        row["step_ns_median"] = float(res["step_ns"]["median"])
+        row["step_ns_max"] = float(res["step_ns"]["max"])
+        row["deadline_misses"] = int(res["deadline_misses"])
+    row["error"] = err
+    row["pass"] = _passes(camp, row)
+    return row
+
+
+def chunk_runs(camp: Campaign, chunk: int, index: int) -> range:
+    """The runs of chunk ``index`` for ``chunk`` runs per chunk."""
+    return range(index * chunk, min(camp.runs, (index + 1) * chunk))
+
+
+def run_chunk(camp: Campaign, chunk: int, index: int) -> list[dict[str, Any]]:
+    """The rows of one chunk (the task a worker runs; it writes nothing).
+
+    An invalid sample (the run's scenario does not validate, or the loop refuses it) is a
+    row with ``error`` set and ``pass`` false.
+    """
+    runs = chunk_runs(camp, chunk, index)
+    prepared: list[tuple[int, int, dict[str, Any], Scenario | None, str | None]] = []
+    for r in runs:
+        seed, values, doc = run_document(camp, r)
+        try:
+            prepared.append((r, seed, values, scenario_from_data(doc, f"run {r}", camp.base), None))
+        except TsgError as exc:
+            prepared.append((r, seed, values, None, str(exc)))
+    ok = [p for p in prepared if p[3] is not None]
+    scs = [p[3] for p in ok if p[3] is not None]
+    try:
+        results: list[dict[str, Any] | None] = list(_evaluate(scs, camp.duration, camp.after))
+        errors: list[str | None] = [None] * len(ok)
+    except TsgError:  # one run the loop refuses: evaluate them one by one to find it
+        results, errors = [], []
+        for sc in scs:
+            try:
+                results.append(_evaluate([sc], camp.duration, camp.after)[0])
+                errors.append(None)
+            except TsgError as exc:
+                results.append(None)
+                errors.append(str(exc))
+    by_run = {p[0]: (res, e) for p, res, e in zip(ok, results, errors)}
+    rows = []
+    for r, seed, values, _, err in prepared:
+        res, e = by_run.get(r, (None, err))
+        rows.append(_row(camp, r, seed, values, res, e if e is not None else err))
+    return rows
+
+
+# --------------------------------------------------------------------------------------
+# Parquet
+# --------------------------------------------------------------------------------------
+
+def _require_pyarrow() -> Any:
+    try:
+        import pyarrow  # noqa: F401
+        import pyarrow.parquet  # noqa: F401
+    except ImportError:
+        raise TsgError(f"campaigns need the 'campaign' extra (pyarrow, dask[distributed]): {EXTRA_INSTALL}") from None
+    import pyarrow as pa
+
+    return pa
+
+
+def schema(camp: Campaign) -> Any:
+    """The explicit Arrow schema of the rows (so that a chunk whose column is all null still merges)."""
+    pa = _require_pyarrow()
+    fields = [pa.field("run", pa.int64(), nullable=False), pa.field("seed", pa.int64(), nullable=False)]
+    for p in (*camp.grid, *camp.vary):
+        if p.size >= 0:
+            t = pa.float64()
+        else:
+            t = pa.bool_() if _SHAPES.get(p.key) == "bool" else pa.string()
+        fields += [pa.field(c, t) for c in p.columns]
+    for c in camp.metric_columns:
+        fields.append(pa.field(c, pa.int64() if c in ("status_errors", "deadline_misses") else pa.float64()))
+    fields += [pa.field("pass", pa.bool_(), nullable=False), pa.field("error", pa.string())]
+    return pa.schema(fields)
+
+
+def chunk_path(out: Path, index: int) -> Path:
+    """The Parquet file of chunk ``index``."""
+    return out / "runs" / f"chunk-{index:06d}.parquet"
+
+
+def _write_chunk(out: Path, index: int, rows: list[dict[str, Any]], sch: Any) -> None:
+    """Write a chunk's rows to a temporary file beside its target, then rename it into place."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    target = chunk_path(out, index)
+    tmp = target.with_name(f".{target.name}.{uuid.uuid4().hex[:8]}.tmp")  # '.' files are not in the dataset
+    try:
+        pq.write_table(pa.Table.from_pylist(rows, schema=sch), tmp)
+        os.replace(tmp, target)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def read_rows(out: Path, camp: Campaign) -> dict[str, np.ndarray]:
+    """The rows of every chunk written under ``out/runs``, sorted by run, column -> numpy array.
+
+    Null floats read as NaN; null strings as None.
+    """
+    import pyarrow.compute as pc
+    import pyarrow.dataset as ds
+
+    sch = schema(camp)
+    files = sorted(str(p) for p in (out / "runs").glob("chunk-*.parquet"))
+    table = ds.dataset(files, format="parquet", schema=sch).to_table() if files else sch.empty_table()
+    table = table.sort_by("run")
+    cols: dict[str, np.ndarray] = {}
+    for f in sch:
+        col = table.column(f.name)
+        if f.type.equals(_require_pyarrow().float64()):
+            col = pc.fill_null(col, math.nan)
+        cols[f.name] = col.to_numpy(zero_copy_only=False)
+    return cols
+
+
+# --------------------------------------------------------------------------------------
+# Report
+# --------------------------------------------------------------------------------------
+
+def wilson(passed: int, n: int, z: float = Z95) -> list[float] | None:
+    """Wilson score interval of a proportion ``passed / n`` (None for n = 0).
+
+    ``(p + z^2/2n -+ z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n)``.
+    """
+    if n <= 0:
+        return None
+    if passed == 0 or passed == n:  # the bound at 0 or 1 is exact (the formula leaves a rounding error)
+        bound = (z * z / n) / (1.0 + z * z / n)
+        return [0.0, 1.0 - bound] if passed == 0 else [bound, 1.0]
+    p = passed / n
+    den = 1.0 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return [max(0.0, mid - half), min(1.0, mid + half)]
+
+
+def _quantiles(cols: dict[str, np.ndarray], camp: Campaign) -> dict[str, dict[str, float] | None]:
+    """Quantiles of each metric over the runs without error that have a (finite or infinite) value."""
+    ok = np.array([e is None for e in cols["error"]], dtype=bool)
+    out: dict[str, dict[str, float] | None] = {}
+    for c in camp.metric_columns:
+        v = np.asarray(cols[c][ok], dtype=float)
+        v = v[~np.isnan(v)]
+        out[c] = {str(q): float(x) for q, x in zip(QUANTILES, np.percentile(v, QUANTILES))} if v.size else None
+    return out
+
+
+def summarize(cols: dict[str, np.ndarray], camp: Campaign, failed: list[dict[str, Any]], wall_s: float,
+              workers: int, instance_steps: int) -> dict[str, Any]:
+    """summary.json: runs, passed, failed_chunks, yield, yield_ci95, instance_steps_per_s, wall_s, workers,
+    quantiles (and the campaign's name, total runs, errors)."""
+    n = int(len(cols["run"]))
+    passed = int(np.sum(cols["pass"])) if n else 0
+    return {
+        "name": camp.name,
+        "runs": n,
+        "runs_total": camp.runs,
+        "passed": passed,
+        "errors": int(sum(e is not None for e in cols["error"])),
+        "failed_chunks": failed,
+        "yield": passed / n if n else None,
+        "yield_ci95": wilson(passed, n),
+        "instance_steps_per_s": instance_steps / wall_s if wall_s > 0 else None,
+        "wall_s": wall_s,
+        "workers": workers,
+        "spec": {"after": camp.after, **camp.spec},
+        "quantiles": _quantiles(cols, camp),
+    }
+
+
+def _g(x: Any) -> str:
+    return "-" if x is None else f"{x:.4g}"
+
+
+def report_text(summary: dict[str, Any]) -> str:
+    """report.txt: the summary as a table."""
+    ci = summary["yield_ci95"]
+    lines = [f"campaign {summary['name']}",
+             f"  runs completed   {summary['runs']} of {summary['runs_total']}"
+             + (f" ({summary['errors']} invalid samples)" if summary["errors"] else ""),
+             f"  passed           {summary['passed']}",
+             f"  yield            {_g(summary['yield'])}   95 % CI (Wilson) "
+             + ("-" if ci is None else f"[{ci[0]:.4g}, {ci[1]:.4g}]"),
+             f"  failed chunks    {len(summary['failed_chunks'])}"
+             + "".join(f"\n    chunk {f['chunk']} (runs {f['runs'][0]}..{f['runs'][1]}): {f['error']}"
+                       for f in summary["failed_chunks"]),
+             f"  wall time        {summary['wall_s']:.3g} s on {summary['workers']} workers, "
+             f"{_g(summary['instance_steps_per_s'])} instance-steps/s",
+             "  spec             " + ", ".join(f"{k} <= {v:g}" if k != "after" else f"after {v:g}"
+                                               for k, v in summary["spec"].items()),
+             "", f"  {'metric':22s}" + "".join(f"{'p' + str(q):>12s}" for q in QUANTILES)]
+    for k, q in summary["quantiles"].items():
+        lines.append(f"  {k:22s}" + ("".join(f"{_g(q[str(p)]):>12s}" for p in QUANTILES) if q
+                                      else f"{'(no value)':>12s}"))
+    return "\n".join(lines) + "\n"
+
+
+def _file_name(col: str) -> str:
+    return "".join(c if c.isalnum() or c in "_-" else "_" for c in col).strip("_")
+
+
+def write_figures(cols: dict[str, np.ndarray], camp: Campaign, folder: Path, stage: Any) -> list[str]:
+    """Histograms of the key metrics, ``true_position_max`` against each varied parameter (pass/fail
+    colour) and the yield against each parameter in bins, as PNG files in ``folder``.
+
+    Returns
+    -------
+    list of str
+        The file names.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names: list[str] = []
+    ok = np.array([e is None for e in cols["error"]], dtype=bool)
+    passed = np.asarray(cols["pass"], dtype=bool)
+
+    def save(fig: Any, name: str) -> None:
+        fig.tight_layout()
+        fig.savefig(stage.path(folder / name), format="png", dpi=90)
+        plt.close(fig)
+        names.append(name)
+
+    s = "sigma" if camp.force else "s"
+    key = ["true_position_max", f"{s}_settling[0]", f"{s}_settling[1]", "status_errors"]
+    fig, axes = plt.subplots(1, len(key), figsize=(4 * len(key), 3.2))
+    for ax, c in zip(axes, key):
+        v = np.asarray(cols[c][ok], dtype=float)
+        v = v[np.isfinite(v)]
+        ax.hist(v, bins=30 if v.size else 1, color="tab:blue")
+        if c in camp.spec:
+            ax.axvline(camp.spec[c], color="tab:red", ls="--", label="spec")
+            ax.legend()
+        ax.set_title(c)
+        ax.set_ylabel("runs")
+    save(fig, "histograms.png")
+    y = np.asarray(cols["true_position_max"], dtype=float)
+    for c in camp.param_columns:
+        x = cols[c]
+        if x.dtype == object or x.dtype == bool:  # a string or boolean key: one bin per value
+            labels = sorted({str(v) for v in x})
+            xi = np.array([labels.index(str(v)) for v in x], dtype=float)
+        else:
+            labels, xi = [], np.asarray(x, dtype=float)
+        fig, ax = plt.subplots(figsize=(5, 3.5))
+        for mask, colour, lab in ((passed, "tab:green", "pass"), (~passed, "tab:red", "fail")):
+            ax.scatter(xi[mask], np.where(ok[mask], y[mask], np.nan), s=8, c=colour, label=lab)
+        if labels:
+            ax.set_xticks(range(len(labels)), labels)
+        if np.any(y[ok] > 0):
+            ax.set_yscale("log")
+        ax.set_xlabel(c)
+        ax.set_ylabel("true_position_max")
+        ax.legend()
+        save(fig, f"true_position_max_vs_{_file_name(c)}.png")
+        fig, ax = plt.subplots(figsize=(5, 3.5))
+        if labels:
+            centres, edges = np.arange(len(labels), dtype=float), np.arange(len(labels) + 1) - 0.5
+        else:
+            lo, hi = (float(np.min(xi)), float(np.max(xi))) if xi.size else (0.0, 1.0)
+            edges = np.linspace(lo, hi if hi > lo else lo + 1.0, 11)
+            centres = (edges[:-1] + edges[1:]) / 2
+        b = np.clip(np.searchsorted(edges, xi, side="right") - 1, 0, len(centres) - 1)
+        cnt = np.bincount(b, minlength=len(centres))
+        yl = np.bincount(b, weights=passed.astype(float), minlength=len(centres)) / np.maximum(cnt, 1)
+        ax.bar(centres, np.where(cnt > 0, yl, np.nan), width=(edges[1] - edges[0]) * 0.9, color="tab:blue")
+        if labels:
+            ax.set_xticks(range(len(labels)), labels)
+        ax.set_ylim(0, 1.05)
+        ax.set_xlabel(c)
+        ax.set_ylabel("yield")
+        save(fig, f"yield_vs_{_file_name(c)}.png")
+    return names
+
+
+def worst_runs(cols: dict[str, np.ndarray], count: int = WORST) -> list[int]:
+    """The runs with the largest ``true_position_max`` (NaN first: a run that blew up), invalid samples left out."""
+    ok = np.array([e is None for e in cols["error"]], dtype=bool)
+    runs = np.asarray(cols["run"])[ok]
+    y = np.asarray(cols["true_position_max"], dtype=float)[ok]
+    key = np.where(np.isnan(y), np.inf, y)
+    order = np.lexsort((runs, -key))  # largest first, ties by run
+    return [int(runs[i]) for i in order[:count]]
+
+
+# --------------------------------------------------------------------------------------
+# The driver
+# --------------------------------------------------------------------------------------
+
+@dataclass
+class CampaignResult:
+    """What :func:`run_campaign` leaves.
+
+    Attributes
+    ----------
+    summary : dict
+        The content of summary.json.
+    dataset : Path
+        ``out/runs``: the Parquet files (one dataset for pyarrow.dataset and pandas).
+    out : Path
+    files : list of Path
+        Report files written (summary, report, figures, worst scenarios).
+    """
+
+    summary: dict[str, Any]
+    dataset: Path
+    out: Path
+    files: list[Path] = field(default_factory=list)
+
+
+ProgressFn = Callable[[int, int, float], None]
+
+
+def progress_printer(stream: Any = None, min_seconds: float = 1.0) -> ProgressFn:
+    """A progress line ``runs done/total, runs/s, eta`` on stderr (in place on a terminal, every 10 s in a log)."""
+    out = stream if stream is not None else sys.stderr
+    tty = bool(getattr(out, "isatty", lambda: False)())
+    last = [-math.inf]
+
+    def cb(done: int, total: int, elapsed: float) -> None:
+        now = time.perf_counter()
+        if elapsed < min_seconds or (not tty and done < total and now - last[0] < 10.0):
+            return
+        last[0] = now
+        rate = done / elapsed if elapsed > 0 else 0.0
+        eta = (total - done) / rate if rate > 0 else math.inf
+        end = "\n" if done >= total or not tty else "\r"
+        out.write(f"  campaign: {done}/{total} runs ({100.0 * done / max(total, 1):5.1f} %), {rate:,.1f} runs/s, "
+                  f"eta {eta:,.0f} s{end}")
+        out.flush()
+
+    return cb
+
+
+def _is_dask(executor: Any) -> bool:
+    return type(executor).__module__.split(".")[0] == "distributed"
+
+
+def _workers_of(executor: Any) -> int:
+    if _is_dask(executor):
+        return max(1, sum(executor.nthreads().values()))
+    return int(getattr(executor, "_max_workers", 1) or 1)
+
+
+def _own_pool(workers: int) -> Any:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    methods = multiprocessing.get_all_start_methods()
+    ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else None)
+    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+
+
+def default_chunk(runs: int, workers: int) -> int:
+    """Runs per chunk: about CHUNKS_PER_WORKER chunks per worker, 1 to MAX_CHUNK runs."""
+    return max(1, min(MAX_CHUNK, -(-runs // (CHUNKS_PER_WORKER * max(1, workers)))))
+
+
+def _manifest(camp: Campaign, chunk: int) -> dict[str, Any]:
+    return {"format": 1, "name": camp.name, "campaign": camp.source, "sha256": camp.sha256, "runs": camp.runs,
+            "chunk": chunk, "chunks": -(-camp.runs // chunk)}
+
+
+def _check_out(out: Path, camp: Campaign, resume: bool) -> int | None:
+    """Check the output folder; on resume the chunk size of the manifest (None otherwise)."""
+    from .export import check_output_dir
+
+    check_output_dir(out)
+    if not resume:
+        if out.exists() and any(out.iterdir()):
+            raise TsgError(f"{out}: exists; give another --out, or --resume to finish the campaign written there")
+        return None
+    mpath = out / "manifest.json"
+    try:
+        man = json.loads(mpath.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        raise TsgError(f"{mpath}: no readable manifest; --resume continues a campaign started in {out}") from None
+    if man.get("sha256") != camp.sha256:
+        raise TsgError(f"{mpath}: the campaign file or its scenario changed since the campaign in {out} started "
+                       "(sha256 differs); start it anew in another --out")
+    if man.get("runs") != camp.runs:
+        raise TsgError(f"{mpath}: the campaign in {out} has {man.get('runs')} runs, this one {camp.runs} "
+                       "(--runs differs); give the same --runs")
+    return int(man["chunk"])
+
+
+def run_campaign(path: str | Path, out: str | Path, executor: Any = None, resume: bool = False, *,
+                 runs: int | None = None, workers: int | None = None, plots: bool = True,
+                 progress: ProgressFn | None = None) -> CampaignResult:
+    """Run a campaign file: chunks on the executor, Parquet files, summary, report, figures, worst runs.
+
+    Parameters
+    ----------
+    path : str or Path
+        The campaign file.
+    out : str or Path
+        Output folder (must not exist or be empty, unless ``resume``).
+    executor : optional
+        Any object with ``concurrent.futures``-style ``submit`` whose futures have
+        ``result()``, ``done()`` and ``add_done_callback()``: a ProcessPoolExecutor, a
+        ``dask.distributed.Client`` as it is, ... Default: the package's own process
+        pool of ``workers`` processes (rebuilt when it breaks).
+    resume : bool
+        Skip the chunks already written under ``out`` (the file hash must match).
+    runs : int, optional
+        Overrides the file's ``runs``.
+    workers : int, optional
+        Processes of the own pool (default: the CPU count).
+    plots : bool
+        Draw the figures.
+    progress : callable, optional
+        ``progress(runs_done, runs_total, seconds)`` after each chunk.
+
+    Returns
+    -------
+    CampaignResult
+
+    Raises
+    ------
+    TsgError
+        A bad campaign file (nothing written), an output folder that exists (without
+        ``resume``), or a resume after the file changed.
+    """
+    from .sil import prepare
+
+    _require_pyarrow()
+    camp = load_campaign(path, runs)
+    out = Path(out)
+    setup = prepare(scenario_from_data(camp.document, camp.scenario, camp.base), camp.duration)  # fails early
+    man_chunk = _check_out(out, camp, resume)
+    own = executor is None
+    if workers is not None and workers < 1:
+        raise TsgError(f"--workers must be >= 1, got {workers}")
+    nworkers = (workers or len(os.sched_getaffinity(0))) if own else _workers_of(executor)
+    chunk = man_chunk or camp.chunk or default_chunk(camp.runs, nworkers)
+    sch = schema(camp)
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    if man_chunk is None:
+        from .export import write_files
+
+        write_files({out / "manifest.json": json.dumps(_manifest(camp, chunk), indent=1) + "\n"})
+    nchunks = -(-camp.runs // chunk)
+    todo = [i for i in range(nchunks) if not chunk_path(out, i).exists()]
+    total_runs = sum(len(chunk_runs(camp, chunk, i)) for i in todo)
+    pools = [_own_pool(nworkers) if own else executor]  # the own pool, and any rebuilt one
+    t0 = time.perf_counter()
+    ok = False
+    try:
+        failed, evaluated = _drive(camp, chunk, todo, out, sch, pools, own, nworkers, progress, t0, total_runs)
+        ok = True
+    finally:
+        if own:
+            for p in pools:
+                p.shutdown(wait=ok, cancel_futures=True)
+    wall = time.perf_counter() - t0
+    cols = read_rows(out, camp)
+    summary = summarize(cols, camp, failed, wall, nworkers, evaluated * setup.steps)
+    files = _write_report(out, camp, cols, summary, plots)
+    return CampaignResult(summary=summary, dataset=out / "runs", out=out, files=files)
+
+
+def _submit(pool: Any, camp: Campaign, chunk: int, index: int, attempt: int) -> Any:
+    if _is_dask(pool):  # a new key per attempt: a retry is not served from Dask's cache
+        return pool.submit(run_chunk, camp, chunk, index, pure=False,
+                           key=f"tsgyro-campaign-{camp.name}-{index}-{attempt}-{uuid.uuid4().hex[:12]}")
+    return pool.submit(run_chunk, camp, chunk, index)
+
+
+def _drive(camp: Campaign, chunk: int, todo: list[int], out: Path, sch: Any, pools: list[Any], own: bool,
+           workers: int, progress: ProgressFn | None, t0: float,
+           total_runs: int) -> tuple[list[dict[str, Any]], int]:
+    """Submit the chunks (a window of them in flight), write each as it finishes, retry a failed one once.
+
+    Completions arrive through ``add_done_callback`` into a queue (no
+    ``concurrent.futures.wait``, which Dask futures do not support). A broken own
+    process pool is replaced by a new one (appended to ``pools``).
+
+    Returns
+    -------
+    failed : list of dict
+        ``{chunk, runs: [first, last], error}`` of the chunks that failed twice.
+    evaluated : int
+        Runs evaluated (not invalid samples).
+    """
+    from concurrent.futures.process import BrokenProcessPool
+
+    done_q: queue.Queue[tuple[Any, int, int, int]] = queue.Queue()
+    pending = list(reversed(todo))
+    inflight: dict[int, Any] = {}
+    failed: list[dict[str, Any]] = []
+    generation = 0
+    done_runs = evaluated = 0
+    window = 2 * workers + 2
+
+    def submit(index: int, attempt: int) -> None:
+        fut = _submit(pools[-1], camp, chunk, index, attempt)
+        gen = generation
+        inflight[index] = fut
+        fut.add_done_callback(lambda f, i=index, a=attempt, g=gen: done_q.put((f, i, a, g)))
+
+    retry: list[tuple[int, int]] = []
+    try:
+        while pending or inflight or retry:
+            while retry:
+                submit(*retry.pop())
+            while pending and len(inflight) < window:
+                submit(pending.pop(), 0)
+            while True:
+                try:
+                    fut, index, attempt, gen = done_q.get(timeout=0.2)
+                    break
+                except queue.Empty:
+                    continue
+            inflight.pop(index, None)
+            try:
+                rows = fut.result()
+            except BaseException as exc:  # the task raised, or its worker was lost
+                if isinstance(exc, KeyboardInterrupt):
+                    raise
+                if own and isinstance(exc, BrokenProcessPool) and gen == generation:
+                    pools[-1].shutdown(wait=False, cancel_futures=True)
+                    pools.append(_own_pool(workers))
+                    generation += 1
+                rr = chunk_runs(camp, chunk, index)
+                if attempt == 0:
+                    retry.append((index, 1))
+                else:
+                    failed.append({"chunk": index, "runs": [rr.start, rr.stop - 1],
+                                   "error": f"{type(exc).__name__}: {exc}"[:500]})
+                continue
+            _write_chunk(out, index, rows, sch)
+            done_runs += len(rows)
+            evaluated += sum(r["error"] is None for r in rows)
+            if progress is not None:
+                progress(done_runs, total_runs, time.perf_counter() - t0)
+    except BaseException:
+        for fut in inflight.values():
+            fut.cancel()
+        raise
+    return sorted(failed, key=lambda f: f["chunk"]), evaluated
+
+
+def _json_safe(x: Any) -> Any:
+    """A summary with every non-finite float as None (JSON has no NaN or infinity)."""
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: _json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_safe(v) for v in x]
+    return x
+
+
+def _write_report(out: Path, camp: Campaign, cols: dict[str, np.ndarray], summary: dict[str, Any],
+                  plots: bool) -> list[Path]:
+    """summary.json, report.txt, the figures and worst/*.toml, all or nothing."""
+    from .export import StagedFiles
+
+    with StagedFiles() as stage:
+        stage.path(out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=1, allow_nan=False)
+                                                    + "\n", encoding="utf-8")
+        stage.path(out / "report.txt").write_text(report_text(summary), encoding="utf-8")
+        for r in worst_runs(cols):
+            stage.path(out / "worst" / f"run{r}.toml").write_text(run_scenario_text(camp, r), encoding="utf-8")
+        if plots and len(cols["run"]):
+            write_figures(cols, camp, out / "figures", stage)
+        return stage.commit()
+
+
+__all__ = ["EXTRA_INSTALL", "GAMMA", "MAX_RUNS", "CHUNKS_PER_WORKER", "MAX_CHUNK", "WORST", "QUANTILES", "Z95",
+           "CONTROLLER_KEYS", "SHARED_KEYS", "TIMING_COLUMNS", "ERROR_STATUS", "splitmix64", "run_seed", "draw_seed",
+           "noise_seed", "Param", "Campaign", "parse_campaign", "load_campaign", "run_values", "run_document",
+           "run_scenario", "toml_text", "run_scenario_text", "chunk_runs", "run_chunk", "schema", "chunk_path",
+           "read_rows", "wilson", "summarize", "report_text", "write_figures", "worst_runs", "CampaignResult",
+           "progress_printer", "default_chunk", "run_campaign"]
