@@ -792,7 +792,7 @@ def wilson(passed: int, n: int, z: float = Z95) -> list[float] | None:
         return None
     if passed == 0 or passed == n:  # the bound at 0 or 1 is exact (the formula leaves a rounding error)
         bound = (z * z / n) / (1.0 + z * z / n)
-        return [0.0, 1.0 - bound] if passed == 0 else [bound, 1.0]
+        return [0.0, bound] if passed == 0 else [1.0 - bound, 1.0]
     p = passed / n
     den = 1.0 + z * z / n
     mid = (p + z * z / (2 * n)) / den
