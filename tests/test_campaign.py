@@ -426,3 +426,46 @@ def test_worst_scenario_text_is_a_valid_scenario_file(tmp_path):
         assert np.array_equal(getattr(sc, k), getattr(ref, k))
     assert sc.plant_uncertainty == ref.plant_uncertainty and sc.sensor_seed == ref.sensor_seed
     assert sc.duration == 0.003 and sc.design == ref.design.resolve() and os.path.isabs(sc.header)
+
+
+def test_a_broken_own_pool_is_rebuilt_and_its_chunks_retried(small_run, tmp_path, monkeypatch):
+    from concurrent.futures.process import BrokenProcessPool
+
+    f, res1 = small_run
+    made = []
+
+    class Pool:
+        """The own pool's stand-in: the first one breaks on its first task, as when a worker is killed."""
+
+        def __init__(self, workers: int) -> None:
+            self.inner = ThreadPoolExecutor(max_workers=workers)
+            self.broken = not made
+            self.shut = False
+            made.append(self)
+
+        def submit(self, fn, *args):  # type: ignore[no-untyped-def]
+            if self.broken:
+                fut: Future = Future()
+                fut.set_exception(BrokenProcessPool("a process in the pool was terminated abruptly"))
+                return fut
+            return self.inner.submit(fn, *args)
+
+        def shutdown(self, wait: bool = True, cancel_futures: bool = False) -> None:
+            self.shut = True
+            self.inner.shutdown(wait=wait, cancel_futures=cancel_futures)
+
+    monkeypatch.setattr(campaign, "_own_pool", Pool)
+    res = campaign.run_campaign(f, tmp_path / "out", workers=2, plots=False)
+    assert len(made) == 2 and all(p.shut for p in made)  # rebuilt once, both shut down
+    assert res.summary["failed_chunks"] == [] and res.summary["runs"] == 8
+    _same(_deterministic(_table(res1.out)), _deterministic(_table(res.out)))
+
+
+def test_a_force_design_campaign_has_sigma_and_two_inputs(tmp_path):
+    f = _write(tmp_path, 'name = "f"\nscenario = "force_case1"\nruns = 2\nduration = 0.002\n'
+                         '[vary]\n"actuator.u_max" = { choice = [[0.0, 0.0], [50.0, 50.0]] }\n')
+    res = campaign.run_campaign(f, tmp_path / "out", workers=1, plots=False)
+    cols = _table(res.out).column_names
+    assert "sigma_settling[1]" in cols and "sigma_settling[2]" not in cols and "s_settling[0]" not in cols
+    assert "control_rms[1]" in cols and "control_rms[2]" not in cols and "actuator.u_max[1]" in cols
+    assert res.summary["runs"] == 2 and res.summary["errors"] == 0

@@ -932,9 +932,13 @@ def write_figures(cols: dict[str, np.ndarray], camp: Campaign, folder: Path, sta
         cnt = np.bincount(b, minlength=len(centres))
         yl = np.bincount(b, weights=passed.astype(float), minlength=len(centres)) / np.maximum(cnt, 1)
         ax.bar(centres, np.where(cnt > 0, yl, np.nan), width=(edges[1] - edges[0]) * 0.9, color="tab:blue")
+        for xc, yc, n in zip(centres, yl, cnt):
+            if n:
+                ax.text(xc, yc + 0.02, str(int(n)), ha="center", fontsize=7)  # runs in the bin
         if labels:
             ax.set_xticks(range(len(labels)), labels)
-        ax.set_ylim(0, 1.05)
+        ax.set_ylim(0, 1.1)
+        ax.set_title("yield per bin (runs above the bars)", fontsize=9)
         ax.set_xlabel(c)
         ax.set_ylabel("yield")
         save(fig, f"yield_vs_{_file_name(c)}.png")

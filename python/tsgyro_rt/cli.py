@@ -358,8 +358,6 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
             executor = Client(args.scheduler, timeout=30)
         except (OSError, TimeoutError) as exc:
             raise TsgError(f"--scheduler {args.scheduler}: cannot connect ({exc})") from None
-    print(f"campaign {camp.name}: {camp.runs:,} runs of {camp.scenario} ({camp.duration:g} model time each)"
-          + (f" on {args.scheduler}" if args.scheduler else ""))
     try:
         res = campaign.run_campaign(args.file, out, executor, resume=args.resume, runs=args.runs,
                                     workers=args.workers, plots=not args.no_plots,
