@@ -238,6 +238,8 @@ def test_a_chunk_that_fails_twice_is_reported_and_resume_fills_it(small_run, tmp
     res = campaign.run_campaign(f, tmp_path / "out", executor=ThreadPoolExecutor(2), resume=True, plots=False)
     assert res.summary["failed_chunks"] == [] and res.summary["runs"] == 8
     _same(_deterministic(_table(res1.out)), _deterministic(_table(res.out)))
+    worst = sorted(p.name for p in (res.out / "worst").iterdir())  # the first pass's worst files are replaced
+    assert worst == sorted(p.name for p in (res1.out / "worst").iterdir()) and len(worst) == 5
 
 
 def test_resume_skips_written_chunks_and_checks_the_file_hash(small_run, tmp_path, capsys):

@@ -1236,7 +1236,11 @@ def _write_report(out: Path, camp: Campaign, cols: dict[str, np.ndarray], summar
             stage.path(out / "worst" / f"run{r}.toml").write_text(run_scenario_text(camp, r), encoding="utf-8")
         if plots and len(cols["run"]):
             write_figures(cols, camp, out / "figures", stage)
-        return stage.commit()
+        files = stage.commit()
+    for old in (out / "worst").glob("run*.toml"):  # an earlier invocation's worst runs (before a resume)
+        if old not in files:
+            old.unlink()
+    return files
 
 
 __all__ = ["EXTRA_INSTALL", "GAMMA", "MAX_RUNS", "CHUNKS_PER_WORKER", "MAX_CHUNK", "WORST", "QUANTILES", "Z95",
