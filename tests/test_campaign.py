@@ -471,3 +471,11 @@ def test_a_force_design_campaign_has_sigma_and_two_inputs(tmp_path):
     assert "sigma_settling[1]" in cols and "sigma_settling[2]" not in cols and "s_settling[0]" not in cols
     assert "control_rms[1]" in cols and "control_rms[2]" not in cols and "actuator.u_max[1]" in cols
     assert res.summary["runs"] == 2 and res.summary["errors"] == 0
+
+
+@pytest.mark.parametrize("opts,words", [(["--workers", "0"], "--workers"), (["--runs", "0"], "--runs"),
+                                        (["--workers", "2", "--scheduler", "tcp://127.0.0.1:1"], "own workers")])
+def test_bad_options_are_exit_2_and_nothing_is_written(tmp_path, capsys, opts, words):
+    rc = main(["campaign", str(_write(tmp_path)), "--out", str(tmp_path / "out"), *opts])
+    assert rc == 2 and words in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
