@@ -16,7 +16,6 @@ import pytest
 pa = pytest.importorskip("pyarrow")
 from tsgyro_rt import campaign  # noqa: E402
 from tsgyro_rt.cli import main  # noqa: E402
-from tsgyro_rt.errors import TsgError  # noqa: E402
 
 #: A small campaign: 2 grid points x 4 samples, 300 steps each, chunks of 3 runs (3 chunks, the last of 2).
 SMALL = """\

@@ -31,7 +31,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import hashlib
-import itertools
 import json
 import math
 import os
@@ -1245,7 +1244,7 @@ def _write_report(out: Path, camp: Campaign, cols: dict[str, np.ndarray], summar
 
 __all__ = ["EXTRA_INSTALL", "GAMMA", "MAX_RUNS", "CHUNKS_PER_WORKER", "MAX_CHUNK", "WORST", "QUANTILES", "Z95",
            "CONTROLLER_KEYS", "SHARED_KEYS", "TIMING_COLUMNS", "ERROR_STATUS", "splitmix64", "run_seed", "draw_seed",
-           "noise_seed", "Param", "Campaign", "parse_campaign", "load_campaign", "run_values", "run_document",
+           "noise_seed", "Param", "Campaign", "metric_columns", "parse_campaign", "load_campaign", "run_values", "run_document",
            "run_scenario", "toml_text", "run_scenario_text", "chunk_runs", "run_chunk", "schema", "chunk_path",
            "read_rows", "wilson", "summarize", "report_text", "write_figures", "worst_runs", "CampaignResult",
            "progress_printer", "default_chunk", "run_campaign"]
