@@ -478,3 +478,47 @@ def test_bad_options_are_exit_2_and_nothing_is_written(tmp_path, capsys, opts, w
     rc = main(["campaign", str(_write(tmp_path)), "--out", str(tmp_path / "out"), *opts])
     assert rc == 2 and words in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+class _Killing:
+    """A real process pool whose worker dies (os._exit) instead of running chunk 1, the first time only."""
+
+    killed: list[int] = []
+
+    def __init__(self, workers: int) -> None:
+        from concurrent.futures import ProcessPoolExecutor
+
+        self.pool = ProcessPoolExecutor(max_workers=workers)
+
+    def submit(self, fn, camp, chunk, index):  # type: ignore[no-untyped-def]
+        if index == 1 and not self.killed:
+            self.killed.append(index)
+            return self.pool.submit(os._exit, 3)
+        return self.pool.submit(fn, camp, chunk, index)
+
+    def shutdown(self, wait: bool = True, cancel_futures: bool = False) -> None:
+        self.pool.shutdown(wait=wait, cancel_futures=cancel_futures)
+
+
+def test_a_lost_worker_of_the_own_pool_rebuilds_it(small_run, tmp_path, monkeypatch):
+    f, res1 = small_run
+    monkeypatch.setattr(_Killing, "killed", [])
+    monkeypatch.setattr(campaign, "_own_pool", _Killing)
+    res = campaign.run_campaign(f, tmp_path / "out", workers=2, plots=False)
+    assert _Killing.killed == [1]
+    assert res.summary["failed_chunks"] == [] and res.summary["runs"] == 8
+    _same(_deterministic(_table(res1.out)), _deterministic(_table(res.out)))
+
+
+def test_a_broken_executor_that_is_not_ours_fails_its_chunks_and_the_campaign_finishes(small_run, tmp_path):
+    from concurrent.futures import ProcessPoolExecutor
+
+    f, _ = small_run
+    pool = ProcessPoolExecutor(max_workers=1)
+    pool.submit(os._exit, 3).exception()  # the pool is broken from now on: submit raises
+    res = campaign.run_campaign(f, tmp_path / "out", executor=pool, plots=False)
+    assert [c["chunk"] for c in res.summary["failed_chunks"]] == [0, 1, 2]
+    assert all("BrokenProcessPool" in c["error"] for c in res.summary["failed_chunks"])
+    assert res.summary["runs"] == 0 and res.summary["yield"] is None
+    assert json.loads((res.out / "summary.json").read_text())["yield_ci95"] is None
+    pool.shutdown()

@@ -1153,6 +1153,7 @@ def _drive(camp: Campaign, chunk: int, todo: list[int], out: Path, sch: Any, poo
     evaluated : int
         Runs evaluated (not invalid samples).
     """
+    from concurrent.futures import Future
     from concurrent.futures.process import BrokenProcessPool
 
     done_q: queue.Queue[tuple[Any, int, int, int]] = queue.Queue()
@@ -1164,7 +1165,11 @@ def _drive(camp: Campaign, chunk: int, todo: list[int], out: Path, sch: Any, poo
     window = 2 * workers + 2
 
     def submit(index: int, attempt: int) -> None:
-        fut = _submit(pools[-1], camp, chunk, index, attempt)
+        try:
+            fut = _submit(pools[-1], camp, chunk, index, attempt)
+        except Exception as exc:  # e.g. a broken executor that is not ours: a failed attempt of this chunk
+            fut = Future()
+            fut.set_exception(exc)
         gen = generation
         inflight[index] = fut
         fut.add_done_callback(lambda f, i=index, a=attempt, g=gen: done_q.put((f, i, a, g)))
