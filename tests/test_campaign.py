@@ -481,9 +481,10 @@ def test_bad_options_are_exit_2_and_nothing_is_written(tmp_path, capsys, opts, w
 
 
 class _Killing:
-    """A real process pool whose worker dies (os._exit) instead of running chunk 1, the first time only."""
+    """A real process pool whose worker dies (os._exit) instead of running chunk 1 (the first time, or always)."""
 
     killed: list[int] = []
+    always = False
 
     def __init__(self, workers: int) -> None:
         from concurrent.futures import ProcessPoolExecutor
@@ -491,7 +492,7 @@ class _Killing:
         self.pool = ProcessPoolExecutor(max_workers=workers)
 
     def submit(self, fn, camp, chunk, index):  # type: ignore[no-untyped-def]
-        if index == 1 and not self.killed:
+        if index == 1 and (self.always or not self.killed):
             self.killed.append(index)
             return self.pool.submit(os._exit, 3)
         return self.pool.submit(fn, camp, chunk, index)
@@ -522,3 +523,18 @@ def test_a_broken_executor_that_is_not_ours_fails_its_chunks_and_the_campaign_fi
     assert res.summary["runs"] == 0 and res.summary["yield"] is None
     assert json.loads((res.out / "summary.json").read_text())["yield_ci95"] is None
     pool.shutdown()
+
+
+def test_only_the_chunk_that_kills_its_worker_is_reported(small_run, tmp_path, monkeypatch):
+    """The chunks in flight when the pool broke run again one at a time: the innocent ones complete."""
+    f, res1 = small_run
+    monkeypatch.setattr(_Killing, "killed", [])
+    monkeypatch.setattr(_Killing, "always", True)
+    monkeypatch.setattr(campaign, "_own_pool", _Killing)
+    res = campaign.run_campaign(f, tmp_path / "out", workers=2, plots=False)
+    assert len(_Killing.killed) >= 2  # its first attempt alone, then its retry, killed their workers
+    assert [c["chunk"] for c in res.summary["failed_chunks"]] == [1]
+    assert res.summary["runs"] == 5
+    t1 = _table(res1.out).to_pydict()
+    t = _table(res.out).to_pydict()
+    assert t["run"] == [0, 1, 2, 6, 7] and t["seed"] == [t1["seed"][r] for r in t["run"]]

@@ -1144,7 +1144,9 @@ def _drive(camp: Campaign, chunk: int, todo: list[int], out: Path, sch: Any, poo
 
     Completions arrive through ``add_done_callback`` into a queue (no
     ``concurrent.futures.wait``, which Dask futures do not support). A broken own
-    process pool is replaced by a new one (appended to ``pools``).
+    process pool is replaced by a new one (appended to ``pools``); the chunks that were
+    in flight when it broke are then run one at a time ("suspects"), so that a chunk
+    that kills its worker is the only one charged for it.
 
     Returns
     -------
@@ -1156,34 +1158,38 @@ def _drive(camp: Campaign, chunk: int, todo: list[int], out: Path, sch: Any, poo
     from concurrent.futures import Future
     from concurrent.futures.process import BrokenProcessPool
 
-    done_q: queue.Queue[tuple[Any, int, int, int]] = queue.Queue()
+    done_q: queue.Queue[tuple[Any, int, int, int, bool]] = queue.Queue()
     pending = list(reversed(todo))
     inflight: dict[int, Any] = {}
     failed: list[dict[str, Any]] = []
+    retry: list[tuple[int, int]] = []
+    suspects: list[tuple[int, int]] = []  # (chunk, attempt) to run alone after a pool broke
     generation = 0
     done_runs = evaluated = 0
     window = 2 * workers + 2
 
-    def submit(index: int, attempt: int) -> None:
+    def submit(index: int, attempt: int, alone: bool) -> None:
         try:
             fut = _submit(pools[-1], camp, chunk, index, attempt)
         except Exception as exc:  # e.g. a broken executor that is not ours: a failed attempt of this chunk
             fut = Future()
             fut.set_exception(exc)
-        gen = generation
         inflight[index] = fut
-        fut.add_done_callback(lambda f, i=index, a=attempt, g=gen: done_q.put((f, i, a, g)))
+        fut.add_done_callback(lambda f, i=index, a=attempt, g=generation, s=alone: done_q.put((f, i, a, g, s)))
 
-    retry: list[tuple[int, int]] = []
     try:
-        while pending or inflight or retry:
-            while retry:
-                submit(*retry.pop())
-            while pending and len(inflight) < window:
-                submit(pending.pop(), 0)
+        while pending or inflight or retry or suspects:
+            if suspects:
+                if not inflight:
+                    submit(*suspects.pop(0), True)
+            else:
+                while retry:
+                    submit(*retry.pop(), False)
+                while pending and len(inflight) < window:
+                    submit(pending.pop(), 0, False)
             while True:
                 try:
-                    fut, index, attempt, gen = done_q.get(timeout=0.2)
+                    fut, index, attempt, gen, alone = done_q.get(timeout=0.2)
                     break
                 except queue.Empty:
                     continue
@@ -1193,14 +1199,17 @@ def _drive(camp: Campaign, chunk: int, todo: list[int], out: Path, sch: Any, poo
             except BaseException as exc:  # the task raised, or its worker was lost
                 if isinstance(exc, KeyboardInterrupt):
                     raise
-                if own and isinstance(exc, BrokenProcessPool) and gen == generation:
+                broken = own and isinstance(exc, BrokenProcessPool)
+                if broken and gen == generation:
                     pools[-1].shutdown(wait=False, cancel_futures=True)
                     pools.append(_own_pool(workers))
                     generation += 1
-                rr = chunk_runs(camp, chunk, index)
-                if attempt == 0:
-                    retry.append((index, 1))
+                if broken and not alone:  # which chunk broke the pool is not known: run each alone
+                    suspects.append((index, attempt))
+                elif attempt == 0:
+                    (suspects if broken else retry).append((index, 1))
                 else:
+                    rr = chunk_runs(camp, chunk, index)
                     failed.append({"chunk": index, "runs": [rr.start, rr.stop - 1],
                                    "error": f"{type(exc).__name__}: {exc}"[:500]})
                 continue
