@@ -538,3 +538,29 @@ def test_only_the_chunk_that_kills_its_worker_is_reported(small_run, tmp_path, m
     t1 = _table(res1.out).to_pydict()
     t = _table(res.out).to_pydict()
     assert t["run"] == [0, 1, 2, 6, 7] and t["seed"] == [t1["seed"][r] for r in t["run"]]
+
+
+def test_unquoted_dotted_keys_in_vary_and_grid_mean_the_same(tmp_path):
+    quoted = campaign.parse_campaign(SMALL, "c.toml", tmp_path)
+    plain = campaign.parse_campaign(SMALL.replace('"plant_uncertainty.c1"', "plant_uncertainty.c1")
+                                    .replace('"sensor.noise_rms"', "sensor.noise_rms")
+                                    .replace('"plant_uncertainty.c2"', "plant_uncertainty.c2"), "c.toml", tmp_path)
+    assert plain.vary == quoted.vary and plain.grid == quoted.grid
+    assert [campaign.run_values(plain, r) for r in range(8)] == [campaign.run_values(quoted, r) for r in range(8)]
+
+
+def test_the_hash_covers_the_scenario_file_and_its_design(tmp_path):
+    import shutil
+
+    gains = Path(__file__).resolve().parents[1] / "gains"
+    shutil.copy(gains / "paper_case1.toml", tmp_path / "d.toml")
+    (tmp_path / "s.toml").write_text('name = "s"\ndesign = "d.toml"\nduration = 0.002\n', encoding="utf-8")
+    f = _write(tmp_path, 'name = "h"\nscenario = "s.toml"\nruns = 2\n')
+    h0 = campaign.load_campaign(f).sha256
+    assert campaign.load_campaign(f).sha256 == h0
+    (tmp_path / "s.toml").write_text('name = "s"\ndesign = "d.toml"\nduration = 0.003\n', encoding="utf-8")
+    h1 = campaign.load_campaign(f).sha256
+    with (tmp_path / "d.toml").open("a", encoding="utf-8") as fh:
+        fh.write("\n# edited\n")
+    h2 = campaign.load_campaign(f).sha256
+    assert len({h0, h1, h2}) == 3

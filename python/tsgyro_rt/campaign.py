@@ -35,6 +35,7 @@ import json
 import math
 import os
 import queue
+import re
 import sys
 import time
 import tomllib
@@ -78,6 +79,8 @@ _SHAPES: dict[str, int | str] = {
     "sensor.noise_rms": 2, "sensor.quantization": 0, "sensor.delay": "bool", "sensor.on_error": "str",
     "actuator.u_max": "nu", "plant.actuation": "str", "metrics.s_band": 0, "metrics.true_band": 0,
 }
+#: The distributions of [vary].
+_DISTRIBUTIONS = ("normal", "uniform", "choice")
 #: Variable keys of a ``[[disturbance]]`` term (``disturbance.I.KEY``).
 _DIST_SHAPES: dict[str, int] = {"amplitude": 2, "frequency": 2, "phase": 2, "time": 0, "rms": 2, "bandwidth": 0}
 #: Timing columns: measurements of the host, not part of a campaign's determinism.
@@ -309,7 +312,7 @@ def _param(r: TableReader, key: str, spec: Any, doc: dict[str, Any], nu: int) ->
     """One [vary] entry."""
     where = f"[vary].{key!r}" if "." in key else f"[vary].{key}"
     size = _shape(r, where, key, doc, nu)
-    if not isinstance(spec, dict) or len(spec) != 1 or next(iter(spec)) not in ("normal", "uniform", "choice"):
+    if not isinstance(spec, dict) or len(spec) != 1 or next(iter(spec)) not in _DISTRIBUTIONS:
         raise r.fail(where, "must be one of { normal = [mean, sd] }, { uniform = [low, high] }, "
                             "{ choice = [value, ...] }")
     kind, args = next(iter(spec.items()))
@@ -410,6 +413,7 @@ def parse_campaign(text: str, source: str = "<memory>", base: Path | None = None
     for sect, t in (("vary", vary_t), ("grid", grid_t)):
         if not isinstance(t, dict):
             raise r.fail(f"[{sect}]", "must be a table")
+    vary_t, grid_t = _flat(vary_t, True), _flat(grid_t, False)
     vary = tuple(_param(r, k, v, doc, nu) for k, v in vary_t.items())
     grid = tuple(_grid_param(r, k, v, doc, nu) for k, v in grid_t.items())
     for p in grid:
@@ -423,6 +427,20 @@ def parse_campaign(text: str, source: str = "<memory>", base: Path | None = None
         raise r.fail("runs", f"{camp.points} grid points x {samples} samples = {camp.runs} runs, more than "
                              f"{MAX_RUNS}")
     return camp
+
+
+def _flat(t: dict[str, Any], vary: bool, prefix: str = "") -> dict[str, Any]:
+    """[vary] or [grid] with TOML's nested tables of unquoted dotted keys (``sensor.noise_rms = ...``) joined
+    back into dotted keys (``"sensor.noise_rms"``); a [vary] entry is a table of one distribution."""
+    out: dict[str, Any] = {}
+    for k, v in t.items():
+        key = f"{prefix}{k}"
+        leaf = key in _SHAPES or re.fullmatch(r"disturbance\.\d+\.\w+", key) is not None
+        if isinstance(v, dict) and not leaf and not (vary and len(v) == 1 and next(iter(v)) in _DISTRIBUTIONS):
+            out.update(_flat(v, vary, f"{key}."))
+        else:
+            out[key] = v
+    return out
 
 
 def _spec(r: TableReader, data: dict[str, Any], duration: float, force: bool) -> tuple[float, dict[str, float]]:
@@ -456,7 +474,8 @@ def load_campaign(path: str | Path, runs: int | None = None) -> Campaign:
     Returns
     -------
     Campaign
-        With ``sha256`` of the campaign file and of the scenario (file or built-in text).
+        With ``sha256`` of the campaign file, the scenario (file or built-in text) and the
+        scenario's design and header files.
 
     Raises
     ------
@@ -467,7 +486,12 @@ def load_campaign(path: str | Path, runs: int | None = None) -> Campaign:
     raw, text = read_toml_text(p, "campaign file")
     camp = parse_campaign(text, str(p), p.resolve().parent, runs)
     _, _, _, sraw = _scenario_document(TableReader(str(p), {}), camp.scenario, p.resolve().parent)
-    h = hashlib.sha256(hashlib.sha256(raw).digest() + hashlib.sha256(sraw).digest()).hexdigest()
+    parts = [raw, sraw]
+    for key in ("design", "header"):  # the controller and plant files (checked to exist by the scenario)
+        if isinstance(camp.document.get(key), str):
+            f = Path(camp.document[key])
+            parts.append((f if f.is_absolute() else camp.base / f).read_bytes())
+    h = hashlib.sha256(b"".join(hashlib.sha256(x).digest() for x in parts)).hexdigest()
     return dataclasses.replace(camp, sha256=h)
 
 
