@@ -564,3 +564,13 @@ def test_the_hash_covers_the_scenario_file_and_its_design(tmp_path):
         fh.write("\n# edited\n")
     h2 = campaign.load_campaign(f).sha256
     assert len({h0, h1, h2}) == 3
+
+
+def test_the_documented_campaign_files_are_valid():
+    root = Path(__file__).resolve().parents[1]
+    camp = campaign.load_campaign(root / "docs" / "examples" / "stiffness_spread.toml")
+    assert camp.runs == 200 and camp.spec == {"true_position_max": 2e-3, "status_errors": 0.0}
+    text = (root / "docs" / "campaigns.md").read_text(encoding="utf-8")
+    block = text.split("```toml\n", 1)[1].split("```", 1)[0]
+    doc = campaign.parse_campaign(block, "docs/campaigns.md", root)
+    assert doc.runs == 3000 and [p.key for p in doc.grid] == ["plant_uncertainty.e1"] and doc.after == 0.4
