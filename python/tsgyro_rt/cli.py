@@ -281,7 +281,7 @@ def _sil_outputs(args: argparse.Namespace, setup: SilSetup, out: Path,
 
     def execute(inputs: Any = None) -> Any:
         nonlocal target
-        if args.target is None:
+        if getattr(args, "target", None) is None:  # `campaign --only` runs on the host
             return sil.execute(setup, progress=sil.progress_printer(), inputs=inputs)
         from . import pil
 
