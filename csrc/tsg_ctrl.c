@@ -182,6 +182,13 @@ static void tsg_make_plan(tsg_plan_t *plan, const tsg_params_t *p)
             plan->l_c[2][j][k] = (p->L[0][j][k] - p->L[1][j][k]) - plan->l_c[0][j][k];
         }
     }
+    for (j = 0; j < TSG_NY; ++j) {
+        for (k = 0; k < TSG_NY; ++k) {
+            plan->m_c[0][j][k] = p->M[2][j][k] - p->M[3][j][k];
+            plan->m_c[1][j][k] = p->M[1][j][k] - p->M[3][j][k];
+            plan->m_c[2][j][k] = (p->M[0][j][k] - p->M[1][j][k]) - plan->m_c[0][j][k];
+        }
+    }
     plan->a_n = (uint8_t)n;
     for (j = 0; j < TSG_NX; ++j) {
         int ra = tsg_plan_power(p->alpha[j], plan->pw_idx[j][0]);
@@ -241,6 +248,8 @@ static int tsg_params_equal(const tsg_params_t *a, const tsg_params_t *b)
     same &= tsg_same(a->u_max, b->u_max, TSG_NU);
     same &= (a->actuation == b->actuation) ? 1 : 0;
     same &= tsg_same(a->lam, b->lam, TSG_NY);
+    same &= (a->dob_method == b->dob_method) ? 1 : 0;
+    same &= tsg_same(&a->M[0][0][0], &b->M[0][0][0], TSG_NR * TSG_NY * TSG_NY);
     return same;
 }
 #endif /* TSG_SPECIALIZED_STEP */
@@ -267,6 +276,7 @@ tsg_status_t tsg_init(tsg_instance_t *inst, const tsg_params_t *params)
     z = z + tsg_nan_probe(&params->h, 1);
     z = z + tsg_nan_probe(params->u_max, TSG_NU);
     z = z + tsg_nan_probe(params->lam, TSG_NY);
+    z = z + tsg_nan_probe(&params->M[0][0][0], TSG_NR * TSG_NY * TSG_NY);
     if (!(z == z) || !(params->h > TSG_ZERO) || !(params->ad >= TSG_ZERO) || !(params->ad <= TSG_ONE) ||
         !(params->inv_xmax2 > TSG_ZERO) || !(params->inv_ymax2 > TSG_ZERO)) {
         return TSG_STATUS_ERR_ARG;
@@ -279,6 +289,9 @@ tsg_status_t tsg_init(tsg_instance_t *inst, const tsg_params_t *params)
         return TSG_STATUS_ERR_ARG;
     } else {
         /* paper mode: lam is not used */
+    }
+    if ((params->dob_method != TSG_DOB_PAPER) && (params->dob_method != TSG_DOB_AUGMENTED)) {
+        return TSG_STATUS_ERR_ARG;
     }
     nu = tsg_input_count(params);
     for (j = 0; j < nu; ++j) {
@@ -449,9 +462,21 @@ tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[TSG_NY], const ts
             xn[j] = inst->xhat[j] + (p->h * (f[j] + un[j]));
         }
     }
-    /* DOB filter (exact ZOH) */
-    ln0 = (p->ad * inst->lhat[0]) + (p->bd * ey0);
-    ln1 = (p->ad * inst->lhat[1]) + (p->bd * ey1);
+    if (p->dob_method == TSG_DOB_AUGMENTED) {
+        /* augmented observer: dhat+ = dhat + h sum_i w_i M_i ey, M blended as L */
+        const tsg_real_t *m0 = p->M[TSG_NR - 1][0];
+        const tsg_real_t *m1 = p->M[TSG_NR - 1][1];
+        tsg_real_t m00 = ((m0[0] + (sx * pl->m_c[0][0][0])) + (sy * pl->m_c[1][0][0])) + (sxy * pl->m_c[2][0][0]);
+        tsg_real_t m01 = ((m0[1] + (sx * pl->m_c[0][0][1])) + (sy * pl->m_c[1][0][1])) + (sxy * pl->m_c[2][0][1]);
+        tsg_real_t m10 = ((m1[0] + (sx * pl->m_c[0][1][0])) + (sy * pl->m_c[1][1][0])) + (sxy * pl->m_c[2][1][0]);
+        tsg_real_t m11 = ((m1[1] + (sx * pl->m_c[0][1][1])) + (sy * pl->m_c[1][1][1])) + (sxy * pl->m_c[2][1][1]);
+        ln0 = inst->lhat[0] + (p->h * ((m00 * ey0) + (m01 * ey1)));
+        ln1 = inst->lhat[1] + (p->h * ((m10 * ey0) + (m11 * ey1)));
+    } else {
+        /* DOB filter (exact ZOH) */
+        ln0 = (p->ad * inst->lhat[0]) + (p->bd * ey0);
+        ln1 = (p->ad * inst->lhat[1]) + (p->bd * ey1);
+    }
 
     /* finite results (a non-finite u makes xhat non-finite too, but u is checked as well) */
     z = (((((((((un[0] - un[0]) + (un[1] - un[1])) + (un[2] - un[2])) + (un[3] - un[3])) + (xn[0] - xn[0])) +

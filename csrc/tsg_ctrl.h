@@ -49,6 +49,10 @@ typedef double tsg_real_t;
 #define TSG_ACTUATION_PAPER 0u /**< the paper's four inputs, one per state (B = I4); the zero of the field */
 #define TSG_ACTUATION_FORCE 1u /**< two forces on the velocity rows (B = [0; I2]): the physical gyroscope */
 
+/** Disturbance-observer methods (tsg_params_t.dob_method; DESIGN.md sections 4 and 4.1). */
+#define TSG_DOB_PAPER 0u     /**< the paper's filter lhat+ = ad lhat + bd ey; the zero of the field */
+#define TSG_DOB_AUGMENTED 1u /**< d estimated as an observer state: dhat+ = dhat + h sum_i w_i M_i ey */
+
 /** Status bits returned by tsg_step(); 0 is a clean step. */
 typedef uint32_t tsg_status_t;
 #define TSG_STATUS_OK 0x0000u          /**< clean step */
@@ -69,6 +73,11 @@ typedef uint32_t tsg_status_t;
  * of the sliding variable sigma = (r_v - xhat_v) + diag(lam) (r_p - xhat_p), entries 2 and 3
  * are not used (the exported headers write 0). A zero-initialized actuation and lam are the
  * paper mode, so initializers written before the fields existed keep their meaning.
+ *
+ * Augmented DOB (dob_method = TSG_DOB_AUGMENTED, DESIGN.md section 4.1): the disturbance
+ * estimate (the instance's lhat, dhat in the text) is an observer state advanced by
+ * dhat+ = dhat + h sum_i w_i M_i ey; ad and bd are not used. A zero-initialized dob_method
+ * and M are the paper's DOB.
  */
 typedef struct {
     tsg_real_t A[TSG_NR][TSG_NX][TSG_NX]; /**< rule matrices A_i */
@@ -85,6 +94,8 @@ typedef struct {
     tsg_real_t u_max[TSG_NU_MAX];         /**< |u_j| <= u_max[j]; 0 disables the limit (first nu entries used) */
     uint32_t actuation;                   /**< TSG_ACTUATION_PAPER (0, nu = 4) or TSG_ACTUATION_FORCE (1, nu = 2) */
     tsg_real_t lam[TSG_NY];               /**< force mode: Lambda = diag(lam), entries > 0; paper mode: not used */
+    uint32_t dob_method;                  /**< TSG_DOB_PAPER (0) or TSG_DOB_AUGMENTED (1) */
+    tsg_real_t M[TSG_NR][TSG_NY][TSG_NY]; /**< augmented DOB: disturbance gains M_i; paper DOB: not used */
 } tsg_params_t;
 
 /**
@@ -95,7 +106,8 @@ typedef struct {
  *   Mx = M_3 - M_4, My = M_2 - M_4, Mxy = (M_1 - M_2) - (M_3 - M_4),
  * so an entry that is the same in all rules blends to itself and costs nothing.
  * The plan keeps (Mx, My, Mxy) of the entries of A that differ between rules
- * (for model.rule_matrices only (3,1) and (4,2)) and of all of L.
+ * (for model.rule_matrices only (3,1) and (4,2)) and of all of L (and of M for the
+ * augmented DOB).
  *
  * Powers: |s|^e for an exponent that is a multiple of 1/8 below 4 (the paper's
  * 3/4, 7/4, 5/4, 7/8, 3/2) is a product of at most 4 factors taken from |s| and its
@@ -107,6 +119,7 @@ typedef struct {
 typedef struct {
     tsg_real_t a_c[TSG_NX * TSG_NX][3];  /**< (Mx, My, Mxy) of the entries of A that differ */
     tsg_real_t l_c[3][TSG_NX][TSG_NY];   /**< Mx, My, Mxy of L */
+    tsg_real_t m_c[3][TSG_NY][TSG_NY];   /**< Mx, My, Mxy of M (augmented DOB; 0 otherwise) */
     uint8_t a_idx[TSG_NX * TSG_NX];      /**< positions row * TSG_NX + col of those entries, ascending */
     uint8_t a_n;                         /**< number of entries of A that differ between rules */
     uint8_t limited;                     /**< 1 if some u_max[j] > 0 (saturation active) */
@@ -118,7 +131,7 @@ typedef struct {
 typedef struct {
     const tsg_params_t *params; /**< parameters (not owned) */
     tsg_real_t xhat[TSG_NX];    /**< state estimate */
-    tsg_real_t lhat[TSG_NY];    /**< disturbance estimate */
+    tsg_real_t lhat[TSG_NY];    /**< disturbance estimate (lhat of the paper's DOB, dhat of the augmented one) */
     tsg_plan_t plan;            /**< blend plan, derived from params by tsg_init() */
 } tsg_instance_t;
 
@@ -130,8 +143,8 @@ typedef struct {
  * @return TSG_STATUS_OK, or TSG_STATUS_ERR_ARG for a NULL pointer or invalid
  *         parameters (non-finite entry, alpha outside (0,1), beta <= 1,
  *         ad outside [0,1], h <= 0, negative u_max, an unknown actuation, in force
- *         mode lam <= 0; in force mode entries 2 and 3 of eta, chi, alpha, beta and
- *         u_max are not checked); the instance is then unusable.
+ *         mode lam <= 0, an unknown dob_method; in force mode entries 2 and 3 of eta,
+ *         chi, alpha, beta and u_max are not checked); the instance is then unusable.
  */
 tsg_status_t tsg_init(tsg_instance_t *inst, const tsg_params_t *params);
 
@@ -147,7 +160,8 @@ tsg_status_t tsg_reset(tsg_instance_t *inst, const tsg_real_t xhat0[TSG_NX]);
 /**
  * @brief Runs one control period.
  *
- * Computes u_k from y_k, r_k, v_k and the state, then advances xhat and lhat.
+ * Computes u_k from y_k, r_k, v_k and the state, then advances xhat and lhat (by the
+ * paper's DOB filter, or as the augmented observer's dhat: DESIGN.md section 4.1).
  * Writes exactly nu entries of u: 4 in paper mode, 2 (the forces on x and y) in force
  * mode; a buffer of TSG_NU_MAX entries is always large enough.
  * On an error status, the nu entries of u are set to 0 (when u is not NULL) and the state is left

@@ -77,6 +77,8 @@ def params_from_struct(ffi: Any, p: Any) -> StepParams:
             vals[name] = flat.reshape(shape).copy()
     vals["actuation"] = int(p.actuation)
     vals["lam"] = np.array([float(p.lam[0]), float(p.lam[1])])
+    vals["dob_method"] = int(p.dob_method)
+    vals["M"] = np.array([[[float(p.M[i][j][k]) for k in range(2)] for j in range(2)] for i in range(4)])
     return StepParams(**vals)
 
 
@@ -162,6 +164,9 @@ class Controller:
             _struct.actuation = int(params.actuation)
             for j in range(2):
                 _struct.lam[j] = float(params.lam[j])
+            _struct.dob_method = int(params.dob_method)
+            mg = np.ascontiguousarray(real_array(params.M, "StepParams.M", SHAPES["M"]), dtype=self._dtype)
+            ffi.memmove(_struct.M, mg.tobytes(), mg.nbytes)
         self._params_struct = _struct  # keeps the C parameters alive
         self.step_file: Path | None = None  #: the specialized step compiled in (from_header), or None
         self.params = params
@@ -171,7 +176,7 @@ class Controller:
         if st != 0:
             raise TsgError(f"invalid controller parameters (tsg_init status 0x{st:04x}): "
                            "check alpha in (0,1), beta > 1, 0 <= ad <= 1, h > 0, u_max >= 0, all finite, "
-                           "actuation 0 or 1, lam > 0 in force mode")
+                           "actuation 0 or 1, lam > 0 in force mode, dob_method 0 or 1")
         self._y = ffi.new("tsg_real_t[2]")
         self._r = ffi.new("tsg_real_t[4]")
         self._v = ffi.new("tsg_real_t[4]")

@@ -33,10 +33,20 @@ FORCE_UNUSED = ("eta", "chi", "alpha", "beta", "u_max")
 #: Fields of tsg_params_t after FIELDS that select the actuation mode (zero: the paper mode);
 #: ``actuation`` is an integer (``uint32_t``), ``lam`` reals.
 MODE_FIELDS = ("actuation", "lam")
+#: ``tsg_params_t.dob_method`` of the paper's DOB filter lhat = delta eps / (T s + zeta) ey (the zero of the field).
+DOB_PAPER = 0
+#: ``tsg_params_t.dob_method`` of the augmented observer: d estimated as a state, dhat+ = dhat + h M(w) ey.
+DOB_AUGMENTED = 1
+#: Design-file spelling of each DOB method (``[dob] method``).
+DOB_NAMES = {DOB_PAPER: "paper", DOB_AUGMENTED: "augmented"}
+#: Fields of tsg_params_t after MODE_FIELDS that select the DOB method (zero: the paper's DOB);
+#: ``dob_method`` is an integer (``uint32_t``), ``M`` reals (4 rules x 2 x 2).
+DOB_FIELDS = ("dob_method", "M")
 #: Shape of each field of tsg_params_t (``()`` for a scalar).
 SHAPES: dict[str, tuple[int, ...]] = {
     "A": (4, 4, 4), "L": (4, 4, 2), "inv_xmax2": (), "inv_ymax2": (), "eta": (4,), "chi": (4,), "alpha": (4,),
-    "beta": (4,), "ad": (), "bd": (), "h": (), "u_max": (4,), "actuation": (), "lam": (2,)}
+    "beta": (4,), "ad": (), "bd": (), "h": (), "u_max": (4,), "actuation": (), "lam": (2,), "dob_method": (),
+    "M": (4, 2, 2)}
 
 
 def real_array(value: object, what: str, shape: tuple[int, ...] | None = None, finite: bool = False) -> np.ndarray:
@@ -137,6 +147,14 @@ def check_params(params: "StepParams") -> None:
             if np.any(tail != 0.0):
                 raise TsgError(f"StepParams.{name}: entries 3 and 4 must be 0 in force mode (only x and y are "
                                f"used), got {tail.tolist()}")
+    dm = params.dob_method
+    if isinstance(dm, bool) or not isinstance(dm, (int, np.integer)) or int(dm) not in DOB_NAMES:
+        raise TsgError(f"StepParams.dob_method: expected {DOB_PAPER} (paper) or {DOB_AUGMENTED} (augmented), "
+                       f"got {dm!r}")
+    M = real_array(params.M, "StepParams.M", (4, 2, 2), finite=True)
+    if int(dm) == DOB_PAPER and np.any(M != 0.0):
+        raise TsgError("StepParams.M: must be 0 with the paper's DOB (dob_method 0); M belongs to the augmented "
+                       "observer (dob_method 1)")
 
 
 def input_count(params: "StepParams") -> int:
@@ -197,6 +215,12 @@ class StepParams:
     lam : ndarray, shape (2,)
         Lambda = diag(lam) of the force-mode sliding variable; [0, 0] in paper mode
         (``lambda`` is a Python keyword).
+    dob_method : int
+        ``DOB_PAPER`` (0, the default: the filter of ad, bd) or ``DOB_AUGMENTED`` (1: the
+        disturbance is a state of the observer, ``dhat+ = dhat + h sum_i w_i M_i ey``; ad and
+        bd are not used and exported as 1 and 0; DESIGN.md section 4.1).
+    M : ndarray, shape (4, 2, 2)
+        Disturbance gains M_i of the augmented observer per rule; 0 with the paper's DOB.
     """
 
     A: np.ndarray
@@ -213,6 +237,8 @@ class StepParams:
     u_max: np.ndarray
     actuation: int = ACTUATION_PAPER
     lam: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    dob_method: int = DOB_PAPER
+    M: np.ndarray = field(default_factory=lambda: np.zeros((4, 2, 2)))
 
     def with_(self, **changes: object) -> "StepParams":
         """Copy with some fields replaced (e.g. ``bd=0.0`` to switch the DOB off)."""
@@ -221,7 +247,7 @@ class StepParams:
         return replace(self, **changes)  # type: ignore[arg-type]
 
 
-def step_params(design: Design, L: np.ndarray, A: np.ndarray) -> StepParams:
+def step_params(design: Design, L: np.ndarray, A: np.ndarray, M: np.ndarray | None = None) -> StepParams:
     """Assemble the step constants of a design with its observer gains.
 
     Parameters
@@ -229,13 +255,24 @@ def step_params(design: Design, L: np.ndarray, A: np.ndarray) -> StepParams:
     design : Design
     L : ndarray, shape (4, 4, 2)
     A : ndarray, shape (4, 4, 4)
+    M : ndarray, shape (4, 2, 2), optional
+        Disturbance gains of the augmented observer (``[dob] method = "augmented"``, required
+        then); ignored with the paper's DOB.
 
     Returns
     -------
     StepParams
     """
     d = design.dob
-    ad, bd = dob_coefficients(design.h, d.T, d.zeta, d.delta, d.eps)
+    augmented = d.method == "augmented"
+    if augmented:
+        if M is None:
+            from .errors import TsgError
+
+            raise TsgError(f"{design.source}: [dob] method = \"augmented\" needs the disturbance gains M")
+        ad, bd = 1.0, 0.0  # not used by the augmented step
+    else:
+        ad, bd = dob_coefficients(design.h, d.T, d.zeta, d.delta, d.eps)
     sm = design.smc
 
     def four(x: np.ndarray | None) -> np.ndarray:
@@ -250,14 +287,17 @@ def step_params(design: Design, L: np.ndarray, A: np.ndarray) -> StepParams:
         eta=four(sm.eta), chi=four(sm.chi), alpha=four(sm.alpha), beta=four(sm.beta),
         ad=ad, bd=bd, h=design.h, u_max=four(sm.u_max),
         actuation=ACTUATION_FORCE if force else ACTUATION_PAPER,
-        lam=np.array(sm.lam, dtype=float) if force and sm.lam is not None else np.zeros(2))
+        lam=np.array(sm.lam, dtype=float) if force and sm.lam is not None else np.zeros(2),
+        dob_method=DOB_AUGMENTED if augmented else DOB_PAPER,
+        M=np.array(M, dtype=float) if augmented else np.zeros((4, 2, 2)))
 
 
 def from_synthesis(result: "SynthesisResult") -> StepParams:
     """Step constants of a verified synthesis result."""
-    return step_params(result.design, result.L, result.A)
+    return step_params(result.design, result.L, result.A, result.M)
 
 
 __all__ = ["FIELDS", "MODE_FIELDS", "SHAPES", "ACTUATION_PAPER", "ACTUATION_FORCE", "ACTUATION_NAMES", "ACTUATION_NU",
-           "FORCE_UNUSED", "input_count", "plant_input", "real_array", "real_vector", "check_params", "StepParams",
-           "dob_coefficients", "step_params", "from_synthesis"]
+           "FORCE_UNUSED", "DOB_PAPER", "DOB_AUGMENTED", "DOB_NAMES", "DOB_FIELDS", "input_count", "plant_input",
+           "real_array", "real_vector", "check_params", "StepParams", "dob_coefficients", "step_params",
+           "from_synthesis"]

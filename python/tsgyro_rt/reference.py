@@ -43,6 +43,12 @@ Force mode (``actuation = 1``, DESIGN.md section 6.2), two inputs j = 0, 1 (x, y
 3'. f as in 3.
 4'. ``u_j = ((v_{j+2} - f_{j+2}) + lam_j (v_j - f_j)) + g_j``; clamp as in 4.
 5'. ``xh_j <- xh_j + h f_j`` and ``xh_{j+2} <- xh_{j+2} + h (f_{j+2} + u_j)``; lhat as in 5.
+
+Augmented DOB (``dob_method = 1``, DESIGN.md section 4.1; with either actuation mode), the
+disturbance estimate dhat kept in ``lhat``: steps 1 to 4 (or 1 to 4') unchanged, then
+
+5''. xhat as in 5 (or 5'); ``mb_lc = ((M_4[l,c] + sx Mx[l,c]) + sy My[l,c]) + sxy Mxy[l,c]``
+     (M blended as L) and ``lhat_l <- lhat_l + h ((mb_l0 ey0) + (mb_l1 ey1))``.
 """
 
 from __future__ import annotations
@@ -54,7 +60,7 @@ from typing import Any
 import numpy as np
 
 from .fastmath import fast_pow2f_scalar
-from .params import ACTUATION_FORCE, StepParams, input_count
+from .params import ACTUATION_FORCE, DOB_AUGMENTED, StepParams, input_count
 
 STATUS_OK = 0x0000
 STATUS_CLAMP_X = 0x0001
@@ -131,10 +137,13 @@ class BlendPlan:
         Entries of A that differ between rules, row-major.
     l_c : list
         ``[Lx, Ly, Lxy]`` as nested lists, each 4 x 2.
+    m_c : list
+        ``[Mx, My, Mxy]`` of the augmented DOB's gains M, nested lists, each 2 x 2.
     """
 
     a_entries: tuple[tuple[int, int, float, float, float], ...]
     l_c: list[list[list[float]]]
+    m_c: list[list[list[float]]]
 
 
 def blend_plan(params: StepParams) -> BlendPlan:
@@ -152,7 +161,11 @@ def blend_plan(params: StepParams) -> BlendPlan:
     lx = [[L[2][j][k] - L[3][j][k] for k in range(2)] for j in range(4)]
     ly = [[L[1][j][k] - L[3][j][k] for k in range(2)] for j in range(4)]
     lxy = [[(L[0][j][k] - L[1][j][k]) - lx[j][k] for k in range(2)] for j in range(4)]
-    return BlendPlan(tuple(entries), [lx, ly, lxy])
+    M = params.M.tolist()
+    mx = [[M[2][j][k] - M[3][j][k] for k in range(2)] for j in range(2)]
+    my = [[M[1][j][k] - M[3][j][k] for k in range(2)] for j in range(2)]
+    mxy = [[(M[0][j][k] - M[1][j][k]) - mx[j][k] for k in range(2)] for j in range(2)]
+    return BlendPlan(tuple(entries), [lx, ly, lxy], [mx, my, mxy])
 
 
 @dataclass
@@ -180,6 +193,7 @@ class ReferenceController:
         self._plan = blend_plan(self.params)
         self._nu = input_count(self.params)
         self._force = int(self.params.actuation) == ACTUATION_FORCE
+        self._augmented = int(self.params.dob_method) == DOB_AUGMENTED
         self._powers = [(power_plan(float(a)), power_plan(float(b)))
                         for a, b in zip(self.params.alpha[:self._nu], self.params.beta[:self._nu])]
         self.reset(self.xhat)
@@ -269,7 +283,14 @@ class ReferenceController:
             xn = [xh[0] + p.h * f[0], xh[1] + p.h * f[1], xh[2] + p.h * (f[2] + u[0]), xh[3] + p.h * (f[3] + u[1])]
         else:
             xn = [xh[j] + p.h * (f[j] + u[j]) for j in range(4)]
-        ln = [p.ad * lh[0] + p.bd * ey[0], p.ad * lh[1] + p.bd * ey[1]]
+        if self._augmented:  # dhat+ = dhat + h sum_i w_i M_i ey
+            M4 = p.M[3].tolist()
+            mx, my, mxy = plan.m_c
+            mb = [[((M4[m][c] + sx * mx[m][c]) + sy * my[m][c]) + sxy * mxy[m][c] for c in range(2)]
+                  for m in range(2)]
+            ln = [lh[m] + p.h * (mb[m][0] * ey[0] + mb[m][1] * ey[1]) for m in range(2)]
+        else:
+            ln = [p.ad * lh[0] + p.bd * ey[0], p.ad * lh[1] + p.bd * ey[1]]
         if not all(math.isfinite(t) for t in u + xn + ln):
             return np.zeros(nu), STATUS_ERR_NUMERIC
         self.xhat = np.array(xn)
