@@ -19,7 +19,8 @@ from tsgyro_rt.reference import ReferenceController
 
 STRICT = ["-std=c99", "-pedantic", "-Wall", "-Wextra", "-Wconversion", "-Wdouble-promotion", "-Wshadow",
           "-Wstrict-prototypes", "-Wmissing-prototypes", "-Werror"]
-DESIGNS = ("paper_case1", "paper_case2", "paper_printed", "force_case1", "force_case2")
+DESIGNS = ("paper_case1", "paper_case2", "paper_printed", "force_case1", "force_case2", "paper_case1_aug",
+           "force_case1_aug")
 
 
 def _outputs(ctl, cases, walk, trace=None) -> np.ndarray:
@@ -71,6 +72,8 @@ def test_committed_steps_are_current(stem):
     ("paper_printed", [("double", False), ("float", True)]),
     ("force_case1", [("double", False), ("double", True), ("float", False), ("float", True)]),
     ("force_case2", [("double", False), ("float", True)]),
+    ("paper_case1_aug", [("double", False), ("double", True), ("float", False), ("float", True)]),
+    ("force_case1_aug", [("double", False), ("float", False), ("float", True)]),
 ])
 def test_specialized_step_is_bit_identical_to_the_generic_step(stem, variants, inputs, case1_trace):
     header, step = GAINS / f"{stem}.h", GAINS / f"{stem}_step.c"

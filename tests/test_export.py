@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from tsgyro_rt.design import load_design
-from tsgyro_rt.export import header_text, report_dict, report_json
+from tsgyro_rt.export import HEADER_FORMAT, header_text, report_dict, report_json
 from tsgyro_rt.params import FIELDS, from_synthesis
 from tsgyro_rt.synth import synthesize
 
@@ -125,7 +125,7 @@ def test_read_header_gives_back_what_the_compiler_reads(stem):
         assert a.shape == b.shape and np.array_equal(a, b), f
     design = load_design(GAINS / f"{stem}.toml")
     assert info.name == stem.upper() and info.h == design.h and info.time_scale == design.time_scale
-    assert info.design_sha256 == design.sha256 and info.header_format == 2
+    assert info.design_sha256 == design.sha256 and info.header_format == HEADER_FORMAT == 3
 
 
 def test_read_header_refuses_what_is_not_a_gains_header(tmp_path, case1_params):

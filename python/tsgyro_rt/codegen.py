@@ -53,7 +53,7 @@ import numpy as np
 
 from . import __version__
 from .export import c_number, comment_text, params_initializer
-from .params import ACTUATION_FORCE, StepParams, from_synthesis, input_count
+from .params import ACTUATION_FORCE, DOB_AUGMENTED, StepParams, from_synthesis, input_count
 from .reference import power_plan
 from .synth import SynthesisResult
 
@@ -252,6 +252,28 @@ def _rows(p: StepParams) -> tuple[list[str], list[str]]:
     return decls, blends + rows
 
 
+def _dhat(p: StepParams) -> tuple[list[str], list[str]]:
+    """Declarations and statements of the augmented DOB's update ``dhat+ = dhat + h sum_i w_i M_i ey``.
+
+    The blended gains ``m<l><c> = ((M_4 + sx Mx) + sy My) + sxy Mxy`` are printed as the blended L
+    (terms that are 0 in both precisions left out; a gain that is 0 in every rule is
+    ``TSG_ZERO``, as the generic blend of zeros is +0), then
+    ``ln<l> = lh<l> + h ((m<l>0 ey0) + (m<l>1 ey1))`` in the generic step's order.
+    """
+    M = p.M.tolist()
+    decls: list[str] = []
+    lines: list[str] = []
+    for m in range(2):
+        for c in range(2):
+            g = [M[i][m][c] for i in range(4)]
+            parts = _bilinear(_const(g[3]), _diff(g[2], g[3]), _diff(g[1], g[3]), _cross(*g))
+            decls.append(f"m{m}{c}")
+            lines += _assign(f"m{m}{c}", parts if parts else ["+TSG_ZERO"])
+    hh = c_number(p.h)
+    lines += [f"    ln{m} = lh{m} + ({hh} * ((m{m}0 * ey0) + (m{m}1 * ey1)));" for m in range(2)]
+    return decls, lines
+
+
 def _limits(p: StepParams) -> list[str]:
     """The clamps of the limited inputs (a limit that is 0 in float only clamps the double build)."""
     out = []
@@ -324,7 +346,8 @@ def step_source(params: StepParams, name: str, header: str = "", source: str = "
     step = comment_text(step) if step is not None else None
     init_lines = params_initializer(params)
     decls, rows = _rows(params)
-    use_sxy = any("sxy" in line for line in rows)
+    use_sxy = any("sxy" in line for line in rows + _dhat(params)[1]) if int(params.dob_method) == DOB_AUGMENTED \
+        else any("sxy" in line for line in rows)
     regen = f"tsgyro-rt synth {source or name + '.toml'}" + (f" --header {header}" if header else "")
     declarations = ["    tsg_real_t sx;", "    tsg_real_t sy;", *(["    tsg_real_t sxy;"] if use_sxy else []),
                     "    tsg_real_t ey0;", "    tsg_real_t ey1;"]
@@ -353,7 +376,13 @@ def step_source(params: StepParams, name: str, header: str = "", source: str = "
         probe = ("    z = (((((((((u0 - u0) + (u1 - u1)) + (u2 - u2)) + (u3 - u3)) + (xn0 - xn0)) + (xn1 - xn1)) +\n"
                  "            (xn2 - xn2)) + (xn3 - xn3)) + (ln0 - ln0)) + (ln1 - ln1);")
         zero_u = "tsg_zero_u(u)"
-    control += [f"    ln{m} = ({c_number(params.ad)} * lh{m}) + ({c_number(params.bd)} * ey{m});" for m in range(2)]
+    if int(params.dob_method) == DOB_AUGMENTED:  # dhat+ = dhat + h M(w) ey (DESIGN.md section 4.1)
+        mdecls, dhat = _dhat(params)
+        declarations += [f"    tsg_real_t {d};" for d in mdecls]
+        control += dhat
+    else:
+        control += [f"    ln{m} = ({c_number(params.ad)} * lh{m}) + ({c_number(params.bd)} * ey{m});"
+                    for m in range(2)]
     write_u = "\n".join(f"    u[{j}] = u{j};" for j in range(nu))
     return _template("tsg_step.c.template").substitute(
         version=__version__, step_format=STEP_FORMAT, up=up,
@@ -364,7 +393,9 @@ def step_source(params: StepParams, name: str, header: str = "", source: str = "
         declarations="\n".join(declarations), switching="\n".join(switching),
         inv_xmax2=c_number(params.inv_xmax2), inv_ymax2=c_number(params.inv_ymax2),
         premise_product="    sxy = sx * sy;\n" if use_sxy else "", rows="\n".join(rows), control="\n".join(control),
-        check_inputs=check_inputs, probe=probe, zero_u=zero_u, write_u=write_u)
+        check_inputs=check_inputs, probe=probe, zero_u=zero_u, write_u=write_u,
+        dob_comment="augmented DOB: dhat += h M(w) ey" if int(params.dob_method) == DOB_AUGMENTED
+        else "DOB filter (exact ZOH)")
 
 
 def _template(name: str) -> string.Template:

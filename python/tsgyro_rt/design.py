@@ -23,6 +23,10 @@ from .errors import DesignError
 
 PLANT_KEYS = ("m", "w0", "q0", "omega_z", "dxx", "dyy", "dxy", "kxx", "kyy", "kxy", "kx3", "ky3")
 METHODS = ("lmi", "given")
+#: ``[dob] method``: the paper's filter (default) or the augmented observer (d as a state).
+DOB_METHODS = ("paper", "augmented")
+#: Keys of the paper's DOB filter (refused in augmented mode).
+DOB_FILTER_KEYS = ("T", "zeta", "delta", "eps")
 OBJECTIVES = ("min_gain", "feasibility")
 #: A design name: an ASCII C identifier part (checked with fullmatch: no trailing newline slips through).
 NAME_RE = re.compile(r"[A-Za-z][A-Za-z0-9_]{0,63}")
@@ -54,6 +58,7 @@ class ObserverSpec:
     regions: np.ndarray  # (4, 2): a_i, b_i with -b_i < Re < -a_i
     objective: str = "min_gain"
     L: np.ndarray | None = None  # (4, 4, 2), standard sign, only for method "given"
+    M: np.ndarray | None = None  # (4, 2, 2), only for method "given" with [dob] method = "augmented"
     max_radius: float | None = None
     min_damping: float | None = None
     margin: float = 0.01  # required distance of eigenvalues from region boundaries, 1/time
@@ -61,12 +66,18 @@ class ObserverSpec:
 
 @dataclass(frozen=True)
 class DobSpec:
-    """Disturbance observer lhat = delta*eps/(T s + zeta) (y - C xhat)."""
+    """Disturbance observer.
+
+    ``method = "paper"``: the filter lhat = delta*eps/(T s + zeta) (y - C xhat).
+    ``method = "augmented"``: d is a state of the observer (d' = 0) with the gains M_i of
+    ``[observer]``; T, zeta, delta, eps are not used and are 0 (DESIGN.md section 4.1).
+    """
 
     T: float
     zeta: float
     delta: float
     eps: float
+    method: str = "paper"
 
 
 @dataclass(frozen=True)
@@ -327,7 +338,7 @@ def parse_design(text: str, source: str = "<memory>") -> Design:
         raise r.fail(*bad)
 
     t = r.table("observer")
-    r.check_keys("[observer].", t, ("method", "regions", "objective", "L", "max_radius",
+    r.check_keys("[observer].", t, ("method", "regions", "objective", "L", "M", "max_radius",
                                     "min_damping", "margin"))
     method = t.get("method")
     if method is None:
@@ -349,6 +360,18 @@ def parse_design(text: str, source: str = "<memory>") -> Design:
         gains = r.array(t, "observer", "L", (4, 4, 2))
     elif "L" in t:
         raise r.fail("[observer].L", 'given gains are only read with method = "given"')
+    t_dob = r.table("dob")
+    dob_method = r.string(t_dob, "dob", "method", "paper", DOB_METHODS)
+    dgains = None
+    if "M" in t:
+        if dob_method != "augmented":
+            raise r.fail("[observer].M", 'disturbance gains M belong to [dob] method = "augmented"')
+        if method != "given":
+            raise r.fail("[observer].M", 'given gains are only read with method = "given"')
+        dgains = r.array(t, "observer", "M", (4, 2, 2))
+    elif method == "given" and dob_method == "augmented":
+        raise r.fail("[observer].M", 'method = "given" with [dob] method = "augmented" needs M (4 rules x 2 x 2) '
+                                     "beside L")
     max_radius = r.number(t, "observer", "max_radius", positive=True) if "max_radius" in t else None
     if max_radius is not None and max_radius <= float(np.min(regions[:, 0])):
         raise r.fail("[observer].max_radius",
@@ -360,15 +383,22 @@ def parse_design(text: str, source: str = "<memory>") -> Design:
     if margin >= 0.5 * float(np.min(regions[:, 1] - regions[:, 0])):
         raise r.fail("[observer].margin", f"{margin:g} must be < half the narrowest strip width "
                                           f"({0.5 * float(np.min(regions[:, 1] - regions[:, 0])):g})")
-    observer = ObserverSpec(method=method, regions=regions, objective=objective, L=gains,
+    observer = ObserverSpec(method=method, regions=regions, objective=objective, L=gains, M=dgains,
                             max_radius=max_radius, min_damping=min_damping, margin=margin)
 
-    t = r.table("dob")
-    r.check_keys("[dob].", t, ("T", "zeta", "delta", "eps"))
-    dob = DobSpec(T=r.number(t, "dob", "T", positive=True),
-                  zeta=r.number(t, "dob", "zeta", nonneg=True),
-                  delta=r.number(t, "dob", "delta", nonneg=True),
-                  eps=r.number(t, "dob", "eps", nonneg=True))
+    t = t_dob
+    r.check_keys("[dob].", t, ("method", *DOB_FILTER_KEYS))
+    if dob_method == "augmented":
+        for k in DOB_FILTER_KEYS:
+            if k in t:
+                raise r.fail(f"[dob].{k}", 'belongs to the paper\'s DOB filter; [dob] method = "augmented" estimates '
+                                          "d as a state with the gains of [observer] (leave T, zeta, delta, eps out)")
+        dob = DobSpec(T=0.0, zeta=0.0, delta=0.0, eps=0.0, method="augmented")
+    else:
+        dob = DobSpec(T=r.number(t, "dob", "T", positive=True),
+                      zeta=r.number(t, "dob", "zeta", nonneg=True),
+                      delta=r.number(t, "dob", "delta", nonneg=True),
+                      eps=r.number(t, "dob", "eps", nonneg=True))
 
     t = r.table("smc")
     r.check_keys("[smc].", t, ("eta", "chi", "p", "q", "m", "n", "u_max", "actuation", "lambda"))
@@ -409,7 +439,8 @@ def parse_design(text: str, source: str = "<memory>") -> Design:
     discrete_margin = r.number(t, "timing", "discrete_margin", default=1e-3)
     if not 0.0 < discrete_margin < 1.0:
         raise r.fail("[timing].discrete_margin", f"must be in (0, 1), got {discrete_margin!r}")
-    _check_dob_constants(r, dob, h)
+    if dob.method == "paper":
+        _check_dob_constants(r, dob, h)
 
     return Design(name=name, plant=plant, xmax=xmax, ymax=ymax, observer=observer, dob=dob,
                   smc=smc, h=h, time_scale=time_scale, source=source,
@@ -499,6 +530,6 @@ def load_design(path: str | Path) -> Design:
     return replace(d, sha256=_sha256(raw))
 
 
-__all__ = ["PLANT_KEYS", "METHODS", "OBJECTIVES", "NAME_RE", "PlantParams", "ObserverSpec", "DobSpec", "SmcSpec",
+__all__ = ["PLANT_KEYS", "METHODS", "DOB_METHODS", "DOB_FILTER_KEYS", "OBJECTIVES", "NAME_RE", "PlantParams", "ObserverSpec", "DobSpec", "SmcSpec",
            "Design", "TableReader", "dob_coefficients", "parse_design", "MAX_TOML_BYTES", "read_toml_text",
            "load_design"]

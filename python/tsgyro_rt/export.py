@@ -22,11 +22,12 @@ from typing import Any, Iterable
 import numpy as np
 
 from . import __version__
-from .params import ACTUATION_FORCE, ACTUATION_NAMES, FIELDS, StepParams, from_synthesis, input_count
+from .params import (ACTUATION_FORCE, ACTUATION_NAMES, DOB_AUGMENTED, DOB_NAMES, FIELDS, StepParams, from_synthesis,
+                     input_count)
 from .synth import SynthesisResult, format_radius
 
-#: Version of the header layout; bump when tsg_params_t changes.
-HEADER_FORMAT = 2
+#: Version of the header layout; bump when tsg_params_t changes (3: dob_method, M and TSG_<NAME>_DOB).
+HEADER_FORMAT = 3
 
 
 def c_number(x: float) -> str:
@@ -123,6 +124,7 @@ def header_text(result: SynthesisResult, command: str | None = None) -> str:
         + f", solver {result.solver} {result.solver_version}, certificate {result.certificate}",
         " * regions:     " + "; ".join(f"rule {i + 1}: {r.describe()}" for i, r in enumerate(result.regions)),
         f" * margins:     {margins} (1/time, per rule, guaranteed distance inside the region)",
+        *([f" * dob:         {_dob_line(d)}"] if d.dob.method == "augmented" else []),
         f" * sample:      h = {d.h!r} model time, time_scale = {d.time_scale!r} s per model unit",
         f" * regenerate:  {command or synth_command(src, header=d.name + '.h')}",
         " *",
@@ -131,6 +133,15 @@ def header_text(result: SynthesisResult, command: str | None = None) -> str:
         " */",
     ]
     return "\n".join(lines) + "\n" + _header_body(sp, d.name, d.time_scale)
+
+
+def _dob_line(d: Any) -> str:
+    """The DOB method of a design for banners and the text report."""
+    if d.dob.method == "augmented":
+        return ("augmented (d estimated as a state, dhat+ = dhat + h M(w) ey; the regions bound the 6x6 "
+                "error dynamics)")
+    return (f"paper (lhat = delta eps / (T s + zeta) ey: T = {d.dob.T!r}, zeta = {d.dob.zeta!r}, "
+            f"delta = {d.dob.delta!r}, eps = {d.dob.eps!r})")
 
 
 def header_for_params(params: StepParams, name: str, time_scale: float = 1.0, comment: str = "") -> str:
@@ -175,12 +186,16 @@ def params_initializer(sp: StepParams) -> list[str]:
     if int(sp.actuation) == ACTUATION_FORCE:  # paper mode: the fields' zero, left out
         body.append("  .actuation = TSG_ACTUATION_FORCE,")
         body.append(f"  .lam = {_c_array(np.asarray(sp.lam, dtype=float), '  ')},")
+    if int(sp.dob_method) == DOB_AUGMENTED:  # the paper's DOB: the fields' zero, left out
+        body.append("  .dob_method = TSG_DOB_AUGMENTED,")
+        body.append(f"  .M = {_c_array(np.asarray(sp.M, dtype=float), '  ')},")
     body.append("}")
     return [x for b in body for x in b.split("\n")]
 
 
 #: Suffixes of the macros a gains header defines, ``TSG_<NAME>_<SUFFIX>`` (no core macro ends in one of them).
-HEADER_MACROS = ("HEADER_FORMAT", "NX", "NY", "NU", "NR", "ACTUATION", "SAMPLE_PERIOD", "TIME_SCALE", "PARAMS_INIT")
+HEADER_MACROS = ("HEADER_FORMAT", "NX", "NY", "NU", "NR", "ACTUATION", "DOB", "SAMPLE_PERIOD", "TIME_SCALE",
+                 "PARAMS_INIT")
 
 
 def header_guard(name: str) -> str:
@@ -209,6 +224,7 @@ def _header_body(sp: StepParams, name: str, time_scale: float) -> str:
         f"#define TSG_{up}_NR 4 /* T-S rules */",
         f"#define TSG_{up}_ACTUATION "
         f"TSG_ACTUATION_{ACTUATION_NAMES[int(sp.actuation)].upper()} /* DESIGN.md section 6.2 */",
+        f"#define TSG_{up}_DOB TSG_DOB_{DOB_NAMES[int(sp.dob_method)].upper()} /* DESIGN.md sections 4, 4.1 */",
         f"#define TSG_{up}_SAMPLE_PERIOD {c_number(sp.h)} /* h, model time */",
         f"#define TSG_{up}_TIME_SCALE {c_number(time_scale)} /* s of wall time per model unit */",
         "",
@@ -278,6 +294,8 @@ def report_dict(result: SynthesisResult) -> dict[str, Any]:
         "u_max": sp.u_max.tolist(),
         "actuation": ACTUATION_NAMES[int(sp.actuation)],
         "lambda": sp.lam.tolist() if int(sp.actuation) == ACTUATION_FORCE else None,
+        "dob_method": DOB_NAMES[int(sp.dob_method)],
+        "M": sp.M.tolist() if int(sp.dob_method) == DOB_AUGMENTED else None,
         "discrete_spectral_radius": _discrete_dict(result),
         "float_build_ok": not result.float_problems,
         "float_build_problems": list(result.float_problems),
@@ -314,26 +332,41 @@ def report_text(result: SynthesisResult) -> str:
            f"  certificate: common P for the {result.certificate} strips"]
     for n in result.notes:
         out.append(f"  note: {n}")
+    aug = result.M is not None
+    out.append(f"  dob: {_dob_line(d)}")
     rw = max(len(r.describe()) for r in result.regions)
-    out.append(f"  rule  {'region':{rw}s}  margin   |L|_2      eigenvalues of A_i - L_i C")
+    out.append(f"  rule  {'region':{rw}s}  margin   {'|La|_2' if aug else '|L|_2 '}     eigenvalues of "
+               + ("Aa_i - La_i Ca (6x6: estimation error and d - dhat)" if aug else "A_i - L_i C"))
     for i, reg in enumerate(result.regions):
         lam = ", ".join(_fmt_complex(z) for z in result.eigenvalues[i] if z.imag >= 0)
+        gain = np.vstack([result.L[i], result.M[i]]) if result.M is not None else result.L[i]
         out.append(f"  {i + 1:4d}  {reg.describe():{rw}s}  {result.margins[i]:7.4g}  "
-                   f"{np.linalg.norm(result.L[i], 2):9.4g}  {lam} (+ conj.)")
+                   f"{np.linalg.norm(gain, 2):9.4g}  {lam} (+ conj.)")
     lo, hi = result.blend_re
     out.append(f"  blends: {result.blend_samples} (sx, sy) samples, Re in [{lo:.4f}, {hi:.4f}]")
     absL = np.abs(result.L)
     nz = absL[absL > 0]
     out.append(f"  |L| entries: min {nz.min():.4g}, max {absL.max():.4g}")
-    out.append("  observer+DOB error (6x6) eigenvalues per rule:")
-    for i in range(4):
-        out.append(f"  {i + 1:4d}  " + ", ".join(_fmt_complex(z) for z in result.dob_eigenvalues[i]))
-    out.append("  DOB residual at DC, |d - lhat| / |d| per rule: "
-               + ", ".join(f"{x:.3g}" for x in result.dob_dc_residual)
-               + " (constant d; set by the observer's static compliance G(0))")
+    if result.M is not None:
+        absM = np.abs(result.M)
+        out.append(f"  |M| entries: min {absM[absM > 0].min() if np.any(absM > 0) else 0.0:.4g}, max {absM.max():.4g}")
+        out.append("  augmented error (6x6) eigenvalues per rule (the regions bound them):")
+        for i in range(4):
+            out.append(f"  {i + 1:4d}  " + ", ".join(_fmt_complex(z) for z in result.dob_eigenvalues[i]))
+        out.append("  DOB residual at DC, |d - dhat| / |d| per rule: "
+                   + ", ".join(f"{x:.3g}" for x in result.dob_dc_residual)
+                   + " (0 to rounding: the integral action of dhat' = M ey rejects a constant d)")
+    else:
+        out.append("  observer+DOB error (6x6) eigenvalues per rule:")
+        for i in range(4):
+            out.append(f"  {i + 1:4d}  " + ", ".join(_fmt_complex(z) for z in result.dob_eigenvalues[i]))
+        out.append("  DOB residual at DC, |d - lhat| / |d| per rule: "
+                   + ", ".join(f"{x:.3g}" for x in result.dob_dc_residual)
+                   + " (constant d; set by the observer's static compliance G(0))")
     out.append("  fixed-time bounds T_max,i: " + ", ".join(f"{t:.4g}" for t in result.t_max) + " (model time)")
     sp: StepParams = from_synthesis(result)
-    out.append(f"  discrete: h = {sp.h:g}, ad = {sp.ad:.17g}, bd = {sp.bd:.17g}")
+    out.append(f"  discrete: h = {sp.h:g}" + (" (ad, bd not used by the augmented observer)" if aug else
+                                              f", ad = {sp.ad:.17g}, bd = {sp.bd:.17g}"))
     dc = result.discrete
     if dc is not None:
         rad = ", ".join(format_radius(r, k, dc.h) for r, k in zip(dc.rules, dc.rule_rates))
@@ -436,6 +469,14 @@ def read_header(path: str | Path) -> HeaderInfo:
             if word not in modes:
                 raise InputError(f"{p}: .actuation: expected one of {', '.join(modes)}, got {word!r:.40}")
             values[key] = modes[word]
+            continue
+        if key == "dob_method":
+            mw = re.match(r"\s*(\w+)", body)
+            word = mw.group(1) if mw else body.strip()
+            dobs = {f"TSG_DOB_{v.upper()}": k for k, v in DOB_NAMES.items()}
+            if word not in dobs:
+                raise InputError(f"{p}: .dob_method: expected one of {', '.join(dobs)}, got {word!r:.40}")
+            values[key] = dobs[word]
             continue
         try:
             nums = [float(x) for x in _NUMBER_RE.findall(body)]

@@ -314,6 +314,27 @@ def error_dob_matrix(A: np.ndarray, L: np.ndarray, T: float, zeta: float, delta:
     return np.vstack([top, bot])
 
 
+def augmented_matrices(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rule matrices and output matrix of the observer that estimates d as a state (DESIGN.md section 4.1).
+
+    With z = [x; d] and d' = 0: ``Aa_i = [[A_i, E], [0, 0]]`` and ``Ca = [C, 0]``.
+
+    Parameters
+    ----------
+    A : ndarray, shape (4, 4, 4)
+        Rule matrices A_i.
+
+    Returns
+    -------
+    Aa : ndarray, shape (4, 6, 6)
+    Ca : ndarray, shape (2, 6)
+    """
+    A = np.asarray(A, dtype=float)
+    top = np.concatenate([A, np.broadcast_to(E, (A.shape[0], NX, NY))], axis=2)
+    Aa = np.concatenate([top, np.zeros((A.shape[0], NY, NX + NY))], axis=1)
+    return Aa, np.hstack([C, np.zeros((NY, NY))])
+
+
 def fixed_time_bound(eta: np.ndarray, chi: np.ndarray, alpha: np.ndarray, beta: np.ndarray) -> np.ndarray:
     """Fixed-time settling bounds T_max,i = 1/(eta (1-alpha)) + 1/(chi (beta-1)) (Polyakov 2012).
 
@@ -330,4 +351,4 @@ def fixed_time_bound(eta: np.ndarray, chi: np.ndarray, alpha: np.ndarray, beta: 
 
 __all__ = ["NX", "NY", "NU", "NR", "C", "E", "RULE_CORNERS", "Coefficients", "COEFFICIENT_FORMULAS",
            "coefficients", "model_problem", "linear_matrix", "rule_matrices", "sector_fractions", "ts_weights",
-           "weights_from_fractions", "nonlinear_rhs", "error_dob_matrix", "fixed_time_bound"]
+           "weights_from_fractions", "nonlinear_rhs", "error_dob_matrix", "augmented_matrices", "fixed_time_bound"]

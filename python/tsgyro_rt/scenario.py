@@ -647,6 +647,40 @@ kind = "sine"
 amplitude = [20.0, 15.0]
 frequency = [6.283185307179586, 6.283185307179586]
 """,
+    "paper_case1_aug": """\
+# Paper case 1 with the augmented disturbance observer (DESIGN.md section 4.1): d estimated as a state
+name = "paper_case1_aug"
+design = "paper_case1_aug.toml"
+header = "paper_case1_aug.h"
+duration = 1.0
+x0 = [0.005, 0.015, 0.0, 0.0]
+
+[reference]
+amplitude = [1.0, 1.2]
+frequency = [4.17, 5.11]
+
+[[disturbance]]
+kind = "sine"
+amplitude = [1.0, 1.5]
+frequency = [6.283185307179586, 8.63937979737193]
+""",
+    "force_case1_aug": """\
+# Paper case 1, two-force law (DESIGN.md section 6.2) with the augmented disturbance observer (section 4.1)
+name = "force_case1_aug"
+design = "force_case1_aug.toml"
+header = "force_case1_aug.h"
+duration = 1.0
+x0 = [0.005, 0.015, 0.0, 0.0]
+
+[reference]
+amplitude = [1.0, 1.2]
+frequency = [4.17, 5.11]
+
+[[disturbance]]
+kind = "sine"
+amplitude = [1.0, 1.5]
+frequency = [6.283185307179586, 8.63937979737193]
+""",
 }
 
 

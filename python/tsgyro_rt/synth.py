@@ -25,8 +25,8 @@ import scipy.linalg
 
 from .design import Design
 from .errors import DesignError, SynthesisError, VerificationError
-from .model import (C, E, coefficients, error_dob_matrix, fixed_time_bound, model_problem, rule_matrices,
-                    weights_from_fractions)
+from .model import (C, E, augmented_matrices, coefficients, error_dob_matrix, fixed_time_bound, model_problem,
+                    rule_matrices, weights_from_fractions)
 
 if TYPE_CHECKING:  # params imports this module
     from .params import StepParams
@@ -177,6 +177,12 @@ class SynthesisResult:
         Stability of the sampled error at the design's h (None only for results built by hand).
     float_problems : tuple of str
         Why a float build's tsg_init() would reject the exported constants (empty: it accepts them).
+    M : ndarray, shape (4, 2, 2), or None
+        Disturbance gains of the augmented observer (``[dob] method = "augmented"``, DESIGN.md
+        section 4.1), None with the paper's DOB. Then P is 6x6, ``eigenvalues`` and
+        ``dob_eigenvalues`` are both those of the 6x6 ``Aa_i - La_i Ca`` (La_i = [L_i; M_i]) and
+        ``dob_dc_residual`` is the computed fraction of a constant d left in d - dhat (0 to
+        rounding: the integral action rejects constants).
     """
 
     design: Design
@@ -199,6 +205,7 @@ class SynthesisResult:
     notes: list[str] = field(default_factory=list)
     discrete: DiscreteCheck | None = None
     float_problems: tuple[str, ...] = ()
+    M: np.ndarray | None = None
 
 
 def design_regions(design: Design) -> list[Region]:
@@ -390,7 +397,7 @@ def _diagnose(As: np.ndarray, Cs: np.ndarray, regions: list[Region], margin: flo
             "the strips are too narrow or too far apart to share one Lyapunov matrix; widen them")
 
 
-def _check(A: np.ndarray, L: np.ndarray, P: np.ndarray, regions: list[Region]) -> np.ndarray:
+def _check(A: np.ndarray, L: np.ndarray, P: np.ndarray, regions: list[Region], Cm: np.ndarray = C) -> np.ndarray:
     """Strip margins certified by P, recomputed in the original coordinates.
 
     For rule i the margin is the largest ``mu`` with ``He(P Acl) + 2(a+mu)P <= 0`` and
@@ -404,7 +411,7 @@ def _check(A: np.ndarray, L: np.ndarray, P: np.ndarray, regions: list[Region]) -
     Pih = V @ np.diag(w ** -0.5) @ V.T
     out = np.empty(len(regions))
     for i, reg in enumerate(regions):
-        M = P @ (A[i] - L[i] @ C)
+        M = P @ (A[i] - L[i] @ Cm)
         he = M + M.T
         s1 = np.linalg.eigvalsh(Pih @ -(he + 2 * reg.a * P) @ Pih).min()
         s2 = np.linalg.eigvalsh(Pih @ (he + 2 * reg.b * P) @ Pih).min()
@@ -412,9 +419,9 @@ def _check(A: np.ndarray, L: np.ndarray, P: np.ndarray, regions: list[Region]) -
     return out
 
 
-def _blend_check(A: np.ndarray, L: np.ndarray, region: Region) -> tuple[float, float, int]:
+def _blend_check(A: np.ndarray, L: np.ndarray, region: Region, Cm: np.ndarray = C) -> tuple[float, float, int]:
     """Eigenvalues of reachable convex blends sum_i w_i (A_i - L_i C) on a (sx, sy) grid."""
-    acl = A - L @ C
+    acl = A - L @ Cm
     g = np.linspace(0.0, 1.0, BLEND_GRID)
     lo, hi = math.inf, -math.inf
     for sx in g:
@@ -430,10 +437,10 @@ def _blend_check(A: np.ndarray, L: np.ndarray, region: Region) -> tuple[float, f
     return lo, hi, BLEND_GRID * BLEND_GRID
 
 
-def _verify_rules(A: np.ndarray, L: np.ndarray, regions: list[Region]) -> np.ndarray:
+def _verify_rules(A: np.ndarray, L: np.ndarray, regions: list[Region], Cm: np.ndarray = C) -> np.ndarray:
     eig = np.empty((len(regions), A.shape[1]), dtype=complex)
     for i, reg in enumerate(regions):
-        lam = np.linalg.eigvals(A[i] - L[i] @ C)
+        lam = np.linalg.eigvals(A[i] - L[i] @ Cm)
         bad = reg.violations(lam)
         if bad:
             raise VerificationError(f"rule {i + 1}: eigenvalue outside its region {reg.describe()}: {bad[0]}")
@@ -469,8 +476,51 @@ def dob_dc_residual(A: np.ndarray, L: np.ndarray, zeta: float, delta: float, eps
     return float(np.linalg.norm(c * np.linalg.inv(c * np.eye(2) + G0), 2))
 
 
+def augmented_scale(regions: list[Region]) -> float:
+    """Power-of-two scale of the disturbance states relative to the velocity rows they enter.
+
+    The rule matrices' balancing says nothing about d (its rows of Aa are 0). d' = 0 is driven
+    by ``M C e`` at the observer's bandwidth, ~ a (the strips' lower bound), so d is scaled by
+    ``2^round(log2(2 min a_i))``: the scaled E block is then of the order of the closed-loop
+    rates, and Clarabel solves the 6x6 LMIs with cond(P) ~ 1e2..1e4 for strips from -30 to
+    -3000 (unscaled, it reported the min-gain problem infeasible for -600 < Re < -300).
+
+    Parameters
+    ----------
+    regions : list of Region
+
+    Returns
+    -------
+    float
+    """
+    return float(2.0 ** round(math.log2(2.0 * min(r.a for r in regions))))
+
+
+def augmented_dc_residual(A: np.ndarray, L: np.ndarray, M: np.ndarray) -> float:
+    """Fraction of a constant disturbance that the augmented observer leaves in d - dhat (2-norm).
+
+    At rest with a constant d the error obeys ``0 = (A - L C) e + E (d - dhat)`` and
+    ``0 = M C e`` (DESIGN.md section 4.1); the steady state ``[e; dhat]`` for d = each unit
+    vector is solved from that 6x6 system and ``||I - Dhat||_2`` returned. It is 0 in exact
+    arithmetic (integral action): the number shows the rounding of the solve.
+
+    Parameters
+    ----------
+    A : ndarray, (4, 4)
+    L : ndarray, (4, 2)
+    M : ndarray, (2, 2)
+
+    Returns
+    -------
+    float
+    """
+    K = np.block([[A - L @ C, -E], [M @ C, np.zeros((2, 2))]])
+    X = np.linalg.solve(K, np.vstack([-E, np.zeros((2, 2))]))
+    return float(np.linalg.norm(np.eye(2) - X[4:], 2))
+
+
 def _check_scaled_problem(design: Design, s: np.ndarray, As: np.ndarray, regions: list[Region],
-                          Ls: np.ndarray | None) -> None:
+                          Ls: np.ndarray | None, Cm: np.ndarray = C) -> None:
     """The balanced LMI data must be finite and within :data:`SOLVER_RANGE` (else a one-line error)."""
     src = design.source
     if not (np.all(np.isfinite(s)) and np.all(s > 0) and np.all(np.isfinite(As))):
@@ -491,7 +541,7 @@ def _check_scaled_problem(design: Design, s: np.ndarray, As: np.ndarray, regions
         raise SynthesisError(f"{src}: [observer].max_radius: {design.observer.max_radius:g} is beyond the "
                              f"{SOLVER_RANGE:g} that the LMI solvers resolve; leave it out for no disk")
     if Ls is not None:
-        acl = np.stack([a - l @ (C @ np.diag(s)) for a, l in zip(As, Ls)])
+        acl = np.stack([a - l @ (Cm @ np.diag(s)) for a, l in zip(As, Ls)])
         big = float(np.abs(acl).max()) if np.all(np.isfinite(acl)) else math.inf
         if big > SOLVER_RANGE:
             raise SynthesisError(f"{src}: [observer].L: after state balancing A_i - L_i C has entries up to "
@@ -516,8 +566,13 @@ def _error_matrices(A: np.ndarray, L: np.ndarray, sp: "StepParams") -> np.ndarra
     """``F_i = (M_i - I)/h`` of the sampled error per rule (DESIGN.md section 6.1), shape (4, n, n).
 
     n = 6 for (x - xhat, d - lhat); n = 4 when ``bd = 0``: then lhat is never driven (it stays
-    at its initial 0) and only the estimation error has dynamics.
+    at its initial 0) and only the estimation error has dynamics. With the augmented observer
+    ``F_i = Aa_i - La_i Ca`` (6x6, section 4.1): ``e+ = e + h ((A - L C) e + E (d - dhat))``,
+    ``(d - dhat)+ = (d - dhat) - h M C e`` for a constant d.
     """
+    if int(sp.dob_method) == 1:  # augmented (params.DOB_AUGMENTED): F_i = Aa_i - La_i Ca, (e, d - dhat)
+        Aa, Ca = augmented_matrices(A)
+        return Aa - np.concatenate([L, np.asarray(sp.M, dtype=float)], axis=1) @ Ca
     acl = A - L @ C
     if sp.bd == 0.0:
         return acl
@@ -584,7 +639,7 @@ def _common_stein(F: np.ndarray, h: float, solvers: tuple[str, ...]) -> tuple[fl
 
 
 def discrete_check(design: Design, A: np.ndarray, L: np.ndarray,
-                   solvers: tuple[str, ...] = ("CLARABEL", "SCS")) -> DiscreteCheck:
+                   solvers: tuple[str, ...] = ("CLARABEL", "SCS"), M: np.ndarray | None = None) -> DiscreteCheck:
     """Spectral radius of the sampled error per rule and over the blends, and a common Stein P.
 
     Parameters
@@ -593,6 +648,8 @@ def discrete_check(design: Design, A: np.ndarray, L: np.ndarray,
     A : ndarray, shape (4, 4, 4)
     L : ndarray, shape (4, 4, 2)
     solvers : tuple of str
+    M : ndarray, shape (4, 2, 2), optional
+        Disturbance gains of the augmented observer (required with ``[dob] method = "augmented"``).
 
     Returns
     -------
@@ -606,7 +663,7 @@ def discrete_check(design: Design, A: np.ndarray, L: np.ndarray,
     """
     from .params import step_params
 
-    sp = step_params(design, L, A)
+    sp = step_params(design, L, A, M)
     h, m = sp.h, design.discrete_margin
     need = -math.log1p(-m)  # the decay rate per model time that rho < (1 - m)^h means
     thr = math.exp(-need * h)
@@ -744,21 +801,30 @@ def synthesize(design: Design, solvers: tuple[str, ...] = ("CLARABEL", "SCS")) -
         raise DesignError(f"{design.source}: {bad[0]}: {bad[1]}")
     k = coefficients(design.plant)
     A = rule_matrices(k, design.xmax, design.ymax)
+    augmented = design.dob.method == "augmented"
+    # the matrices whose error dynamics the regions bound: A_i, C (4 states), or with the augmented
+    # observer Aa_i = [[A_i, E], [0, 0]], Ca = [C, 0] (6 states, DESIGN.md section 4.1)
+    Am, Cm = augmented_matrices(A) if augmented else (A, C)
     regions = design_regions(design)
     union = Region(min(r.a for r in regions), max(r.b for r in regions),
                    design.observer.max_radius, design.observer.min_damping)
-    s = balancing(A)
+    s4 = balancing(A)
+    s = np.concatenate([s4, s4[2:] * augmented_scale(regions)]) if augmented else s4
     S, Si = np.diag(s), np.diag(1.0 / s)
-    As = np.stack([Si @ Ai @ S for Ai in A])
-    Cs = C @ S
-    _check_scaled_problem(design, s, As, regions,
-                          None if design.observer.method == "lmi" else
-                          np.stack([Si @ Li for Li in np.array(design.observer.L, dtype=float)]))
+    As = np.stack([Si @ Ai @ S for Ai in Am])
+    Cs = Cm @ S
+    given = None
+    if design.observer.method != "lmi":
+        given = np.array(design.observer.L, dtype=float)
+        if augmented:
+            given = np.concatenate([given, np.array(design.observer.M, dtype=float)], axis=1)
+    _check_scaled_problem(design, s, As, regions, None if given is None else np.stack([Si @ Li for Li in given]),
+                          Cm)
     margin = design.observer.margin
     rules = tuple(range(len(regions)))
     notes: list[str] = []
 
-    if design.observer.method == "lmi":
+    if given is None:
         cp, prob, Pv, Ys, _ = _lmi_problem(As, Cs, regions, margin, design.observer.objective, rules)
         solver, dt, status = _solve(cp, prob, solvers)
         if status == cp.OPTIMAL_INACCURATE:
@@ -771,14 +837,14 @@ def synthesize(design: Design, solvers: tuple[str, ...] = ("CLARABEL", "SCS")) -
                                  f"(tried {', '.join(solvers)}; last status: {status})")
         Ps = np.asarray(Pv.value)
         Ps = 0.5 * (Ps + Ps.T)
-        L = np.stack([S @ np.linalg.solve(Ps, np.asarray(Ys[i].value)) for i in rules])
+        La = np.stack([S @ np.linalg.solve(Ps, np.asarray(Ys[i].value)) for i in rules])
         P = Si @ Ps @ Si
         certificate = "per-rule"
-        eig = _verify_rules(A, L, regions)
+        eig = _verify_rules(Am, La, regions, Cm)
     else:
-        L = np.array(design.observer.L, dtype=float)
-        eig = _verify_rules(A, L, regions)
-        Ls = np.stack([Si @ Li for Li in L])
+        La = given
+        eig = _verify_rules(Am, La, regions, Cm)
+        Ls = np.stack([Si @ Li for Li in La])
         certificate = ""
         dt = 0.0
         solver = solvers[0]
@@ -801,33 +867,40 @@ def synthesize(design: Design, solvers: tuple[str, ...] = ("CLARABEL", "SCS")) -
             notes.append(f"certificate holds for the union strip {union.describe()} only: "
                          "each rule is inside its own strip, but eq. (44) with one P does not hold")
     cert_regions = regions if certificate == "per-rule" else [union] * len(regions)
-    margins = _check(A, L, P, cert_regions)
+    margins = _check(Am, La, P, cert_regions, Cm)
     if not np.all(margins > 0):
         i = int(np.argmin(margins))
         raise VerificationError(f"{design.source}: rule {i + 1}: LMI slack {margins[i]:.3g} <= 0 in the "
                                 f"original coordinates ({cert_regions[i].describe()}); the solver result "
                                 "is not accurate enough to export")
-    lo, hi, nblend = _blend_check(A, L, union)
-    d = design.dob
-    dob_eig = np.stack([np.sort_complex(np.linalg.eigvals(error_dob_matrix(A[i], L[i], d.T, d.zeta, d.delta, d.eps)))
-                        for i in rules])
-    dc = np.array([dob_dc_residual(A[i], L[i], d.zeta, d.delta, d.eps) for i in rules])
-    discrete = discrete_check(design, A, L, solvers)
+    lo, hi, nblend = _blend_check(Am, La, union, Cm)
+    L = La[:, :4]
+    Mg = La[:, 4:] if augmented else None
+    if Mg is not None:
+        dob_eig = eig
+        dc = np.array([augmented_dc_residual(A[i], L[i], Mg[i]) for i in rules])
+    else:
+        d = design.dob
+        dob_eig = np.stack([np.sort_complex(np.linalg.eigvals(error_dob_matrix(A[i], L[i], d.T, d.zeta, d.delta,
+                                                                               d.eps))) for i in rules])
+        dc = np.array([dob_dc_residual(A[i], L[i], d.zeta, d.delta, d.eps) for i in rules])
+    discrete = discrete_check(design, A, L, solvers, Mg)
     if not discrete.common_lyapunov:
         notes.append(f"discrete: no common Stein P at h = {design.h:g} ({discrete.lyapunov_note}); each rule and "
                      "every sampled blend is stable, but time-varying weights are not certified")
     from .params import step_params
 
-    float_problems = float_build_problems(step_params(design, L, A))
+    float_problems = float_build_problems(step_params(design, L, A, Mg))
     sm = design.smc
     return SynthesisResult(
         design=design, A=A, L=L, P=P, regions=regions, certificate=certificate, margins=margins,
         eigenvalues=eig, blend_re=(lo, hi), blend_samples=nblend,
         dob_eigenvalues=dob_eig, dob_dc_residual=dc, t_max=fixed_time_bound(sm.eta, sm.chi, sm.alpha, sm.beta),
         solver=solver, solver_version=_solver_version(solver), solve_time=dt,
-        method=design.observer.method, notes=notes, discrete=discrete, float_problems=float_problems)
+        method=design.observer.method, notes=notes, discrete=discrete, float_problems=float_problems, M=Mg)
 
 
 __all__ = ["STRICT", "SOLVER_OPTIONS", "DAMPING_MARGIN", "BLEND_GRID", "SOLVER_RANGE", "STEIN_COND", "Region",
            "DiscreteCheck", "SynthesisResult", "design_regions", "balancing", "quiet_solver", "dob_dc_residual",
+           "augmented_scale", "augmented_dc_residual",
            "discrete_check", "format_radius", "float_build_problems", "synthesize"]

@@ -21,7 +21,7 @@ import numpy as np
 
 from .equivalence import random_cases
 from .model import Coefficients
-from .params import ACTUATION_FORCE, StepParams
+from .params import ACTUATION_FORCE, DOB_AUGMENTED, StepParams
 from .reference import ReferenceController
 from .scenario import CASE1_X0, reference_closed_loop
 
@@ -50,7 +50,7 @@ def term_scales(p: StepParams, x_in: np.ndarray, l_in: np.ndarray, y: np.ndarray
 
     A rounding error bound of a sum scales with the sum of the magnitudes of its
     terms, not with the result (``y - xhat`` cancels: the DOB multiplies it by
-    ``bd ~ 6e4``). The replay program accepts ``|got - want| <= RTOL * scale``.
+    ``bd ~ 6e4``, the augmented DOB by ``h M ~ 1e3``). The replay program accepts ``|got - want| <= RTOL * scale``.
 
     Returns
     -------
@@ -76,7 +76,10 @@ def term_scales(p: StepParams, x_in: np.ndarray, l_in: np.ndarray, y: np.ndarray
         sw = p.eta * s ** p.alpha + p.chi * s ** p.beta
         u_scale = float(np.max(np.abs(v) + fmag + sw))
         x_scale = float(np.max(np.abs(x_in) + p.h * (fmag + np.abs(u))))
-    l_scale = float(np.max(p.ad * np.abs(l_in) + p.bd * ey_mag))
+    if int(p.dob_method) == DOB_AUGMENTED:  # dhat+ = dhat + h sum_i w_i M_i ey
+        l_scale = float(np.max(np.abs(l_in) + p.h * (np.tensordot(w, np.abs(p.M), axes=1) @ ey_mag)))
+    else:
+        l_scale = float(np.max(p.ad * np.abs(l_in) + p.bd * ey_mag))
     return np.array([u_scale, x_scale, l_scale])
 
 
