@@ -339,3 +339,40 @@ def test_sil_force_mode_with_the_augmented_dob(sil_errors):
     assert np.all(ratio <= 0.5), ratio  # measured 0.14 / 0.25
     ratio = sil_errors["force_case1_aug+noise"] / sil_errors["force_case1+noise"]
     assert np.all(ratio <= 1.0), (ratio, sil_errors)
+
+
+# ---------------------------------------------------------------- FMU and the Cortex-M4F
+
+
+@pytest.mark.parametrize("specialized", [False, True])
+def test_fmu_lhat_outputs_are_dhat(tmp_path, specialized):
+    from test_fmu import Slave
+
+    path = tmp_path / "aug.fmu"
+    assert main(["fmu", str(AUG), "--out", str(path)] + (["--specialized"] if specialized else [])) == 0
+    rng = np.random.default_rng(9)
+    rows = np.hstack([rng.normal(scale=0.02, size=(50, 2)), rng.normal(size=(50, 8))])
+    slave = Slave(path)
+    slave.start()
+    out, _ = slave.run(rows)
+    slave.close()
+    ctl = Controller.from_header(GAINS / "paper_case1_aug.h")
+    res = ctl.run(rows[:, :2], rows[:, 2:6], rows[:, 6:])
+    assert _same_bits(np.ascontiguousarray(out[:, 8:10]), np.ascontiguousarray(res.lhat))
+    assert np.all(res.lhat != 0.0)
+
+
+def test_specialized_augmented_step_on_the_m4f(tmp_path):
+    from test_target import _need_cross
+    from tsgyro_rt.target import compare_host, cross_build, emulate, header_trace, summarize
+
+    _need_cross()
+    header, step = GAINS / "paper_case1_aug.h", GAINS / "paper_case1_aug_step.c"
+    Y, R, V, x0 = header_trace(1000, header)
+    build = cross_build(header, tmp_path, step=step)
+    emu = emulate(build.elf, Y, R, V, x0)
+    cmp = compare_host(emu, header, Y, R, V, x0, tolerance_ulp=0)
+    assert cmp.identical_steps == 1000 and cmp.ok(), cmp.text()
+    rep = summarize(build, emu, None, 168.0, 1e5, 1e-5, 1.0)
+    assert rep["cycles_max_p3"] <= 840, rep["cycles_max_p3"]  # measured 832 (paper_case1's step: 831)
+    assert build.data_bytes == 0 and build.bss_bytes == 0
