@@ -376,3 +376,22 @@ def test_specialized_augmented_step_on_the_m4f(tmp_path):
     rep = summarize(build, emu, None, 168.0, 1e5, 1e-5, 1.0)
     assert rep["cycles_max_p3"] <= 840, rep["cycles_max_p3"]  # measured 832 (paper_case1's step: 831)
     assert build.data_bytes == 0 and build.bss_bytes == 0
+
+
+def test_python_control_error_model_of_the_augmented_dob_has_zero_dc_gain(aug):
+    from tsgyro_rt.interop_control import error_systems
+
+    sysd = error_systems(aug).dob
+    for i, s in enumerate(sysd):
+        g = np.asarray(s.dcgain())
+        assert np.abs(g[4:]).max() < 1e-9, g[4:]
+        np.testing.assert_allclose(np.sort_complex(s.poles()), np.sort_complex(aug.eigenvalues[i]), rtol=1e-8)
+
+
+def test_sil_help_and_show_name_the_augmented_scenarios(capsys):
+    with pytest.raises(SystemExit):
+        main(["sil", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert "paper_case1_aug, force_case1_aug" in out
+    assert main(["sil", "paper_case1_aug", "--show"]) == 0
+    assert 'design = "paper_case1_aug.toml"' in capsys.readouterr().out

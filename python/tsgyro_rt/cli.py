@@ -482,7 +482,8 @@ def build_parser() -> argparse.ArgumentParser:
                                    "budget h * time_scale. Writes traces.npz, metrics.json and PNG figures, and "
                                    "prints a 'metric | this run | paper' table (the paper's errors are "
                                    "s = X_r - Xhat; the true error X_r - X is reported beside them).")
-    p.add_argument("scenario", help="built-in scenario (paper_case1, paper_case2, force_case1, force_case2) or a "
+    p.add_argument("scenario", help="built-in scenario (paper_case1, paper_case2, force_case1, force_case2, "
+                                    "paper_case1_aug, force_case1_aug) or a "
                                     "scenario file (TOML)")
     p.add_argument("--duration", type=_real, metavar="T", help="run length in model time (default: the scenario's)")
     p.add_argument("--out", metavar="DIR", help="output folder (default out/sil/NAME)")

@@ -308,7 +308,9 @@ def _discrete_dict(result: SynthesisResult) -> dict[str, Any] | None:
     if dc is None:
         return None
     return {
-        "model": "forward Euler of plant and observer, exact (ZOH) DOB filter, frozen T-S weights",
+        "model": ("forward Euler of plant, observer and augmented disturbance state, frozen T-S weights"
+                  if result.M is not None else
+                  "forward Euler of plant and observer, exact (ZOH) DOB filter, frozen T-S weights"),
         "states": dc.states,
         "rules": dc.rules.tolist(),
         "blends_max": dc.blends_max,

@@ -226,7 +226,9 @@ class ErrorSystems:
         (:func:`tsgyro_rt.model.error_dob_matrix`), B = [E; 0], outputs e1..e4 and the
         disturbance estimation error d - lhat: C = [[I4, 0], [0, -I2]],
         D = [[0], [I2]]. Its DC gain from d to d - lhat is the fraction of a constant
-        disturbance left unestimated (the report's DOB DC residual is its 2-norm).
+        disturbance left unestimated (the report's DOB DC residual is its 2-norm). With the
+        augmented DOB (DESIGN.md section 4.1) lhat is dhat and A = [[A_i - L_i C, -E], [M_i C, 0]]
+        (the same system in the coordinates [e; dhat]); its DC gain to d - dhat is 0.
     """
 
     observer: tuple[Any, ...]
@@ -258,7 +260,10 @@ def error_systems(result: SynthesisResult) -> ErrorSystems:
         A, L = result.A[i], result.L[i]
         observer.append(ct.ss(A - L @ C, E, np.eye(4), np.zeros((4, 2)), inputs=["dx", "dy"], outputs=e_names,
                               states=e_names, name=f"observer_error_rule{i + 1}"))
-        Ad = error_dob_matrix(A, L, d.T, d.zeta, d.delta, d.eps)
+        if result.M is not None:  # augmented DOB (DESIGN.md section 4.1): dhat' = M_i C e
+            Ad = np.block([[A - L @ C, -E], [result.M[i] @ C, np.zeros((2, 2))]])
+        else:
+            Ad = error_dob_matrix(A, L, d.T, d.zeta, d.delta, d.eps)
         Bd = np.vstack([E, np.zeros((2, 2))])
         Cd = np.block([[np.eye(4), np.zeros((4, 2))], [np.zeros((2, 4)), -np.eye(2)]])
         Dd = np.vstack([np.zeros((4, 2)), np.eye(2)])

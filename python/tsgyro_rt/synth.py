@@ -145,7 +145,7 @@ class SynthesisResult:
         Rule matrices.
     L : ndarray, shape (4, 4, 2)
         Observer gains, standard sign (xhat' = ... + L (y - C xhat)).
-    P : ndarray, shape (4, 4)
+    P : ndarray, shape (4, 4) (6, 6 with the augmented DOB)
         Common Lyapunov matrix of the certificate, original coordinates.
     regions : list of Region
         Region of each rule (as designed).
@@ -156,8 +156,8 @@ class SynthesisResult:
         Per rule, the smallest slack of its two strip LMIs, normalized by P: the
         distance from the strip boundary (1/time) that the certificate guarantees
         for the rule's eigenvalues (see :func:`_check`).
-    eigenvalues : ndarray, shape (4, 4), complex
-        Eigenvalues of A_i - L_i C, sorted.
+    eigenvalues : ndarray, shape (4, 4) (4, 6 with the augmented DOB), complex
+        Eigenvalues of A_i - L_i C (of Aa_i - La_i Ca with the augmented DOB), sorted.
     blend_re : tuple of float
         (min, max) real part over the sampled convex blends.
     blend_samples : int
@@ -570,7 +570,9 @@ def _error_matrices(A: np.ndarray, L: np.ndarray, sp: "StepParams") -> np.ndarra
     ``F_i = Aa_i - La_i Ca`` (6x6, section 4.1): ``e+ = e + h ((A - L C) e + E (d - dhat))``,
     ``(d - dhat)+ = (d - dhat) - h M C e`` for a constant d.
     """
-    if int(sp.dob_method) == 1:  # augmented (params.DOB_AUGMENTED): F_i = Aa_i - La_i Ca, (e, d - dhat)
+    from .params import DOB_AUGMENTED
+
+    if int(sp.dob_method) == DOB_AUGMENTED:  # F_i = Aa_i - La_i Ca in the coordinates (e, d - dhat)
         Aa, Ca = augmented_matrices(A)
         return Aa - np.concatenate([L, np.asarray(sp.M, dtype=float)], axis=1) @ Ca
     acl = A - L @ C

@@ -3,7 +3,8 @@
  * @brief libFuzzer target of the control step: arbitrary bytes -> valid parameters, state, inputs.
  *
  * The parameters are mapped into their valid ranges (so tsg_init must accept them), in
- * either actuation mode (paper: 4 inputs; force: 2, lam in (0, 100));
+ * either actuation mode (paper: 4 inputs; force: 2, lam in (0, 100)) and either DOB
+ * (paper filter; augmented: M in [-1e8, 1e8]);
  * the initial estimate and the step inputs are raw IEEE bit patterns (NaN, Inf,
  * subnormals, huge values included). Invariants checked after every call:
  *   - an error status means u == 0 on the nu inputs and the state is bit-for-bit unchanged;
@@ -117,6 +118,14 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     p.actuation = (take_u32(&s) & 1u) ? TSG_ACTUATION_FORCE : TSG_ACTUATION_PAPER;
     for (j = 0; j < TSG_NY; ++j) {
         p.lam[j] = (p.actuation == TSG_ACTUATION_FORCE) ? take_open(&s, 0.0, 100.0) : (tsg_real_t)0;
+    }
+    p.dob_method = (take_u32(&s) & 1u) ? TSG_DOB_AUGMENTED : TSG_DOB_PAPER;
+    for (i = 0; i < TSG_NR; ++i) {
+        for (j = 0; j < TSG_NY; ++j) {
+            for (k = 0; k < TSG_NY; ++k) {
+                p.M[i][j][k] = (p.dob_method == TSG_DOB_AUGMENTED) ? take_range(&s, -1e8, 1e8) : (tsg_real_t)0;
+            }
+        }
     }
     nu = (p.actuation == TSG_ACTUATION_FORCE) ? 2 : TSG_NU;
     if (tsg_init(&inst, &p) != TSG_STATUS_OK) {

@@ -60,6 +60,9 @@ static void good(tsg_params_t *p) { (void)p; }
 static void bad_actuation(tsg_params_t *p) { p->actuation = 2u; }
 static void nan_lam(tsg_params_t *p) { p->lam[1] = (tsg_real_t)NAN; }
 static void paper_lam(tsg_params_t *p) { p->lam[0] = TSG_R(-3.0); } /* not used in paper mode */
+static void bad_dob(tsg_params_t *p) { p->dob_method = 2u; }
+static void nan_m(tsg_params_t *p) { p->M[3][1][0] = (tsg_real_t)NAN; }
+static void to_augmented(tsg_params_t *p) { p->dob_method = TSG_DOB_AUGMENTED; p->M[0][0][0] = TSG_R(1e6); }
 
 /* the force law on case 1's observer: lambda 50, the paper's entries 3 and 4 as x and y */
 static void to_force(tsg_params_t *p)
@@ -136,6 +139,9 @@ int main(void)
     check(init_with(bad_actuation) == TSG_STATUS_ERR_ARG, "init unknown actuation");
     check(init_with(nan_lam) == TSG_STATUS_ERR_ARG, "init NaN lam");
     check(init_with(paper_lam) == TSG_STATUS_OK, "init paper mode ignores lam");
+    check(init_with(bad_dob) == TSG_STATUS_ERR_ARG, "init unknown dob_method");
+    check(init_with(nan_m) == TSG_STATUS_ERR_ARG, "init NaN M");
+    check(init_with(to_augmented) == TSG_STATUS_OK, "init augmented DOB");
     check(init_with(to_force) == TSG_STATUS_OK, "init force mode");
     check(init_with(force_lam0) == TSG_STATUS_ERR_ARG, "init force lam[0] = 0");
     check(init_with(force_lam1) == TSG_STATUS_ERR_ARG, "init force lam[1] < 0");
@@ -332,6 +338,33 @@ int main(void)
         st = tsg_step(&inst, y, r, vp, u);
         check((st & TSG_STATUS_SATURATED) != 0u && u[0] == TSG_R(-0.5) && u[1] == TSG_R(1.0) && u[2] == TSG_R(7.0),
               "force saturation +-, u[2] untouched");
+    }
+
+    /* augmented DOB: dhat+ = dhat + h M(w) ey (rule 4 at y = 0: M_4), xhat as in the paper mode */
+    {
+        tsg_params_t pa = base;
+        tsg_params_t pp = base;
+        tsg_instance_t ip;
+        tsg_real_t y0[2] = {TSG_R(0.0), TSG_R(0.0)};
+        tsg_real_t xa[4] = {TSG_R(0.002), TSG_R(-0.004), TSG_R(0.0), TSG_R(0.0)};
+        tsg_real_t up[4];
+        int i;
+        for (i = 0; i < TSG_NR; ++i) {
+            pa.M[i][0][0] = TSG_R(1e6);
+            pa.M[i][0][1] = TSG_R(0.0);
+            pa.M[i][1][0] = TSG_R(0.0);
+            pa.M[i][1][1] = TSG_R(2e6);
+        }
+        pa.dob_method = TSG_DOB_AUGMENTED;
+        check(tsg_init(&inst, &pa) == TSG_STATUS_OK && tsg_reset(&inst, xa) == TSG_STATUS_OK, "augmented init");
+        check(tsg_init(&ip, &pp) == TSG_STATUS_OK && tsg_reset(&ip, xa) == TSG_STATUS_OK, "paper init");
+        check(tsg_step(&inst, y0, r, v, u) == TSG_STATUS_OK && tsg_step(&ip, y0, r, v, up) == TSG_STATUS_OK,
+              "augmented and paper steps");
+        check(inst.lhat[0] == pa.h * (TSG_R(1e6) * (y0[0] - xa[0])) &&
+                  inst.lhat[1] == pa.h * (TSG_R(2e6) * (y0[1] - xa[1])),
+              "augmented step: dhat = h M ey");
+        check(inst.xhat[0] == ip.xhat[0] && inst.xhat[3] == ip.xhat[3] && u[0] == up[0] && u[3] == up[3],
+              "augmented step: xhat and u as in the paper mode at dhat = 0");
     }
 
     printf("%u passed, %u failed\n", passed, failed);
