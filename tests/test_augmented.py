@@ -9,7 +9,7 @@ margins against the measured figures (docs/performance.md), not wall-clock limit
 from __future__ import annotations
 
 import json
-from pathlib import Path
+import re
 
 import numpy as np
 import pytest
@@ -394,4 +394,5 @@ def test_sil_help_and_show_name_the_augmented_scenarios(capsys):
     out = " ".join(capsys.readouterr().out.split())
     assert "paper_case1_aug, force_case1_aug" in out
     assert main(["sil", "paper_case1_aug", "--show"]) == 0
-    assert 'design = "paper_case1_aug.toml"' in capsys.readouterr().out
+    shown = capsys.readouterr().out
+    assert re.search(r'^design = ".*paper_case1_aug\.toml"$', shown, re.M) and "force_case1" not in shown
