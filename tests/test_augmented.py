@@ -396,3 +396,34 @@ def test_sil_help_and_show_name_the_augmented_scenarios(capsys):
     assert main(["sil", "paper_case1_aug", "--show"]) == 0
     shown = capsys.readouterr().out
     assert re.search(r'^design = ".*paper_case1_aug\.toml"$', shown, re.M) and "force_case1" not in shown
+
+
+def test_float_build_check_covers_m():
+    from tsgyro_rt.synth import float_build_problems
+
+    sp = Controller.from_header(GAINS / "paper_case1_aug.h").params
+    assert float_build_problems(sp) == ()
+    M = np.array(sp.M)
+    M[2, 1, 0] = 1e39
+    assert float_build_problems(sp.with_(M=M)) == ("M[2][1][0] = 1e+39 overflows to inf in float",)
+
+
+def test_given_augmented_gains_verify_like_synthesized_ones(aug):
+    rep = report_dict(aug)
+    text = TEXT.replace('method = "lmi"', 'method = "given"\nL = ' + json.dumps(rep["L"]) + "\nM = "
+                        + json.dumps(rep["M"]))
+    given = synthesize(_design(text))
+    assert given.certificate == "per-rule" and given.discrete.states == 6
+    np.testing.assert_array_equal(given.M, aug.M)
+    np.testing.assert_allclose(given.eigenvalues, aug.eigenvalues, rtol=1e-12)
+    assert np.all(given.dob_dc_residual <= 1e-12)
+    bad = np.array(rep["M"])
+    bad[0] *= -1.0  # rule 1's disturbance gain of the wrong sign: d - dhat grows
+    with pytest.raises(VerificationError, match=r"rule 1: eigenvalue outside its region"):
+        synthesize(_design(TEXT.replace('method = "lmi"', 'method = "given"\nL = ' + json.dumps(rep["L"])
+                                        + "\nM = " + json.dumps(bad.tolist()))))
+
+
+def test_bench_of_the_augmented_step_from_the_command_line(capsys):
+    assert main(["bench", "--header", str(GAINS / "paper_case1_aug.h"), "--specialized", "--steps", "2000"]) == 0
+    assert "paper_case1_aug_step.c" in capsys.readouterr().out

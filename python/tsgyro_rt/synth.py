@@ -744,7 +744,7 @@ def float_build_problems(sp: "StepParams") -> tuple[str, ...]:
     out: list[str] = []
     f32: dict[str, np.ndarray] = {}
     with np.errstate(over="ignore", under="ignore"):
-        for name in FIELDS:
+        for name in (*FIELDS, "M"):  # M: the augmented DOB's gains (0 otherwise)
             v = np.asarray(getattr(sp, name), dtype=float)
             f32[name] = v.astype(np.float32)
             bad = np.atleast_1d(~np.isfinite(f32[name]) & np.isfinite(v))
