@@ -11,7 +11,8 @@ from conftest import CSRC
 
 STRICT = ["-std=c99", "-pedantic", "-Wall", "-Wextra", "-Wconversion", "-Wdouble-promotion", "-Wshadow",
           "-Wstrict-prototypes", "-Werror"]
-SOURCES = ["tsg_ctrl.c", "tsg_fastmath.c", "host/tsg_host.c", "host/tsg_fastmath_host.c", "host/tsg_bench.c"]
+SOURCES = ["tsg_ctrl.c", "tsg_fastmath.c", "host/tsg_host.c", "host/tsg_fastmath_host.c", "host/tsg_bench.c",
+           "host/tsg_sil.c", "host/tsg_rng.c"]
 
 
 def _need(cc: str) -> None:

@@ -81,26 +81,21 @@ def whole_run_signals(sc, n: int, h: float):
 
 
 @pytest.mark.parametrize("rate", ["discrete", "analytic"])
-def test_chunked_signals_equal_the_whole_run_bit_for_bit(rate):
-    sc = dataclasses.replace(parse_scenario(NOISY, "noisy.toml"), rate=rate)
-    h, n = 1e-5, 5000
-    Xr, V_di, V_an, dist, noise = whole_run_signals(sc, n, h)
-    sig = sil._Signals(sc, h, np.float64)
-    k0, parts = 0, []
-    for m in (1, 2, 7, 990, 1, 3000, 999):
-        parts.append(sig.take(k0, m))
-        k0 += m
-    assert k0 == n
-    S = sc.substeps
-    assert np.array_equal(np.vstack([p[0] for p in parts]), Xr)
-    assert np.array_equal(np.vstack([p[1] for p in parts]), V_di if rate == "discrete" else V_an)
-    assert np.array_equal(np.vstack([parts[0][2]] + [p[2][1:] for p in parts[1:]]), dist)
-    assert all(len(p[2]) == 2 * S * len(p[0]) + 1 for p in parts)
-    got = np.vstack([p[3] for p in parts])
-    assert np.array_equal(np.isnan(got), np.isnan(noise)) and np.array_equal(got[~np.isnan(got)],
-                                                                           noise[~np.isnan(noise)])
-    with pytest.raises(ValueError, match="in order"):
-        sig.take(0, 10)
+def test_signals_of_the_c_loop_follow_the_formulas(rate, monkeypatch):
+    """The C loop's reference, rate, deterministic disturbance and NaN faults, over chunk boundaries."""
+    sc = dataclasses.replace(parse_scenario(NOISY, "noisy.toml"), rate=rate, noise_rms=np.zeros(2),
+                             disturbances=tuple(t for t in parse_scenario(NOISY, "n").disturbances
+                                                if t.kind != "noise"))
+    small_chunks(monkeypatch, 777)
+    run = sil.run(sc, trace_every=1)
+    n, h = run.steps, run.h
+    Xr, V_di, V_an, dist, _ = whole_run_signals(sc, n, h)
+    np.testing.assert_allclose(run.Xr, Xr, rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(run.v, V_di if rate == "discrete" else V_an, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(run.d, dist[:-1:2 * sc.substeps], rtol=1e-13, atol=1e-15)
+    nan_rows = np.flatnonzero(np.isnan(run.y).any(axis=1))
+    assert nan_rows.tolist() == [k for k in sorted(sc.nan_steps) if k < n]
+    assert not np.isnan(run.y[np.setdiff1d(np.arange(n), nan_rows)]).any()
 
 
 def test_generator_draws_in_pieces_are_one_stream():

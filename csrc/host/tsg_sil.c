@@ -10,6 +10,21 @@
 
 #include "tsg_clock.h"
 
+/* The batched plant is compiled for AVX2 as well where the compiler can dispatch on the
+ * CPU at load time (GNU ifunc): the same IEEE operations in wider registers (no FMA
+ * contraction: -ffp-contract=off holds for every clone), so the results do not depend
+ * on the clone that runs. */
+#if defined(__x86_64__) && defined(__linux__) && defined(__has_attribute)
+#if __has_attribute(target_clones)
+#define TSG_SIL_CLONES __attribute__((target_clones("avx2", "default")))
+#define TSG_SIL_INLINE __attribute__((always_inline)) inline
+#endif
+#endif
+#ifndef TSG_SIL_CLONES
+#define TSG_SIL_CLONES
+#define TSG_SIL_INLINE inline
+#endif
+
 void tsg_plant_rhs(const tsg_plant_coef_t *c, const double X[4], const double u[4], const double d[2],
                    double dX[4])
 {
@@ -200,6 +215,7 @@ int tsg_metrics_init(tsg_metrics_t *m, uint64_t final_start, const double band[T
     }
     m->ns_max = INT64_MIN;
     m->ns_over = 0u;
+    m->timed = 0u;
     return 0;
 }
 
@@ -270,79 +286,582 @@ static void absmax(double v, double *mx, uint32_t *nan)
     }
 }
 
+/** @brief Adds one step (all but its time) to the accumulator.
+ *  @param[in,out] m    accumulator
+ *  @param[in]     r    reference, 4
+ *  @param[in]     x    plant state, 4
+ *  @param[in]     xhat estimate before the step, 4
+ *  @param[in]     d    disturbance, 2
+ *  @param[in]     lhat disturbance estimate before the step, 2
+ *  @param[in]     u    command, 4
+ *  @param[in]     status step status */
+static void metrics_row(tsg_metrics_t *m, const double *r, const double *x, const double *xhat, const double *d,
+                        const double *lhat, const double *u, uint32_t status)
+{
+    const uint64_t k = m->steps;
+    double est[4];
+    int ok = 1;
+    uint32_t s = status;
+    size_t j;
+    for (j = 0u; j < 4u; ++j) {
+        const double rj = r[j];
+        track(m, j, rj - xhat[j], k);
+        track(m, 4u + j, rj - x[j], k);
+        est[j] = x[j] - xhat[j];
+        if (isnan(est[j])) {
+            ok = 0;
+        }
+    }
+    if (ok) {
+        m->est_rows += 1u;
+        for (j = 0u; j < 4u; ++j) {
+            const double a = fabs(est[j]);
+            m->est_sq[j] += est[j] * est[j];
+            if (a > m->est_max[j]) {
+                m->est_max[j] = a;
+            }
+        }
+    }
+    for (j = 0u; j < 2u; ++j) {
+        const double de = d[j] - lhat[j];
+        m->de_sq[j] += de * de;
+        absmax(de, &m->de_max[j], &m->de_nan[j]);
+    }
+    for (j = 0u; j < 4u; ++j) {
+        const double uj = u[j];
+        m->u_sq[j] += uj * uj;
+        if (k > 0u) {
+            m->u_tv[j] += fabs(uj - m->u_prev[j]);
+        }
+        m->u_prev[j] = uj;
+        absmax(uj, &m->u_max[j], &m->u_nan[j]);
+    }
+    for (j = 0u; s != 0u; ++j) {
+        if ((s & 1u) != 0u) {
+            m->status_bits[j] += 1u;
+        }
+        s >>= 1u;
+    }
+    m->steps = k + 1u;
+}
+
+/** @brief Adds the time of one step to the accumulator.
+ *  @param[in,out] m    accumulator
+ *  @param[in]     ns   step time, ns
+ *  @param[in,out] hist histogram, hist_bins counters
+ *  @param[in]     hist_bins bins */
+static void metrics_time(tsg_metrics_t *m, int64_t ns, uint64_t *hist, size_t hist_bins)
+{
+    if (ns > m->ns_max) {
+        m->ns_max = ns;
+    }
+    if ((double)ns > m->budget_ns) {
+        m->deadline_misses += 1u;
+    }
+    if (ns < 0) {
+        if (hist_bins > 0u) {
+            hist[0] += 1u;
+        } else {
+            m->ns_over += 1u;
+        }
+    } else if ((uint64_t)ns >= (uint64_t)hist_bins) {
+        m->ns_over += 1u;
+    } else {
+        hist[(size_t)ns] += 1u;
+    }
+    m->timed += 1u;
+}
+
 int tsg_metrics_update(tsg_metrics_t *m, size_t n, const double *r, const double *x, const double *xhat,
                        const double *d, size_t d_stride, const double *lhat, const double *u,
                        const uint32_t *status, const int64_t *step_ns, uint64_t *hist, size_t hist_bins)
 {
     size_t i;
-    size_t j;
     if (m == NULL || r == NULL || x == NULL || xhat == NULL || d == NULL || lhat == NULL || u == NULL
         || status == NULL || step_ns == NULL || (hist == NULL && hist_bins > 0u) || d_stride < 2u) {
         return -1;
     }
     for (i = 0u; i < n; ++i) {
-        const uint64_t k = m->steps;
-        double est[4];
-        int ok = 1;
-        uint32_t s = status[i];
-        const int64_t ns = step_ns[i];
-        for (j = 0u; j < 4u; ++j) {
-            const double rj = r[i * 4u + j];
-            track(m, j, rj - xhat[i * 4u + j], k);
-            track(m, 4u + j, rj - x[i * 4u + j], k);
-            est[j] = x[i * 4u + j] - xhat[i * 4u + j];
-            if (isnan(est[j])) {
-                ok = 0;
+        metrics_row(m, &r[i * 4u], &x[i * 4u], &xhat[i * 4u], &d[i * d_stride], &lhat[i * 2u], &u[i * 4u],
+                    status[i]);
+        metrics_time(m, step_ns[i], hist, hist_bins);
+    }
+    return 0;
+}
+
+/* ------------------------------------------------------------------------------------
+ * Batched loop: K closed loops of one design in one call (tsg_sil_batch_run)
+ * ---------------------------------------------------------------------------------- */
+
+/** @brief Reference X_r(t) = [Ax sin(wx t), Ay sin(wy t), Ax wx cos(wx t), Ay wy cos(wy t)].
+ *  @param[in]  sig shared signals
+ *  @param[in]  t   time
+ *  @param[out] r   reference */
+static void reference_at(const tsg_sil_signals_t *sig, double t, double r[4])
+{
+    int j;
+    for (j = 0; j < 2; ++j) {
+        const double ph = sig->ref_freq[j] * t;
+        r[j] = sin(ph) * sig->ref_amp[j];
+        r[2 + j] = cos(ph) * (sig->ref_amp[j] * sig->ref_freq[j]);
+    }
+}
+
+/** @brief Analytic rate dX_r/dt = [Ax wx cos(wx t), .., -Ax wx wx sin(wx t), ..].
+ *  @param[in]  sig shared signals
+ *  @param[in]  t   time
+ *  @param[out] v   rate */
+static void reference_rate_at(const tsg_sil_signals_t *sig, double t, double v[4])
+{
+    int j;
+    for (j = 0; j < 2; ++j) {
+        const double a = sig->ref_amp[j];
+        const double w = sig->ref_freq[j];
+        const double ph = t * w;
+        v[j] = (a * w) * cos(ph);
+        v[2 + j] = ((-a * w) * w) * sin(ph);
+    }
+}
+
+/** @brief Sum of the deterministic disturbance terms at time t (in their order, from 0).
+ *  @param[in]  sig shared signals
+ *  @param[in]  t   time
+ *  @param[out] d   [dx, dy] */
+static void shared_dist(const tsg_sil_signals_t *sig, double t, double d[2])
+{
+    int i;
+    int j;
+    d[0] = 0.0;
+    d[1] = 0.0;
+    for (i = 0; i < sig->n_terms; ++i) {
+        for (j = 0; j < 2; ++j) {
+            if (sig->kind[i] == TSG_SIL_DIST_SINE) {
+                d[j] += sin(sig->freq[i][j] * t + sig->phase[i][j]) * sig->amp[i][j];
+            } else {
+                d[j] += (t >= sig->time[i]) ? sig->amp[i][j] : 0.0;
             }
         }
-        if (ok) {
-            m->est_rows += 1u;
-            for (j = 0u; j < 4u; ++j) {
-                const double a = fabs(est[j]);
-                m->est_sq[j] += est[j] * est[j];
-                if (a > m->est_max[j]) {
-                    m->est_max[j] = a;
-                }
+    }
+}
+
+/** @brief Right-hand side of the plant for one block of TSG_SIL_LANES instances (struct of arrays).
+ *  @param[in]  c  coefficients of the block, 10 rows of stride p
+ *  @param[in]  p  stride
+ *  @param[in]  X  states
+ *  @param[in]  u  inputs of the block, 4 rows of stride p
+ *  @param[in]  d  disturbances of the block, 2 rows of stride p
+ *  @param[out] dX derivatives */
+static TSG_SIL_INLINE void rhs_block(const double *restrict c, size_t p, const double X[restrict 4][TSG_SIL_LANES],
+                      const double *restrict u, const double *restrict d, double dX[restrict 4][TSG_SIL_LANES])
+{
+    size_t l;
+    for (l = 0u; l < TSG_SIL_LANES; ++l) {
+        const double x = X[0][l];
+        const double y = X[1][l];
+        const double xd = X[2][l];
+        const double yd = X[3][l];
+        dX[0][l] = xd + u[l];
+        dX[1][l] = yd + u[p + l];
+        dX[2][l] = -c[l] * xd - c[2u * p + l] * yd - c[4u * p + l] * x - c[6u * p + l] * y
+                   - c[8u * p + l] * (x * x * x) + u[2u * p + l] + d[l];
+        dX[3][l] = -c[p + l] * yd - c[3u * p + l] * xd - c[5u * p + l] * y - c[7u * p + l] * x
+                   - c[9u * p + l] * (y * y * y) + u[3u * p + l] + d[p + l];
+    }
+}
+
+/** @brief One RK4 step of a block of TSG_SIL_LANES plants (the operations of rk4(), lane by lane).
+ *  @param[in]     c  coefficients of the block (10 rows of stride p)
+ *  @param[in]     p  stride
+ *  @param[in,out] Xs states of the block (4 rows of stride p)
+ *  @param[in]     u  inputs of the block (4 rows)
+ *  @param[in]     dg disturbance of the block at t, t + dt/2, t + dt (6 rows: point-major, then dx, dy)
+ *  @param[in]     dt step */
+TSG_SIL_CLONES static void rk4_block(const double *restrict c, size_t p, double *restrict Xs, const double *restrict u,
+                      const double *restrict dg, double dt)
+{
+    double X[4][TSG_SIL_LANES];
+    double t[4][TSG_SIL_LANES];
+    double k1[4][TSG_SIL_LANES];
+    double k2[4][TSG_SIL_LANES];
+    double k3[4][TSG_SIL_LANES];
+    double k4[4][TSG_SIL_LANES];
+    const double hdt = 0.5 * dt;
+    const double sdt = dt / 6.0;
+    size_t j;
+    size_t l;
+    for (j = 0u; j < 4u; ++j) {
+        for (l = 0u; l < TSG_SIL_LANES; ++l) {
+            X[j][l] = Xs[j * p + l];
+        }
+    }
+    rhs_block(c, p, (const double(*)[TSG_SIL_LANES])X, u, &dg[0], k1);
+    for (j = 0u; j < 4u; ++j) {
+        for (l = 0u; l < TSG_SIL_LANES; ++l) {
+            t[j][l] = X[j][l] + hdt * k1[j][l];
+        }
+    }
+    rhs_block(c, p, (const double(*)[TSG_SIL_LANES])t, u, &dg[2u * p], k2);
+    for (j = 0u; j < 4u; ++j) {
+        for (l = 0u; l < TSG_SIL_LANES; ++l) {
+            t[j][l] = X[j][l] + hdt * k2[j][l];
+        }
+    }
+    rhs_block(c, p, (const double(*)[TSG_SIL_LANES])t, u, &dg[2u * p], k3);
+    for (j = 0u; j < 4u; ++j) {
+        for (l = 0u; l < TSG_SIL_LANES; ++l) {
+            t[j][l] = X[j][l] + dt * k3[j][l];
+        }
+    }
+    rhs_block(c, p, (const double(*)[TSG_SIL_LANES])t, u, &dg[4u * p], k4);
+    for (j = 0u; j < 4u; ++j) {
+        for (l = 0u; l < TSG_SIL_LANES; ++l) {
+            Xs[j * p + l] = X[j][l] + sdt * (k1[j][l] + 2.0 * k2[j][l] + 2.0 * k3[j][l] + k4[j][l]);
+        }
+    }
+}
+
+/** @brief Checks the arguments of tsg_sil_batch_run().
+ *  @param[in] cfg configuration
+ *  @param[in] sig signals
+ *  @param[in] b   batch
+ *  @return 1 when they are usable */
+static int batch_ok(const tsg_sil_config_t *cfg, const tsg_sil_signals_t *sig, const tsg_sil_batch_t *b)
+{
+    if (cfg == NULL || sig == NULL || b == NULL || cfg->substeps < 1 || !(cfg->h > 0.0)) {
+        return 0;
+    }
+    if (b->n_inst == 0u || b->stride < b->n_inst || b->stride % TSG_SIL_LANES != 0u || b->timing_every == 0u
+        || sig->n_terms < 0 || sig->n_terms > TSG_SIL_MAX_TERMS || (sig->n_nan > 0u && sig->nan_steps == NULL)) {
+        return 0;
+    }
+    if (b->inst == NULL || b->coef == NULL || b->X == NULL || b->u_prev == NULL || b->u_valid == NULL
+        || b->pin == NULL || b->dgrid == NULL || b->sens_rms == NULL || b->sens_rng == NULL || b->metrics == NULL
+        || (b->hist == NULL && b->hist_bins > 0u) || b->after_max == NULL || b->after_nan == NULL) {
+        return 0;
+    }
+    if (b->n_noise > 0u
+        && (b->ou_rms == NULL || b->ou_a == NULL || b->ou_b == NULL || b->ou_z == NULL || b->ou_rng == NULL)) {
+        return 0;
+    }
+    return 1;
+}
+
+/** @brief Disturbance of instance i at the current grid point: shared part plus its noise terms in order.
+ *  @param[in]  b  batch
+ *  @param[in]  ds shared part
+ *  @param[in]  i  instance
+ *  @param[out] d  [dx, dy] */
+static void instance_dist(const tsg_sil_batch_t *b, const double ds[2], size_t i, double d[2])
+{
+    const size_t p = b->stride;
+    size_t t;
+    size_t j;
+    for (j = 0u; j < 2u; ++j) {
+        d[j] = ds[j];
+        for (t = 0u; t < b->n_noise; ++t) {
+            d[j] += b->ou_rms[(2u * t + j) * p + i] * b->ou_z[(2u * t + j) * p + i];
+        }
+    }
+}
+
+/** @brief Measurement, controller step, fault path, metrics and outputs of instance i at step k.
+ *  @param[in]     cfg   configuration
+ *  @param[in,out] b     batch
+ *  @param[in]     i     instance
+ *  @param[in]     rd    reference (double)
+ *  @param[in]     vd    reference rate (double)
+ *  @param[in]     rc    reference in the core's precision
+ *  @param[in]     vc    rate in the core's precision
+ *  @param[in]     ds    shared disturbance at t_k
+ *  @param[in]     fault 1: the measurement is NaN
+ *  @param[in]     timed 1: the step is timed
+ *  @param[in]     row   output row (NULL outputs: none)
+ *  @param[out]    tr    outputs (NULL: none) */
+static void instance_step(const tsg_sil_config_t *cfg, tsg_sil_batch_t *b, size_t i, const double rd[4],
+                          const double vd[4], const tsg_real_t rc[4], const tsg_real_t vc[4], const double ds[2],
+                          int fault, int timed, size_t row, const tsg_sil_trace_t *tr)
+{
+    const size_t p = b->stride;
+    tsg_instance_t *inst = b->inst[i];
+    tsg_real_t y[2];
+    tsg_real_t u[4] = {(tsg_real_t)0, (tsg_real_t)0, (tsg_real_t)0, (tsg_real_t)0};
+    double xs[4];
+    double xh[4];
+    double lh[2];
+    double dd[2];
+    double ud[4];
+    double ua[4];
+    double noise[2] = {0.0, 0.0};
+    uint32_t status;
+    int64_t ns = -1;
+    size_t j;
+    if (b->sens_rms[i] != 0.0 || b->sens_rms[p + i] != 0.0) {
+        double z[2];
+        tsg_rng_normal2(&b->sens_rng[i], z);
+        noise[0] = z[0] * b->sens_rms[i];
+        noise[1] = z[1] * b->sens_rms[p + i];
+    }
+    if (fault) {
+        noise[0] = (double)NAN;
+        noise[1] = (double)NAN;
+    }
+    for (j = 0u; j < 4u; ++j) {
+        xs[j] = b->X[j * p + i];
+        xh[j] = (double)inst->xhat[j];
+    }
+    lh[0] = (double)inst->lhat[0];
+    lh[1] = (double)inst->lhat[1];
+    for (j = 0u; j < 2u; ++j) {
+        double m = xs[j] + noise[j];
+        if (cfg->quant > 0.0) {
+            m = cfg->quant * round(m / cfg->quant);
+        }
+        y[j] = (tsg_real_t)m;
+    }
+    if (timed) {
+        const int64_t t0 = tsg_clock_ns();
+        status = cfg->step != NULL ? cfg->step(cfg->step_ctx, inst, y, rc, vc, u) : tsg_step(inst, y, rc, vc, u);
+        ns = tsg_clock_ns() - t0;
+        b->step_ns_sum += ns;
+    } else {
+        status = cfg->step != NULL ? cfg->step(cfg->step_ctx, inst, y, rc, vc, u) : tsg_step(inst, y, rc, vc, u);
+    }
+    if ((status & TSG_STATUS_ERR_MASK) != 0u && cfg->hold_on_error) {
+        for (j = 0u; j < 4u; ++j) {
+            u[j] = (tsg_real_t)b->u_valid[j * p + i];
+        }
+    } else if ((status & TSG_STATUS_ERR_MASK) == 0u) {
+        for (j = 0u; j < 4u; ++j) {
+            b->u_valid[j * p + i] = (double)u[j];
+        }
+    } else {
+        /* u = 0 as the core wrote it */
+    }
+    for (j = 0u; j < 4u; ++j) {
+        const double uc = (double)u[j];
+        double a = cfg->delay ? b->u_prev[j * p + i] : uc;
+        if (cfg->act_max[j] > 0.0) {
+            if (a > cfg->act_max[j]) {
+                a = cfg->act_max[j];
+            } else if (a < -cfg->act_max[j]) {
+                a = -cfg->act_max[j];
+            } else {
+                /* inside the limits */
+            }
+        }
+        ua[j] = a;
+        ud[j] = uc;
+        b->u_prev[j * p + i] = uc;
+    }
+    if (cfg->plant_input == TSG_SIL_PLANT_FORCE || cfg->plant_input == TSG_SIL_PLANT_DROP_U12) {
+        const size_t off = cfg->plant_input == TSG_SIL_PLANT_FORCE ? 0u : 2u;
+        b->pin[i] = 0.0;
+        b->pin[p + i] = 0.0;
+        b->pin[2u * p + i] = ua[off];
+        b->pin[3u * p + i] = ua[off + 1u];
+    } else {
+        for (j = 0u; j < 4u; ++j) {
+            b->pin[j * p + i] = ua[j];
+        }
+    }
+    instance_dist(b, ds, i, dd);
+    metrics_row(b->metrics[i], rd, xs, xh, dd, lh, ud, status);
+    if (timed) {
+        metrics_time(b->metrics[i], ns, b->hist == NULL ? NULL : b->hist[i], b->hist_bins);
+    }
+    if (b->sigma != NULL) {
+        const double zero[4] = {0.0, 0.0, 0.0, 0.0};
+        double sg[4];
+        sg[0] = (rd[2] - xh[2]) + b->lam[0] * (rd[0] - xh[0]);
+        sg[1] = (rd[3] - xh[3]) + b->lam[1] * (rd[1] - xh[1]);
+        sg[2] = 0.0;
+        sg[3] = 0.0;
+        metrics_row(b->sigma[i], sg, zero, zero, dd, lh, ud, status);
+        if (timed) {
+            metrics_time(b->sigma[i], ns, NULL, 0u);
+        }
+    }
+    if (b->k >= b->after_start) {
+        for (j = 0u; j < 4u; ++j) {
+            absmax(rd[j] - xs[j], &b->after_max[j * b->n_inst + i], &b->after_nan[j * b->n_inst + i]);
+        }
+    }
+    if (tr != NULL) {
+        for (j = 0u; j < 4u; ++j) {
+            if (tr->x != NULL) {
+                tr->x[row * 4u + j] = xs[j];
+            }
+            if (tr->xhat != NULL) {
+                tr->xhat[row * 4u + j] = xh[j];
+            }
+            if (tr->u != NULL) {
+                tr->u[row * 4u + j] = ud[j];
+            }
+            if (tr->ua != NULL) {
+                tr->ua[row * 4u + j] = ua[j];
+            }
+            if (tr->r != NULL) {
+                tr->r[row * 4u + j] = rd[j];
+            }
+            if (tr->v != NULL) {
+                tr->v[row * 4u + j] = vd[j];
             }
         }
         for (j = 0u; j < 2u; ++j) {
-            const double de = d[i * d_stride + j] - lhat[i * 2u + j];
-            m->de_sq[j] += de * de;
-            absmax(de, &m->de_max[j], &m->de_nan[j]);
+            if (tr->y != NULL) {
+                tr->y[row * 2u + j] = (double)y[j];
+            }
+            if (tr->lhat != NULL) {
+                tr->lhat[row * 2u + j] = lh[j];
+            }
+            if (tr->d != NULL) {
+                tr->d[row * 2u + j] = dd[j];
+            }
+        }
+        if (tr->status != NULL) {
+            tr->status[row] = status;
+        }
+        if (tr->step_ns != NULL) {
+            tr->step_ns[row] = ns;
+        }
+    }
+}
+
+/** @brief Draws the first value of every noise process (stationary start: z_0 standard normal).
+ *  @param[in,out] b batch */
+static void noise_start(tsg_sil_batch_t *b)
+{
+    const size_t p = b->stride;
+    size_t t;
+    size_t i;
+    for (t = 0u; t < b->n_noise; ++t) {
+        for (i = 0u; i < b->n_inst; ++i) {
+            double z[2];
+            tsg_rng_normal2(&b->ou_rng[t * b->n_inst + i], z);
+            b->ou_z[(2u * t) * p + i] = z[0];
+            b->ou_z[(2u * t + 1u) * p + i] = z[1];
+        }
+    }
+}
+
+/** @brief Fills the disturbance of every instance at the three points of a substep, advancing its noise.
+ *  @param[in,out] b  batch
+ *  @param[in]     ds shared part at the three points (3 x 2) */
+static void substep_dist(tsg_sil_batch_t *b, const double ds[3][2])
+{
+    const size_t p = b->stride;
+    size_t q;
+    size_t i;
+    size_t t;
+    for (q = 0u; q < 6u; ++q) {
+        const double v = ds[q / 2u][q % 2u];
+        for (i = 0u; i < p; ++i) {
+            b->dgrid[q * p + i] = v;
+        }
+    }
+    for (t = 0u; t < b->n_noise; ++t) {
+        for (i = 0u; i < b->n_inst; ++i) {
+            double *zx = &b->ou_z[(2u * t) * p + i];
+            double *zy = &b->ou_z[(2u * t + 1u) * p + i];
+            const double a = b->ou_a[t * p + i];
+            const double c = b->ou_b[t * p + i];
+            const double rx = b->ou_rms[(2u * t) * p + i];
+            const double ry = b->ou_rms[(2u * t + 1u) * p + i];
+            double w[2];
+            b->dgrid[i] += rx * *zx;
+            b->dgrid[p + i] += ry * *zy;
+            for (q = 1u; q < 3u; ++q) {
+                tsg_rng_normal2(&b->ou_rng[t * b->n_inst + i], w);
+                *zx = a * *zx + c * w[0];
+                *zy = a * *zy + c * w[1];
+                b->dgrid[(2u * q) * p + i] += rx * *zx;
+                b->dgrid[(2u * q + 1u) * p + i] += ry * *zy;
+            }
+        }
+    }
+}
+
+int tsg_sil_batch_run(const tsg_sil_config_t *cfg, const tsg_sil_signals_t *sig, tsg_sil_batch_t *b, size_t n,
+                      const tsg_sil_trace_t *tr)
+{
+    const int64_t loop0 = tsg_clock_ns();
+    size_t s;
+    size_t i;
+    size_t base;
+    double dt;
+    double gdt;
+    uint64_t grid;
+    if (!batch_ok(cfg, sig, b)) {
+        return -1;
+    }
+    dt = cfg->h / (double)cfg->substeps;
+    gdt = cfg->h / (double)(2 * (uint64_t)cfg->substeps);
+    grid = 2u * (uint64_t)cfg->substeps; /* half-substep grid points per period */
+    if (!b->started) {
+        noise_start(b);
+        reference_at(sig, 0.0, b->r_next);
+        shared_dist(sig, 0.0, b->d_next);
+        b->started = 1;
+    }
+    for (s = 0u; s < n; ++s) {
+        const uint64_t k = b->k;
+        const int timed = (k % b->timing_every) == 0u;
+        double rd[4];
+        double vd[4];
+        double rn[4];
+        double ds[3][2];
+        tsg_real_t rc[4];
+        tsg_real_t vc[4];
+        int fault = 0;
+        int sub;
+        size_t j;
+        for (j = 0u; j < 4u; ++j) {
+            rd[j] = b->r_next[j];
+        }
+        reference_at(sig, (double)(k + 1u) * cfg->h, rn);
+        if (sig->rate_analytic) {
+            reference_rate_at(sig, (double)k * cfg->h, vd);
+        } else {
+            for (j = 0u; j < 4u; ++j) {
+                vd[j] = (rn[j] - rd[j]) / cfg->h;
+            }
         }
         for (j = 0u; j < 4u; ++j) {
-            const double uj = u[i * 4u + j];
-            m->u_sq[j] += uj * uj;
-            if (k > 0u) {
-                m->u_tv[j] += fabs(uj - m->u_prev[j]);
+            rc[j] = (tsg_real_t)rd[j];
+            vc[j] = (tsg_real_t)vd[j];
+            b->r_next[j] = rn[j];
+        }
+        while (b->nan_pos < sig->n_nan && sig->nan_steps[b->nan_pos] <= k) {
+            fault = fault || sig->nan_steps[b->nan_pos] == k;
+            b->nan_pos += 1u;
+        }
+        ds[0][0] = b->d_next[0];
+        ds[0][1] = b->d_next[1];
+        for (i = 0u; i < b->n_inst; ++i) {
+            instance_step(cfg, b, i, rd, vd, rc, vc, ds[0], fault, timed, (size_t)s * b->n_inst + i, tr);
+        }
+        {
+            const int64_t p0 = timed ? tsg_clock_ns() : 0;
+            for (sub = 0; sub < cfg->substeps; ++sub) {
+                const uint64_t g = k * grid + 2u * (uint64_t)sub;
+                shared_dist(sig, (double)(g + 1u) * gdt, ds[1]);
+                shared_dist(sig, (double)(g + 2u) * gdt, ds[2]);
+                substep_dist(b, (const double(*)[2])ds);
+                for (base = 0u; base < b->stride; base += TSG_SIL_LANES) {
+                    rk4_block(&b->coef[base], b->stride, &b->X[base], &b->pin[base], &b->dgrid[base], dt);
+                }
+                ds[0][0] = ds[2][0];
+                ds[0][1] = ds[2][1];
             }
-            m->u_prev[j] = uj;
-            absmax(uj, &m->u_max[j], &m->u_nan[j]);
-        }
-        for (j = 0u; s != 0u; ++j) {
-            if ((s & 1u) != 0u) {
-                m->status_bits[j] += 1u;
+            if (timed) {
+                b->plant_ns_sum += tsg_clock_ns() - p0;
+                b->timed_steps += 1u;
             }
-            s >>= 1u;
         }
-        if (ns > m->ns_max) {
-            m->ns_max = ns;
-        }
-        if ((double)ns > m->budget_ns) {
-            m->deadline_misses += 1u;
-        }
-        if (ns < 0) {
-            if (hist_bins > 0u) {
-                hist[0] += 1u;
-            } else {
-                m->ns_over += 1u;
-            }
-        } else if ((uint64_t)ns >= (uint64_t)hist_bins) {
-            m->ns_over += 1u;
-        } else {
-            hist[(size_t)ns] += 1u;
-        }
-        m->steps = k + 1u;
+        b->d_next[0] = ds[0][0];
+        b->d_next[1] = ds[0][1];
+        b->k = k + 1u;
     }
+    b->loop_ns_sum += tsg_clock_ns() - loop0;
     return 0;
 }

@@ -15,6 +15,7 @@
 #include <stdint.h>
 
 #include "../tsg_ctrl.h"
+#include "tsg_rng.h"
 
 #ifdef __cplusplus
 extern "C" {
@@ -24,6 +25,19 @@ extern "C" {
 typedef struct {
     double a1, a2, b1, b2, c1, c2, d1, d2, e1, e2;
 } tsg_plant_coef_t;
+
+/**
+ * @brief Controller step of the SIL loop (the default is tsg_step(); a hook may run the step elsewhere).
+ * @param[in]     ctx  the config's step_ctx
+ * @param[in,out] inst controller instance
+ * @param[in]     y    measurement
+ * @param[in]     r    reference
+ * @param[in]     v    reference rate
+ * @param[out]    u    command (4 entries; a force design writes u[0], u[1])
+ * @return the step status
+ */
+typedef uint32_t (*tsg_sil_step_fn)(void *ctx, tsg_instance_t *inst, const tsg_real_t y[2],
+                                    const tsg_real_t r[4], const tsg_real_t v[4], tsg_real_t u[4]);
 
 /** Constant configuration of a SIL run. */
 typedef struct {
@@ -39,6 +53,8 @@ typedef struct {
                                 B = I4; TSG_SIL_PLANT_FORCE (1): a force design, u1, u2 on rows 3, 4;
                                 TSG_SIL_PLANT_DROP_U12 (2): a paper design on the physical plant, u3, u4 on rows
                                 3, 4 and u1, u2 dropped */
+    tsg_sil_step_fn step; /**< controller step; NULL = tsg_step(inst, y, r, v, u) */
+    void *step_ctx;       /**< passed to step as ctx */
 } tsg_sil_config_t;
 
 #define TSG_SIL_PLANT_PAPER 0    /**< tsg_sil_config_t.plant_input: B = I4 */
@@ -122,6 +138,8 @@ typedef struct {
     uint64_t status_bits[32];          /**< steps with status bit b set */
     int64_t ns_max;                    /**< largest step time, ns */
     uint64_t ns_over;                  /**< steps whose time is past the histogram's last bin */
+    uint64_t timed;                    /**< steps whose time was added (all of tsg_metrics_update's; the
+                                            sampled ones of tsg_sil_batch_run) */
 } tsg_metrics_t;
 
 /**
@@ -157,6 +175,112 @@ int tsg_metrics_init(tsg_metrics_t *m, uint64_t final_start, const double band[T
 int tsg_metrics_update(tsg_metrics_t *m, size_t n, const double *r, const double *x, const double *xhat,
                        const double *d, size_t d_stride, const double *lhat, const double *u,
                        const uint32_t *status, const int64_t *step_ns, uint64_t *hist, size_t hist_bins);
+
+/** Instances per block of the batched plant (struct-of-arrays rows are padded to a multiple of it). */
+#define TSG_SIL_LANES 8
+/** Most deterministic (sine, step) disturbance terms of a batch. */
+#define TSG_SIL_MAX_TERMS 16
+#define TSG_SIL_DIST_SINE 0 /**< tsg_sil_signals_t.kind: amp sin(freq t + phase) */
+#define TSG_SIL_DIST_STEP 1 /**< tsg_sil_signals_t.kind: amp for t >= time, else 0 */
+
+/** The time signals shared by the instances of a batch: reference, deterministic disturbance, faults. */
+typedef struct {
+    double ref_amp[2];                     /**< reference amplitudes Ax, Ay */
+    double ref_freq[2];                    /**< reference frequencies wx, wy (rad per model time) */
+    int rate_analytic;                     /**< 1: v = dX_r/dt, 0: v_k = (r_{k+1} - r_k) / h */
+    int n_terms;                           /**< deterministic disturbance terms (0..TSG_SIL_MAX_TERMS) */
+    int kind[TSG_SIL_MAX_TERMS];           /**< TSG_SIL_DIST_SINE or TSG_SIL_DIST_STEP */
+    double amp[TSG_SIL_MAX_TERMS][2];      /**< amplitude of each term on dx, dy */
+    double freq[TSG_SIL_MAX_TERMS][2];     /**< frequency of a sine term */
+    double phase[TSG_SIL_MAX_TERMS][2];    /**< phase of a sine term */
+    double time[TSG_SIL_MAX_TERMS];        /**< switch-on time of a step term */
+    const uint64_t *nan_steps;             /**< step indices of NaN measurements, increasing (may be NULL) */
+    size_t n_nan;                          /**< entries of nan_steps */
+} tsg_sil_signals_t;
+
+/**
+ * The K independent closed loops of a batch and their state between calls, struct of
+ * arrays: an array "R x P" holds R rows of P = stride values, row j of instance i at
+ * [j * P + i]. Every array is the caller's (no allocation here); the padding columns
+ * K..P-1 are integrated like the others and must hold finite numbers (zeros).
+ */
+typedef struct {
+    size_t n_inst;                  /**< K instances */
+    size_t stride;                  /**< P: K rounded up to a multiple of TSG_SIL_LANES */
+    size_t n_noise;                 /**< noise (Ornstein-Uhlenbeck) disturbance terms per instance */
+    tsg_instance_t *const *inst;    /**< K controller instances (initialized and reset, one design) */
+    const double *coef;             /**< plant coefficients, 10 x P (a1 a2 b1 b2 c1 c2 d1 d2 e1 e2) */
+    double *X;                      /**< plant state, 4 x P */
+    double *u_prev;                 /**< last command (delay = 1), 4 x P */
+    double *u_valid;                /**< last command of a step without error status, 4 x P */
+    double *pin;                    /**< scratch: plant input of the period, 4 x P */
+    double *dgrid;                  /**< scratch: disturbance at the 3 points of a substep, 6 x P */
+    const double *sens_rms;         /**< sensor noise rms, 2 x P (0, 0: no draws) */
+    tsg_rng_t *sens_rng;            /**< sensor-noise stream of each instance, K */
+    const double *ou_rms;           /**< rms of each noise term on dx, dy, (n_noise * 2) x P */
+    const double *ou_a;             /**< exp(-bandwidth dt_grid) of each noise term, n_noise x P */
+    const double *ou_b;             /**< sqrt(1 - a^2), n_noise x P */
+    double *ou_z;                   /**< unit process of each term at the current grid point, (n_noise * 2) x P */
+    tsg_rng_t *ou_rng;              /**< stream of each noise term, n_noise x K (term-major) */
+    tsg_metrics_t *const *metrics;  /**< online metrics of each instance, K */
+    uint64_t *const *hist;          /**< step-time histogram of each instance, K arrays of hist_bins */
+    size_t hist_bins;               /**< bins of each histogram */
+    tsg_metrics_t *const *sigma;    /**< force design: metrics fed with r = [sigma_x, sigma_y, 0, 0],
+                                         x = xhat = 0 (its s is the sliding variable), K; NULL: none */
+    double lam[2];                  /**< lambda of the force design's sliding variable */
+    uint64_t after_start;           /**< first step of the after-window of after_max */
+    double *after_max;              /**< max |r - x| per component over the steps >= after_start, 4 x K */
+    uint32_t *after_nan;            /**< 1 once r - x was NaN there, 4 x K */
+    uint64_t timing_every;          /**< the clock is read around the steps k with k % timing_every == 0 */
+    uint64_t k;                     /**< next step index (0 at the start) */
+    size_t nan_pos;                 /**< next entry of the signals' nan_steps */
+    int started;                    /**< 0 before the first step: the noise processes are not drawn yet */
+    double r_next[4];               /**< reference at t_k (carried from the previous step) */
+    double d_next[2];               /**< deterministic disturbance at t_k (carried) */
+    int64_t step_ns_sum;            /**< time in the timed steps (all instances) */
+    int64_t plant_ns_sum;           /**< time integrating the plant in the timed steps */
+    uint64_t timed_steps;           /**< steps timed (each counts once, whatever K) */
+    int64_t loop_ns_sum;            /**< time spent in tsg_sil_batch_run altogether */
+} tsg_sil_batch_t;
+
+/** Per-step outputs of a batch call (any pointer NULL: not written), rows step-major: row k * K + i. */
+typedef struct {
+    double *y;        /**< measurement fed to the step, 2 per row */
+    double *x;        /**< plant state at t_k, 4 per row */
+    double *xhat;     /**< estimate before the step, 4 per row */
+    double *lhat;     /**< disturbance estimate before the step, 2 per row */
+    double *u;        /**< command after the fault path, 4 per row */
+    double *ua;       /**< input applied to the plant over the period, 4 per row */
+    double *r;        /**< reference (double), 4 per row */
+    double *v;        /**< reference rate (double), 4 per row */
+    double *d;        /**< disturbance at t_k, 2 per row */
+    uint32_t *status; /**< step status, 1 per row */
+    int64_t *step_ns; /**< step time in ns, -1 for a step not timed, 1 per row */
+} tsg_sil_trace_t;
+
+/**
+ * @brief Advances the K closed loops of a batch by n control periods, in one call.
+ *
+ * Per period k, the shared signals are evaluated once (reference r_k and its rate,
+ * the deterministic disturbance on the half-substep grid t = g h / (2 S)); per
+ * instance the measurement (plant position + sensor noise from its stream, NaN at a
+ * fault step, quantization), the controller step (cfg->step or tsg_step, timed when
+ * k % timing_every == 0), the fault path, delay and actuator limits, and the online
+ * metrics; then the plant (cfg->plant_input; coefficients per instance, cfg->coef is
+ * not used) is integrated with RK4 substeps in blocks of TSG_SIL_LANES instances, the
+ * disturbance of an instance being the shared one plus its noise terms. Every instance
+ * follows the same operations whatever K: instance i of a batch equals the batch of
+ * that instance alone, bit for bit.
+ * @param[in]     cfg  shared configuration (h, substeps, delay, quant, act_max, hold_on_error,
+ *                     plant_input, step, step_ctx)
+ * @param[in]     sig  shared time signals
+ * @param[in,out] b    the instances and their state
+ * @param[in]     n    number of periods
+ * @param[out]    tr   per-step outputs (NULL: none)
+ * @return 0, or -1 for an invalid argument (nothing done)
+ */
+int tsg_sil_batch_run(const tsg_sil_config_t *cfg, const tsg_sil_signals_t *sig, tsg_sil_batch_t *b, size_t n,
+                      const tsg_sil_trace_t *tr);
 
 /**
  * @brief Right-hand side of the nonlinear plant.

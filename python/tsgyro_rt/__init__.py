@@ -25,7 +25,7 @@ inside functions; imports under ``if TYPE_CHECKING:`` do not count):
 - L1 model and numerics: design, model, params, plant, fastmath, reference
 - L2 synthesis and code generation: synth, export, codegen, artifacts
 - L3 compiled core: _build, controller, replay
-- L4 closed loop and verification: scenario, sil, metrics, plots, equivalence, vectors, fastpow_loop, interop_control
+- L4 closed loop and verification: scenario, sil, metrics, plots, equivalence, vectors, fastpow_loop, interop_control, batch
 - L5 timing, target and FMU export: bench, target, cm4, cycle_check, fmu
 - L6 front ends: cli, and this package's lazy re-exports
 """
@@ -42,7 +42,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("design", "model", "params", "plant", "fastmath", "reference"),
     ("synth", "export", "codegen", "artifacts"),
     ("_build", "controller", "replay"),
-    ("scenario", "sil", "metrics", "plots", "equivalence", "vectors", "fastpow_loop", "interop_control"),
+    ("scenario", "sil", "metrics", "plots", "equivalence", "vectors", "fastpow_loop", "interop_control", "batch"),
     ("bench", "target", "cm4", "cycle_check", "fmu"),
     ("cli", "__init__"),
 )

@@ -26,9 +26,9 @@ from cffi import FFI
 
 #: The C sources of the core and of the host helpers (relative to :func:`tsgyro_rt.resources.csrc_dir`).
 CORE_SOURCES = ("tsg_ctrl.c", "tsg_fastmath.c", "host/tsg_host.c", "host/tsg_sil.c", "host/tsg_bench.c",
-                "host/tsg_fastmath_host.c")
+                "host/tsg_fastmath_host.c", "host/tsg_rng.c")
 CORE_HEADERS = ("tsg_ctrl.h", "tsg_checks.h", "tsg_math.h", "tsg_fastmath.h", "host/tsg_host.h", "host/tsg_sil.h",
-                "host/tsg_bench.h", "host/tsg_clock.h", "host/tsg_fastmath_host.h")
+                "host/tsg_bench.h", "host/tsg_clock.h", "host/tsg_fastmath_host.h", "host/tsg_rng.h")
 #: Compile flags: ISO C99 and no FMA contraction (bit-exact against the reference).
 CFLAGS = ["-std=c99", "-O2", "-ffp-contract=off"]
 PRECISIONS = ("double", "float")
@@ -83,6 +83,8 @@ tsg_status_t tsg_host_run(tsg_instance_t *inst, size_t n, const tsg_real_t *y, c
 typedef struct {{
     double a1, a2, b1, b2, c1, c2, d1, d2, e1, e2;
 }} tsg_plant_coef_t;
+typedef uint32_t (*tsg_sil_step_fn)(void *ctx, tsg_instance_t *inst, const tsg_real_t y[2],
+                                    const tsg_real_t r[4], const tsg_real_t v[4], tsg_real_t u[4]);
 typedef struct {{
     tsg_plant_coef_t coef;
     double h;
@@ -92,6 +94,8 @@ typedef struct {{
     double act_max[4];
     int hold_on_error;
     int plant_input;
+    tsg_sil_step_fn step;
+    void *step_ctx;
 }} tsg_sil_config_t;
 typedef struct {{
     double X[4];
@@ -137,11 +141,90 @@ typedef struct {{
     uint64_t status_bits[32];
     int64_t ns_max;
     uint64_t ns_over;
+    uint64_t timed;
 }} tsg_metrics_t;
 int tsg_metrics_init(tsg_metrics_t *m, uint64_t final_start, const double band[8], double budget_ns);
 int tsg_metrics_update(tsg_metrics_t *m, size_t n, const double *r, const double *x, const double *xhat,
                        const double *d, size_t d_stride, const double *lhat, const double *u,
                        const uint32_t *status, const int64_t *step_ns, uint64_t *hist, size_t hist_bins);
+#define TSG_RNG_SENSOR ...
+#define TSG_RNG_DISTURBANCE ...
+typedef struct {{
+    uint64_t s[4];
+}} tsg_rng_t;
+void tsg_rng_seed(tsg_rng_t *g, uint64_t seed, uint64_t domain);
+uint64_t tsg_rng_next(tsg_rng_t *g);
+void tsg_rng_normal2(tsg_rng_t *g, double z[2]);
+void tsg_rng_normals(tsg_rng_t *g, size_t n, double *out);
+#define TSG_SIL_LANES ...
+#define TSG_SIL_MAX_TERMS ...
+#define TSG_SIL_DIST_SINE ...
+#define TSG_SIL_DIST_STEP ...
+typedef struct {{
+    double ref_amp[2];
+    double ref_freq[2];
+    int rate_analytic;
+    int n_terms;
+    int kind[16];
+    double amp[16][2];
+    double freq[16][2];
+    double phase[16][2];
+    double time[16];
+    const uint64_t *nan_steps;
+    size_t n_nan;
+}} tsg_sil_signals_t;
+typedef struct {{
+    size_t n_inst;
+    size_t stride;
+    size_t n_noise;
+    tsg_instance_t *const *inst;
+    const double *coef;
+    double *X;
+    double *u_prev;
+    double *u_valid;
+    double *pin;
+    double *dgrid;
+    const double *sens_rms;
+    tsg_rng_t *sens_rng;
+    const double *ou_rms;
+    const double *ou_a;
+    const double *ou_b;
+    double *ou_z;
+    tsg_rng_t *ou_rng;
+    tsg_metrics_t *const *metrics;
+    uint64_t *const *hist;
+    size_t hist_bins;
+    tsg_metrics_t *const *sigma;
+    double lam[2];
+    uint64_t after_start;
+    double *after_max;
+    uint32_t *after_nan;
+    uint64_t timing_every;
+    uint64_t k;
+    size_t nan_pos;
+    int started;
+    double r_next[4];
+    double d_next[2];
+    int64_t step_ns_sum;
+    int64_t plant_ns_sum;
+    uint64_t timed_steps;
+    int64_t loop_ns_sum;
+}} tsg_sil_batch_t;
+typedef struct {{
+    double *y;
+    double *x;
+    double *xhat;
+    double *lhat;
+    double *u;
+    double *ua;
+    double *r;
+    double *v;
+    double *d;
+    uint32_t *status;
+    int64_t *step_ns;
+}} tsg_sil_trace_t;
+int tsg_sil_batch_run(const tsg_sil_config_t *cfg, const tsg_sil_signals_t *sig, tsg_sil_batch_t *b, size_t n,
+                      const tsg_sil_trace_t *tr);
 void tsg_plant_rhs(const tsg_plant_coef_t *c, const double X[4], const double u[4], const double d[2],
                    double dX[4]);
 void tsg_fast_pow2f(float a, float alpha, float beta, float *pa, float *pb);

@@ -180,6 +180,21 @@ class OnlineMetrics:
         """Steps accumulated so far."""
         return int(self._acc.steps)
 
+    @property
+    def timed(self) -> int:
+        """Steps whose time was accumulated (all of :meth:`update`'s; the sampled ones of the batched loop)."""
+        return int(self._acc.timed)
+
+    @property
+    def accumulator(self) -> Any:
+        """The C accumulator (cdata ``tsg_metrics_t *``), for the C loop that feeds it directly."""
+        return self._acc
+
+    @property
+    def histogram(self) -> np.ndarray:
+        """The step-time histogram (``cap_ns`` bins of 1 ns) that the C loop adds to."""
+        return self.hist
+
     def _ptr(self, a: np.ndarray, kind: str, shape: tuple[int, ...], dtype: Any) -> tuple[Any, np.ndarray]:
         arr = np.ascontiguousarray(a, dtype=dtype)
         if arr.shape != shape:
@@ -271,8 +286,10 @@ class OnlineMetrics:
                 "final_band": fin, "final_abs": fabs_, "max_abs": mx}
 
     def _order_stat(self, cum: np.ndarray) -> Any:
+        n_t = self.timed
+
         def at(i: int) -> float:
-            if i >= self.steps - 1:
+            if i >= n_t - 1:
                 return float(self._acc.ns_max)
             if i >= int(cum[-1]):  # past the histogram: a lower bound
                 return float(self.cap_ns)
@@ -307,7 +324,8 @@ class OnlineMetrics:
                 counts[name] = c
         cum = np.cumsum(self.hist)
         at = self._order_stat(cum)
-        median = (at((n - 1) // 2) + at(n // 2)) / 2  # np.median: the mean of the middle one or two
+        nt = max(1, self.timed)  # the step times are those of the timed steps (all, or every N-th)
+        median = (at((nt - 1) // 2) + at(nt // 2)) / 2  # np.median: the mean of the middle one or two
         return {
             "duration": float(n * self.h),
             "steps": n,
@@ -319,7 +337,7 @@ class OnlineMetrics:
             "control": {"rms": np.sqrt(self._vec("u_sq", 0, 4) / n).tolist(),
                         "total_variation": self._vec("u_tv", 0, 4).tolist(),
                         "max_abs": nanmax("u_max", "u_nan", 4)},
-            "step_ns": {"median": float(median), "p99": quantile_from_order(at, n, P99 / 100),
+            "step_ns": {"median": float(median), "p99": quantile_from_order(at, nt, P99 / 100),
                         "max": float(acc.ns_max), "cap": float(self.cap_ns), "over_cap": int(acc.ns_over)},
             "budget_ns": self.budget_ns,
             "deadline_misses": int(acc.deadline_misses),
@@ -485,9 +503,8 @@ def summary_lines(m: dict[str, Any]) -> list[str]:
            if m["step_ns"].get("over_cap") else ""),
         "status: " + (", ".join(f"{k} x{v}" for k, v in m["status_counts"].items()) or "all steps clean"),
         f"time: {m['steps']} steps in {ts['loop_wall_s']:.3f} s of loop = {ts['steps_per_s']:,.0f} steps/s "
-        f"(step {ts['step_s']:.3f} s, plant {ts['plant_s']:.3f} s, C bookkeeping + clock "
-        f"{ts['c_bookkeeping_s']:.3f} s, signals {ts.get('signals_s', 0.0):.3f} s in a second thread, "
-        f"metrics + traces {ts.get('metrics_s', 0.0):.3f} s, binding {ts['binding_s']:.4f} s; "
+        f"(step {ts['step_s']:.3f} s, plant {ts['plant_s']:.3f} s, C signals + metrics + bookkeeping + clock "
+        f"{ts['c_bookkeeping_s']:.3f} s, traces {ts.get('traces_s', 0.0):.3f} s, binding {ts['binding_s']:.4f} s; "
         f"setup {ts['python_setup_s']:.2f} s)",
     ]
     return lines

@@ -19,7 +19,6 @@ from __future__ import annotations
 import math
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any, Callable
@@ -32,7 +31,7 @@ from .errors import TsgError
 from .export import read_header
 from .model import Coefficients, coefficients
 from .params import StepParams, from_synthesis
-from .scenario import Scenario, discrete_rate
+from .scenario import Scenario
 from .synth import synthesize
 
 #: Steps per call of the C loop (the progress line is updated between calls).
@@ -358,48 +357,222 @@ def build_controller(sc: Scenario) -> tuple[Controller, Coefficients, float]:
     return ctl, coef, ts
 
 
-class _Signals:
-    """The step inputs of a scenario, chunk after chunk (the same values as for the whole run at once).
+#: Largest number of deterministic (sine, step) disturbance terms of a scenario in the C loop.
+MAX_TERMS = 16
+#: Mask of a seed taken modulo 2^64 (the C streams' seeds).
+SEED_MASK = (1 << 64) - 1
 
-    Reference r_k and its rate v_k, the disturbance on the half-substep grid (a chunk of
-    m steps takes its 2 S m + 1 points, the first shared with the previous chunk), the
-    sensor noise (one stream of draws) with the NaN faults. Chunks must be taken in order.
+
+def after_start(after: float, h: float) -> int:
+    """The first step k with ``k * h >= after`` (k * h in double, as numpy computes ``np.arange(n) * h``)."""
+    if not after > 0:
+        return 0
+    k = max(0, math.ceil(after / h))
+    while k > 0 and (k - 1) * h >= after:
+        k -= 1
+    while k * h < after:
+        k += 1
+    return k
+
+
+def signals_key(sc: Scenario, steps: int) -> tuple[Any, ...]:
+    """What the K instances of one call of the C loop share besides the controller.
+
+    Reference and its rate, the deterministic disturbance terms, the NaN fault steps
+    (those inside the run), quantization, delay, actuator limits, the fault path, the
+    plant input and the number of noise terms. Scenarios with equal keys can run in
+    one call; the batch driver groups by it.
+    """
+    det = tuple((t.kind, tuple(t.amplitude.tolist()), tuple(t.frequency.tolist()), tuple(t.phase.tolist()),
+                 float(t.time)) for t in sc.disturbances if t.kind != "noise")
+    return (sc.rate, tuple(np.asarray(sc.ref_amplitude, float).tolist()),
+            tuple(np.asarray(sc.ref_frequency, float).tolist()), det,
+            tuple(sorted({k for k in sc.nan_steps if k < steps})), float(sc.quantization), bool(sc.delay),
+            tuple(np.asarray(sc.act_max, float).tolist()), bool(sc.hold_on_error), sc.plant_actuation,
+            sum(1 for t in sc.disturbances if t.kind == "noise"), int(sc.substeps))
+
+
+class _Loop:
+    """K closed loops of one controller in the C batched loop (``tsg_sil_batch_run``), chunk after chunk.
+
+    Everything a run needs is set up here and lives in C structs and numpy arrays kept
+    by this object: the shared configuration and time signals (of ``members[0]``; the
+    others must have the same :func:`signals_key`), and per instance the plant
+    coefficients, state, sensor and noise streams (seeded from the scenario's seeds),
+    the online metrics and the after-window maxima. No Python runs inside a call.
+
+    Parameters
+    ----------
+    core : Binding
+        The controller's compiled module (``ffi``, ``lib``, ``params``).
+    members : list of (Scenario, Coefficients)
+    instances : list of cdata ``tsg_instance_t *``
+        One controller instance per member, bound to ``core.params`` and reset to its xhat0.
+    h, time_scale : float
+    steps : int
+    nu : int
+        Inputs of the controller (2: a force design, sigma metrics are kept).
+    lam : ndarray or None
+        Lambda of a force design.
+    timing_every : int
+        The clock is read around the steps k with k % timing_every == 0.
+    after : float
+        Start of the window of ``true_error_after_max`` (model time).
+    step_hook : cdata ``tsg_sil_step_fn`` or None
+        The controller step (default ``tsg_step``).
     """
 
-    def __init__(self, sc: Scenario, h: float, dtype: Any) -> None:
-        self.sc, self.h, self.dtype = sc, h, dtype
-        self.S = sc.substeps
-        self.stream = sc.disturbance_stream(h / (2 * sc.substeps))
-        self.rng = np.random.default_rng(sc.sensor_seed)
-        self.noisy = bool(np.any(sc.noise_rms > 0))
-        self.faults = np.array(sorted(set(sc.nan_steps)), dtype=np.int64)
-        self.last: np.ndarray | None = None
-        self.next_k = 0
-        self.seconds = 0.0
+    def __init__(self, core: Any, members: list[tuple[Scenario, Coefficients]], instances: list[Any], h: float,
+                 time_scale: float, steps: int, nu: int, lam: np.ndarray | None, timing_every: int = 1,
+                 after: float = 0.0, step_hook: Any = None) -> None:
+        from .metrics import OnlineMetrics
 
-    def take(self, k0: int, m: int) -> tuple[np.ndarray, ...]:
-        """Signals of steps k0 .. k0 + m - 1: Xr, V (double), dist, noise, and Xr, V in the core's precision."""
-        t0 = time.perf_counter()
-        if k0 != self.next_k:
-            raise ValueError(f"signal chunks must be taken in order: expected step {self.next_k}, got {k0}")
-        sc, h, S = self.sc, self.h, self.S
-        kk = np.arange(k0, k0 + m + 1)
-        R = sc.reference(kk * h)  # r_k0 .. r_{k0+m}: the discrete rate needs the next sample
-        Xr = R[:-1]
-        V = discrete_rate(R, h) if sc.rate == "discrete" else sc.reference_rate_analytic(kk[:-1] * h)
-        if self.last is None:
-            dist = self.stream.take(2 * S * m + 1)
-        else:  # the grid point at t_k0 ends the previous chunk
-            dist = np.concatenate([self.last, self.stream.take(2 * S * m)])
-        self.last = dist[-1:].copy()
-        noise = self.rng.standard_normal((m, 2)) * sc.noise_rms if self.noisy else np.zeros((m, 2))
-        lo, hi = np.searchsorted(self.faults, [k0, k0 + m])
-        noise[self.faults[lo:hi] - k0, :] = np.nan
-        out = (Xr, V, dist, np.ascontiguousarray(noise), np.ascontiguousarray(Xr, dtype=self.dtype),
-               np.ascontiguousarray(V, dtype=self.dtype))
-        self.next_k = k0 + m
-        self.seconds += time.perf_counter() - t0
-        return out
+        ffi, lib = core.ffi, core.lib
+        self.ffi, self.lib = ffi, lib
+        K = len(members)
+        lanes = int(lib.TSG_SIL_LANES)
+        P = -(-K // lanes) * lanes
+        self.K, self.P, self.steps = K, P, steps
+        sc0 = members[0][0]
+        S = sc0.substeps
+        keep: list[Any] = []
+        self._keep = keep
+
+        def arr(rows: int, cols: int, fill: float = 0.0, dtype: Any = np.float64) -> np.ndarray:
+            a = np.full((rows, cols), fill, dtype=dtype)
+            keep.append(a)
+            return a
+
+        def ptr(a: np.ndarray, kind: str = "double *") -> Any:
+            return ffi.cast(kind, a.ctypes.data)
+
+        cfg = ffi.new("tsg_sil_config_t *")
+        for name in ("a1", "a2", "b1", "b2", "c1", "c2", "d1", "d2", "e1", "e2"):
+            setattr(cfg.coef, name, getattr(members[0][1], name))
+        cfg.h = h
+        cfg.substeps = S
+        cfg.delay = 1 if sc0.delay else 0
+        cfg.quant = sc0.quantization
+        cfg.hold_on_error = 1 if sc0.hold_on_error else 0
+        for j in range(len(sc0.act_max)):
+            cfg.act_max[j] = float(sc0.act_max[j])
+        cfg.plant_input = plant_input_mode(nu, sc0.plant_actuation)
+        cfg.step = ffi.NULL if step_hook is None else step_hook
+        cfg.step_ctx = ffi.NULL
+        self.cfg = cfg
+
+        sig = ffi.new("tsg_sil_signals_t *")
+        for j in range(2):
+            sig.ref_amp[j] = float(sc0.ref_amplitude[j])
+            sig.ref_freq[j] = float(sc0.ref_frequency[j])
+        sig.rate_analytic = 1 if sc0.rate == "analytic" else 0
+        det = [t for t in sc0.disturbances if t.kind != "noise"]
+        if len(det) > MAX_TERMS:
+            raise ValueError(f"more than {MAX_TERMS} sine and step terms (check_scenario refuses them)")
+        sig.n_terms = len(det)
+        for i, t in enumerate(det):
+            sig.kind[i] = lib.TSG_SIL_DIST_SINE if t.kind == "sine" else lib.TSG_SIL_DIST_STEP
+            sig.time[i] = float(t.time)
+            for j in range(2):
+                sig.amp[i][j] = float(t.amplitude[j])
+                sig.freq[i][j] = float(t.frequency[j])
+                sig.phase[i][j] = float(t.phase[j])
+        nan = np.array(sorted({k for k in sc0.nan_steps if k < steps}), dtype=np.uint64)
+        keep.append(nan)
+        sig.nan_steps = ptr(nan, "uint64_t *") if len(nan) else ffi.NULL
+        sig.n_nan = len(nan)
+        self.sig = sig
+
+        b = ffi.new("tsg_sil_batch_t *")
+        b.n_inst, b.stride = K, P
+        self._inst = ffi.new("tsg_instance_t *[]", list(instances))
+        b.inst = self._inst
+        coef = arr(10, P)
+        X = arr(4, P)
+        sens = arr(2, P)
+        noise_terms = [[t for t in sc.disturbances if t.kind == "noise"] for sc, _ in members]
+        nn = len(noise_terms[0])
+        ou_rms, ou_a, ou_b, ou_z = arr(2 * nn, P), arr(nn, P), arr(nn, P), arr(2 * nn, P)
+        self._sens_rng = ffi.new("tsg_rng_t[]", K)
+        self._ou_rng = ffi.new("tsg_rng_t[]", max(1, nn * K))
+        dt_grid = h / (2 * S)
+        for i, (sc, cf) in enumerate(members):
+            for r, name in enumerate(("a1", "a2", "b1", "b2", "c1", "c2", "d1", "d2", "e1", "e2")):
+                coef[r, i] = getattr(cf, name)
+            X[:, i] = np.asarray(sc.x0, dtype=float)
+            sens[:, i] = np.asarray(sc.noise_rms, dtype=float)
+            lib.tsg_rng_seed(self._sens_rng + i, sc.sensor_seed & SEED_MASK, lib.TSG_RNG_SENSOR)
+            if len(noise_terms[i]) != nn:
+                raise ValueError("the instances of one call must have the same number of noise terms")
+            for t, term in enumerate(noise_terms[i]):
+                a = math.exp(-term.bandwidth * dt_grid)
+                ou_a[t, i], ou_b[t, i] = a, math.sqrt(1.0 - a * a)
+                ou_rms[2 * t:2 * t + 2, i] = np.asarray(term.rms, dtype=float)
+                lib.tsg_rng_seed(self._ou_rng + (t * K + i), term.seed & SEED_MASK,
+                                 lib.TSG_RNG_DISTURBANCE)
+        b.coef, b.X, b.sens_rms, b.sens_rng = ptr(coef), ptr(X), ptr(sens), self._sens_rng
+        b.u_prev, b.u_valid, b.pin, b.dgrid = ptr(arr(4, P)), ptr(arr(4, P)), ptr(arr(4, P)), ptr(arr(6, P))
+        b.n_noise = nn
+        b.ou_rms, b.ou_a, b.ou_b, b.ou_z, b.ou_rng = ptr(ou_rms), ptr(ou_a), ptr(ou_b), ptr(ou_z), self._ou_rng
+        self.X = X
+
+        budget = h * time_scale * 1e9
+        self.metrics = [OnlineMetrics(steps, h, np.full(4, sc.s_band), sc.true_band_rel * sc.reference_amplitudes(),
+                                      budget, module=core) for sc, _ in members]
+        self._acc = ffi.new("tsg_metrics_t *[]", [m.accumulator for m in self.metrics])
+        self._hist = ffi.new("uint64_t *[]", [ptr(m.histogram, "uint64_t *") for m in self.metrics])
+        b.metrics, b.hist, b.hist_bins = self._acc, self._hist, self.metrics[0].cap_ns
+        self.sigma = ([OnlineMetrics(steps, h, np.full(4, sc.s_band), np.ones(4), budget, module=core)
+                       for sc, _ in members] if lam is not None else None)
+        if self.sigma is not None and lam is not None:
+            self._sigma = ffi.new("tsg_metrics_t *[]", [m.accumulator for m in self.sigma])
+            b.sigma = self._sigma
+            b.lam[0], b.lam[1] = float(lam[0]), float(lam[1])
+        else:
+            b.sigma = ffi.NULL
+        self.after_max = arr(4, K, -math.inf)
+        self.after_nan = arr(4, K, 0, np.uint32)
+        b.after_start = after_start(after, h)
+        b.after_max, b.after_nan = ptr(self.after_max), ptr(self.after_nan, "uint32_t *")
+        b.timing_every = int(timing_every)
+        self.b = b
+        self._tr = ffi.new("tsg_sil_trace_t *")
+
+    def run(self, m: int, trace: dict[str, np.ndarray] | None = None) -> None:
+        """Advance every instance by m steps; ``trace`` holds arrays of m * K rows (see ``tsg_sil_trace_t``)."""
+        ffi = self.ffi
+        tr = ffi.NULL
+        if trace is not None:
+            tr = self._tr
+            for name, a in trace.items():
+                setattr(tr, name, ffi.cast("uint32_t *" if name == "status" else "int64_t *" if name == "step_ns"
+                                           else "double *", a.ctypes.data))
+        if self.lib.tsg_sil_batch_run(self.cfg, self.sig, self.b, m, tr) != 0:
+            raise TsgError("SIL loop rejected its arguments (substeps < 1, h <= 0 or an inconsistent batch)")
+
+    def online(self, i: int) -> dict[str, Any]:
+        """The online metrics of instance i (:meth:`OnlineMetrics.result`, with ``sigma`` for a force design)."""
+        res = self.metrics[i].result()
+        if self.sigma is None:
+            return res
+        s = self.sigma[i].result()["s"]
+        return {**res, "sigma": {k: list(v)[:2] for k, v in s.items()}}
+
+    def after_max_of(self, i: int) -> list[float]:
+        """max |X_r - X| per component over the steps of the after-window (NaN with a NaN there or none)."""
+        if int(self.b.after_start) >= self.steps:
+            return [math.nan] * 4
+        return [math.nan if self.after_nan[j, i] else float(self.after_max[j, i]) for j in range(4)]
+
+    def time_split(self) -> dict[str, float]:
+        """C loop times: the timed steps' step and plant time scaled to all steps, the rest bookkeeping."""
+        b = self.b
+        scale = float(b.k) / float(b.timed_steps) if b.timed_steps else 0.0
+        step_s = b.step_ns_sum * 1e-9 * scale
+        plant_s = b.plant_ns_sum * 1e-9 * scale
+        loop_s = b.loop_ns_sum * 1e-9
+        return {"step_s": step_s, "plant_s": plant_s, "c_bookkeeping_s": loop_s - step_s - plant_s,
+                "c_loop_s": loop_s}
 
 
 @dataclass
@@ -431,6 +604,31 @@ class SilSetup:
     chunk: int
     notes: list[str]
     setup_s: float
+
+
+def check_substeps(sc: Scenario) -> None:
+    """Refuse substeps outside [1, :data:`MAX_SUBSTEPS`] (TsgError naming the scenario)."""
+    if not 1 <= sc.substeps <= MAX_SUBSTEPS:
+        raise TsgError(f"{sc.source}: substeps must be in [1, {MAX_SUBSTEPS}], got {sc.substeps}")
+
+
+def check_scenario(sc: Scenario, nu: int) -> None:
+    """Refuse a scenario that the loop cannot run with a controller of ``nu`` inputs (TsgError naming the key).
+
+    The actuator limits must have nu entries, a force design cannot drive the paper plant,
+    and at most :data:`MAX_TERMS` sine and step disturbance terms.
+    """
+    check_substeps(sc)
+    if len(sc.act_max) != nu:
+        raise TsgError(f"{sc.source}: [actuator].u_max has {len(sc.act_max)} entries; the controller has "
+                       f"{nu} inputs ({'force' if nu == 2 else 'paper'} mode): give {nu}")
+    if nu == 2 and sc.plant_actuation == "paper":
+        raise TsgError(f"{sc.source}: [plant].actuation = \"paper\" with a force design: its two forces drive the "
+                       "physical plant (rows 3, 4); leave [plant].actuation out or set it to \"force\"")
+    det = sum(1 for t in sc.disturbances if t.kind != "noise")
+    if det > MAX_TERMS:
+        raise TsgError(f"{sc.source}: [[disturbance]] has {det} sine and step terms; the SIL loop takes "
+                       f"{MAX_TERMS} at most")
 
 
 def prepare(sc: Scenario, duration: float | None = None, trace_every: int | None = None, plots: bool = False,
@@ -465,20 +663,14 @@ def prepare(sc: Scenario, duration: float | None = None, trace_every: int | None
     h = float(ctl.params.h)
     steps = steps_of(sc.duration if duration is None else duration, h)
     S = sc.substeps
-    if not 1 <= S <= MAX_SUBSTEPS:
-        raise TsgError(f"{sc.source}: substeps must be in [1, {MAX_SUBSTEPS}], got {S}")
+    check_substeps(sc)
     every = trace_every if trace_every is not None else sc.trace_every
     if every is None:
         every = default_trace_every(steps)
     if every < 1:
         raise TsgError(f"trace_every must be >= 1, got {every}")
     check_memory(steps, S, every, plots, available)
-    if len(sc.act_max) != ctl.nu:
-        raise TsgError(f"{sc.source}: [actuator].u_max has {len(sc.act_max)} entries; the controller has "
-                       f"{ctl.nu} inputs ({'force' if ctl.nu == 2 else 'paper'} mode): give {ctl.nu}")
-    if ctl.nu == 2 and sc.plant_actuation == "paper":
-        raise TsgError(f"{sc.source}: [plant].actuation = \"paper\" with a force design: its two forces drive the "
-                       "physical plant (rows 3, 4); leave [plant].actuation out or set it to \"force\"")
+    check_scenario(sc, ctl.nu)
     notes: list[str] = []
     if ctl.nu == 4 and sc.plant_actuation == "force":
         notes.append("[plant] actuation = \"force\": the paper-mode design runs on the physical plant, "
@@ -497,7 +689,7 @@ def prepare(sc: Scenario, duration: float | None = None, trace_every: int | None
 
 
 def run(sc: Scenario, duration: float | None = None, progress: ProgressFn | None = None,
-        trace_every: int | None = None, inputs: IO[str] | None = None) -> SilRun:
+        trace_every: int | None = None, inputs: IO[str] | None = None, step_hook: Any = None) -> SilRun:
     """Run a scenario in the loop.
 
     Parameters
@@ -511,6 +703,8 @@ def run(sc: Scenario, duration: float | None = None, progress: ProgressFn | None
         Keep every N-th step in the traces (see :func:`prepare`).
     inputs : text file, optional
         Receives the step inputs of every step as a replay CSV (y, r, v), chunk by chunk.
+    step_hook : cdata ``tsg_sil_step_fn``, optional
+        See :func:`execute`.
 
     Returns
     -------
@@ -521,11 +715,15 @@ def run(sc: Scenario, duration: float | None = None, progress: ProgressFn | None
     TsgError
         See :func:`prepare`.
     """
-    return execute(prepare(sc, duration, trace_every), progress, inputs)
+    return execute(prepare(sc, duration, trace_every), progress, inputs, step_hook)
 
 
-def execute(setup: SilSetup, progress: ProgressFn | None = None, inputs: IO[str] | None = None) -> SilRun:
-    """Run a prepared scenario: signals, C loop, online metrics and decimated traces, chunk by chunk.
+def execute(setup: SilSetup, progress: ProgressFn | None = None, inputs: IO[str] | None = None,
+            step_hook: Any = None) -> SilRun:
+    """Run a prepared scenario: the C loop (signals, step, plant, online metrics) and decimated traces, chunk by chunk.
+
+    The loop is the batched one (``tsg_sil_batch_run``, :mod:`tsgyro_rt.batch`) with one
+    instance, every step timed.
 
     Parameters
     ----------
@@ -535,142 +733,74 @@ def execute(setup: SilSetup, progress: ProgressFn | None = None, inputs: IO[str]
         ``progress(done, total)`` after each chunk of steps.
     inputs : text file, optional
         Receives the step inputs of every step as a replay CSV (y, r, v).
+    step_hook : cdata ``tsg_sil_step_fn``, optional
+        The controller step the loop calls in place of ``tsg_step(inst, y, r, v, u)``:
+        a function pointer of the controller binding's ffi (``ffi.callback`` or a C
+        function cast to ``tsg_sil_step_fn``), called with ctx = NULL and the
+        controller's instance.
 
     Returns
     -------
     SilRun
     """
-    from .metrics import OnlineMetrics
-
     t_start = time.perf_counter()
-    sc, ctl, h, n, S, N = setup.scenario, setup.ctl, setup.h, setup.steps, setup.substeps, setup.trace_every
-    coef = setup.coef
+    sc, ctl, h, n, N = setup.scenario, setup.ctl, setup.h, setup.steps, setup.trace_every
     ctl.reset(sc.xhat0)
     core = ctl.binding  # the same compiled module as the controller
-    ffi = core.ffi
-    cfg = ffi.new("tsg_sil_config_t *")
-    for name in ("a1", "a2", "b1", "b2", "c1", "c2", "d1", "d2", "e1", "e2"):
-        setattr(cfg.coef, name, getattr(coef, name))
-    cfg.h = h
-    cfg.substeps = S
-    cfg.delay = 1 if sc.delay else 0
-    cfg.quant = sc.quantization
-    cfg.hold_on_error = 1 if sc.hold_on_error else 0
-    for j in range(len(sc.act_max)):
-        cfg.act_max[j] = float(sc.act_max[j])
-    cfg.plant_input = plant_input_mode(ctl.nu, sc.plant_actuation)
-    st = ffi.new("tsg_sil_state_t *")
-    for j in range(4):
-        st.X[j] = float(sc.x0[j])
-
-    budget = h * setup.time_scale * 1e9
-    acc = OnlineMetrics(n, h, np.full(4, sc.s_band), sc.true_band_rel * sc.reference_amplitudes(), budget,
-                        module=core)
-    signals = _Signals(sc, h, core.dtype)
-    # force mode: the sliding variable sigma = (r_v - xhat_v) + lam (r_p - xhat_p), tracked like s by a
-    # second accumulator fed with X_r = [sigma, 0, 0], X = Xhat = 0 (its "s" is sigma, bit for bit)
     lam = np.asarray(ctl.params.lam, dtype=float) if ctl.nu == 2 else None
-    acc_sigma = (OnlineMetrics(n, h, np.full(4, sc.s_band), np.ones(4), budget, module=core)
-                 if lam is not None else None)
+    loop = _Loop(core, [(sc, setup.coef)], [core.instance], h, setup.time_scale, n, ctl.nu, lam,
+                 timing_every=1, step_hook=step_hook)
 
     C = setup.chunk
-    Ym = np.empty((C, 2))
-    X = np.empty((C, 4))
-    XH = np.empty((C, 4))
-    LH = np.empty((C, 2))
-    U = np.empty((C, 4))
-    UA = np.empty((C, 4))
-    ST = np.empty(C, dtype=np.uint32)
-    NS = np.empty(C, dtype=np.int64)
+    buf = {"y": np.empty((C, 2)), "x": np.empty((C, 4)), "xhat": np.empty((C, 4)), "lhat": np.empty((C, 2)),
+           "u": np.empty((C, 4)), "ua": np.empty((C, 4)), "r": np.empty((C, 4)), "v": np.empty((C, 4)),
+           "d": np.empty((C, 2)), "status": np.empty(C, dtype=np.uint32), "step_ns": np.empty(C, dtype=np.int64)}
     rows = -(-n // N)
     tr: dict[str, np.ndarray] = {"y": np.empty((rows, 2)), "X": np.empty((rows, 4)), "Xhat": np.empty((rows, 4)),
           "Xr": np.empty((rows, 4)), "v": np.empty((rows, 4)), "u": np.empty((rows, 4)),
           "u_applied": np.empty((rows, 4)), "d": np.empty((rows, 2)), "lhat": np.empty((rows, 2)),
           "status": np.empty(rows, dtype=np.uint32), "step_ns": np.empty(rows, dtype=np.int64)}
+    names = (("y", "y"), ("X", "x"), ("Xhat", "xhat"), ("Xr", "r"), ("v", "v"), ("u", "u"), ("u_applied", "ua"),
+             ("d", "d"), ("lhat", "lhat"), ("status", "status"), ("step_ns", "step_ns"))
     if inputs is not None:
         from .replay import INPUT_COLUMNS, input_rows_text
 
         inputs.write(",".join(INPUT_COLUMNS) + "\n")
-
-    def ptr(a: np.ndarray, kind: str) -> Any:
-        return ffi.cast(kind, a.ctypes.data)
-
-    p_y, p_x, p_xh, p_lh = ptr(Ym, "double *"), ptr(X, "double *"), ptr(XH, "double *"), ptr(LH, "double *")
-    p_u, p_ua, p_st, p_ns = ptr(U, "double *"), ptr(UA, "double *"), ptr(ST, "uint32_t *"), ptr(NS, "int64_t *")
-    t_wait = t_metrics = 0.0
-    c_ns0 = st.loop_ns_sum
-    starts = list(range(0, n, C))
+    t_py = 0.0
     t_loop = time.perf_counter()
-    # The signals of the next chunk are prepared in a second thread while the C loop runs
-    # this one (cffi and numpy release the GIL): in order, one chunk ahead.
-    with ThreadPoolExecutor(max_workers=1) as pool:
-        ahead = pool.submit(signals.take, starts[0], min(C, n))
-        for i, k0 in enumerate(starts):
-            m = min(C, n - k0)
-            t0 = time.perf_counter()
-            Xr, V, dist, noise, Rc, Vc = ahead.result()
-            if i + 1 < len(starts):
-                ahead = pool.submit(signals.take, starts[i + 1], min(C, n - starts[i + 1]))
-            t1 = time.perf_counter()
-            rc = core.lib.tsg_sil_run(core.instance, cfg, st, m, ptr(Rc, "tsg_real_t *"), ptr(Vc, "tsg_real_t *"),
-                                     ptr(noise, "double *"), ptr(dist, "double *"), p_y, p_x, p_xh, p_lh, p_u,
-                                     p_ua, p_st, p_ns)
-            if rc != 0:
-                raise TsgError("SIL loop rejected its arguments (substeps < 1 or h <= 0)")
-            t2 = time.perf_counter()
-            d_k = dist[:-1:2 * S]
-            acc.update(Xr, X[:m], XH[:m], d_k, LH[:m], U[:m], ST[:m], NS[:m])
-            if acc_sigma is not None and lam is not None:
-                sig = np.zeros((m, 4))
-                sig[:, :2] = (Xr[:, 2:] - XH[:m, 2:]) + lam * (Xr[:, :2] - XH[:m, :2])
-                zero = np.zeros((m, 4))
-                acc_sigma.update(sig, zero, zero, d_k, LH[:m], U[:m], ST[:m], NS[:m])
-            first = (-k0) % N
-            if first < m:
-                r0 = (k0 + first) // N
-                sel = slice(first, m, N)
-                dst = slice(r0, r0 + len(range(first, m, N)))
-                for key, src in (("y", Ym), ("X", X), ("Xhat", XH), ("Xr", Xr), ("v", V), ("u", U),
-                                 ("u_applied", UA), ("d", d_k), ("lhat", LH), ("status", ST), ("step_ns", NS)):
-                    tr[key][dst] = src[sel]
-            if inputs is not None:
-                inputs.write(input_rows_text(Ym[:m], Xr, V))
-            t3 = time.perf_counter()
-            t_wait += t1 - t0
-            t_metrics += t3 - t2
-            if progress is not None:
-                progress(k0 + m, n)
+    for k0 in range(0, n, C):
+        m = min(C, n - k0)
+        loop.run(m, buf)
+        t0 = time.perf_counter()
+        first = (-k0) % N
+        if first < m:
+            r0 = (k0 + first) // N
+            sel = slice(first, m, N)
+            dst = slice(r0, r0 + len(range(first, m, N)))
+            for key, src in names:
+                tr[key][dst] = buf[src][sel]
+        if inputs is not None:
+            inputs.write(input_rows_text(buf["y"][:m], buf["r"][:m], buf["v"][:m]))
+        t_py += time.perf_counter() - t0
+        if progress is not None:
+            progress(k0 + m, n)
     t_end = time.perf_counter()
     wall_loop = t_end - t_loop
-    c_loop_s = (st.loop_ns_sum - c_ns0) * 1e-9
-    split = {
-        "step_s": st.step_ns_sum * 1e-9,
-        "plant_s": st.plant_ns_sum * 1e-9,
-        "c_bookkeeping_s": (st.loop_ns_sum - st.step_ns_sum - st.plant_ns_sum) * 1e-9,
-        "signals_s": signals.seconds,
-        "signals_wait_s": t_wait,
-        "metrics_s": t_metrics,
-        "binding_s": wall_loop - t_wait - t_metrics - c_loop_s,
-        "c_loop_s": c_loop_s,
+    split = loop.time_split()
+    c_loop_s = split["c_loop_s"]
+    split.update({
+        "traces_s": t_py,
+        "binding_s": wall_loop - t_py - c_loop_s,
         "c_loop_steps_per_s": n / c_loop_s if c_loop_s > 0 else math.inf,
         "python_setup_s": setup.setup_s + (t_loop - t_start),
         "loop_wall_s": wall_loop,
         "steps_per_s": n / wall_loop if wall_loop > 0 else math.inf,
-    }
+    })
     return SilRun(scenario=sc, t=np.arange(0, n, N) * h, y=tr["y"], X=tr["X"], Xhat=tr["Xhat"], Xr=tr["Xr"],
                   v=tr["v"], u=tr["u"], u_applied=tr["u_applied"], d=tr["d"], lhat=tr["lhat"], status=tr["status"],
                   step_ns=tr["step_ns"], h=h, time_scale=setup.time_scale, precision=sc.precision,
                   time_split=split, notes=list(setup.notes), trace_every=N, total_steps=n,
-                  online=_with_sigma(acc.result(), acc_sigma), lam=lam)
-
-
-def _with_sigma(online: dict[str, Any], acc_sigma: Any) -> dict[str, Any]:
-    """The online metrics with, for a force design, the ``sigma`` block (the x and y entries of the
-    second accumulator's ``s``, same structure as ``s``)."""
-    if acc_sigma is None:
-        return online
-    s = acc_sigma.result()["s"]
-    return {**online, "sigma": {k: list(v)[:2] for k, v in s.items()}}
+                  online=loop.online(0), lam=lam)
 
 
 def progress_printer(stream: Any = None, min_seconds: float = 2.0) -> ProgressFn:

@@ -1,0 +1,261 @@
+"""The batched C loop: K runs in one call equal K separate runs and sil; its random streams; the step hook."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from tsgyro_rt import batch, sil
+from tsgyro_rt.controller import core_module
+from tsgyro_rt.errors import TsgError
+from tsgyro_rt.scenario import DisturbanceTerm, load_scenario
+
+MASK = (1 << 64) - 1
+
+
+def without_timing(m: dict) -> dict:
+    """A run's metrics but the host's timing (step_ns, deadline_misses)."""
+    return {k: v for k, v in m.items() if k not in ("step_ns", "deadline_misses", "error")}
+
+
+@pytest.fixture(scope="module")
+def case1_sc():
+    return load_scenario("paper_case1")
+
+
+def varied(base, n: int) -> list:
+    """n scenarios of one controller: plant coefficients, x0/xhat0, sensor noise, an OU term, a sine."""
+    rng = np.random.default_rng(3)
+    out = []
+    for i in range(n):
+        x0 = base.x0 + rng.uniform(-0.01, 0.01, 4) * np.array([1, 1, 0, 0])
+        terms = base.disturbances + (DisturbanceTerm("noise", rms=np.array([0.3, 0.1]) * (i % 3), bandwidth=500.0,
+                                                     seed=100 + i),)
+        out.append(dataclasses.replace(base, plant_uncertainty={"c1": float(rng.normal(0, 0.05)),
+                                                                "d2": float(rng.normal(0, 0.05))},
+                                       x0=x0, xhat0=x0 if i % 2 else base.x0, sensor_seed=i,
+                                       noise_rms=np.array([1e-6, 2e-6]) * (i % 2), disturbances=terms))
+    return out
+
+
+def test_k_runs_in_one_call_equal_separate_runs_and_sil(case1_sc):
+    scs = varied(case1_sc, 10)  # 10 instances: one full block of lanes and a padded one
+    dur, after = 0.02, 0.012
+    res = batch.run_batch(scs, duration=dur, after=after)
+    assert len(res) == 10
+    for i in (0, 3, 8, 9):
+        alone = batch.run_batch([scs[i]], duration=dur, after=after)[0]
+        assert without_timing(alone) == without_timing(res[i])
+        run = sil.run(scs[i], duration=dur, trace_every=1)
+        assert without_timing(run.online) == {k: v for k, v in without_timing(res[i]).items()
+                                              if k != "true_error_after_max"}
+        k0 = int(np.flatnonzero(np.arange(run.steps) * run.h >= after)[0])
+        assert res[i]["true_error_after_max"] == np.max(np.abs(run.Xr - run.X)[k0:], axis=0).tolist()
+        assert res[i]["error"] is None and set(res[i]["step_ns"]) == set(run.online["step_ns"])
+    # the runs differ from each other (the per-instance inputs are used)
+    assert len({r["true_error"]["max_abs"][0] for r in res}) == 10
+
+
+def test_a_batch_with_different_shared_signals_is_split_and_still_equal(case1_sc):
+    a = case1_sc
+    b = dataclasses.replace(case1_sc, ref_amplitude=np.array([0.5, 1.0]), nan_steps=(50,))
+    res = batch.run_batch([a, b, a], duration=0.005)
+    for sc, r in zip((a, b, a), res):
+        assert without_timing(r) == {**without_timing(sil.run(sc, duration=0.005).online),
+                                     "true_error_after_max": r["true_error_after_max"]}
+    assert res[1]["status_counts"] == {"ERR_INPUT": 1} and res[0]["status_counts"] == {}
+
+
+@pytest.mark.parametrize("key,value", [("dob", False), ("precision", "float"), ("fast_pow", True),
+                                       ("duration", 0.5), ("substeps", 2)])
+def test_run_batch_rejects_scenarios_that_do_not_share_the_controller(case1_sc, key, value):
+    other = dataclasses.replace(case1_sc, **{key: value}, source="other.toml")
+    with pytest.raises(TsgError, match=rf"other\.toml: {key} = .* differs from the first scenario's"):
+        batch.run_batch([case1_sc, other])
+    if key == "duration":  # an explicit duration overrides both
+        assert len(batch.run_batch([case1_sc, other], duration=0.002)) == 2
+
+
+def test_run_batch_rejects_a_header_of_another_design(case1_sc):
+    from conftest import GAINS
+
+    other = dataclasses.replace(case1_sc, header=GAINS / "paper_case2.h", source="other.toml")
+    with pytest.raises(TsgError, match=r"other\.toml: header = "):
+        batch.run_batch([case1_sc, other], duration=0.002)
+
+
+def test_seeded_batch_runs_are_reproducible_and_seeds_matter(case1_sc):
+    scs = varied(case1_sc, 3)
+    a = batch.run_batch(scs, duration=0.01)
+    b = batch.run_batch(scs, duration=0.01)
+    assert [without_timing(x) for x in a] == [without_timing(x) for x in b]
+    c = batch.run_batch([dataclasses.replace(scs[1], sensor_seed=77)], duration=0.01)[0]
+    assert c["estimation_error"] != a[1]["estimation_error"]
+    d = batch.run_batch([dataclasses.replace(scs[1], disturbances=scs[1].disturbances[:1] + (
+        dataclasses.replace(scs[1].disturbances[1], seed=5),))], duration=0.01)[0]
+    assert d["dob_error_rms"] != a[1]["dob_error_rms"]
+
+
+# --------------------------------------------------------------------------------------
+# the random streams: xoshiro256** seeded by SplitMix64, polar normals
+# --------------------------------------------------------------------------------------
+
+def _splitmix(x: int) -> tuple[int, int]:
+    x = (x + 0x9E3779B97F4A7C15) & MASK
+    z = x
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & MASK
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & MASK
+    return x, z ^ (z >> 31)
+
+
+class _Xoshiro:
+    """xoshiro256** as Blackman and Vigna publish it, seeded as csrc/host/tsg_rng.h says."""
+
+    def __init__(self, seed: int, domain: int) -> None:
+        x = (seed ^ domain) & MASK
+        self.s = []
+        for _ in range(4):
+            x, z = _splitmix(x)
+            self.s.append(z)
+
+    def next(self) -> int:
+        s = self.s
+        rotl = lambda v, k: ((v << k) | (v >> (64 - k))) & MASK  # noqa: E731
+        result = (rotl((s[1] * 5) & MASK, 7) * 9) & MASK
+        t = (s[1] << 17) & MASK
+        s[2] ^= s[0]
+        s[3] ^= s[1]
+        s[1] ^= s[2]
+        s[0] ^= s[3]
+        s[2] ^= t
+        s[3] = rotl(s[3], 45)
+        return result
+
+    def normal2(self) -> tuple[float, float]:
+        while True:
+            u = 2.0 * ((self.next() >> 11) * 2.0 ** -53) - 1.0
+            v = 2.0 * ((self.next() >> 11) * 2.0 ** -53) - 1.0
+            s = u * u + v * v
+            if 0.0 < s < 1.0:
+                f = math.sqrt(-2.0 * math.log(s) / s)
+                return u * f, v * f
+
+
+def test_splitmix_seeding_has_the_published_first_output():
+    mod = core_module()
+    g = mod.ffi.new("tsg_rng_t *")
+    mod.lib.tsg_rng_seed(g, 0, mod.lib.TSG_RNG_SENSOR)
+    assert g.s[0] == 0xE220A8397B1DCDAF  # SplitMix64 from state 0 (Vigna's reference output)
+
+
+@pytest.mark.parametrize("seed,domain", [(0, "TSG_RNG_SENSOR"), (12345, "TSG_RNG_DISTURBANCE"),
+                                         (-1 & MASK, "TSG_RNG_SENSOR")])
+def test_c_streams_equal_the_published_algorithms(seed, domain):
+    mod = core_module()
+    ffi, lib = mod.ffi, mod.lib
+    g = ffi.new("tsg_rng_t *")
+    lib.tsg_rng_seed(g, seed, getattr(lib, domain))
+    ref = _Xoshiro(seed, getattr(lib, domain))
+    assert [lib.tsg_rng_next(g) for _ in range(50)] == [ref.next() for _ in range(50)]
+    out = np.empty(2000)
+    lib.tsg_rng_normals(g, 1000, ffi.cast("double *", out.ctypes.data))
+    assert out.tolist() == [z for _ in range(1000) for z in ref.normal2()]
+
+
+def test_c_normals_have_normal_statistics():
+    mod = core_module()
+    g = mod.ffi.new("tsg_rng_t *")
+    mod.lib.tsg_rng_seed(g, 7, mod.lib.TSG_RNG_SENSOR)
+    n = 200_000
+    z = np.empty(2 * n)
+    mod.lib.tsg_rng_normals(g, n, mod.ffi.cast("double *", z.ctypes.data))
+    se = 1 / math.sqrt(2 * n)
+    assert abs(z.mean()) < 5 * se
+    assert abs(z.var() - 1) < 5 * math.sqrt(2) * se
+    assert abs(np.mean(z ** 3)) < 5 * math.sqrt(15) * se and abs(np.mean(z ** 4) - 3) < 0.05
+    assert abs(np.corrcoef(z[0::2], z[1::2])[0, 1]) < 5 / math.sqrt(n)  # the two values of a pair
+    assert abs(np.corrcoef(z[:-1], z[1:])[0, 1]) < 5 / math.sqrt(2 * n)
+    assert abs(np.mean(np.abs(z) < 1) - 0.6826894921) < 0.005
+
+
+def test_sensor_noise_of_the_loop_is_white_with_the_given_rms(case1_sc):
+    sc = dataclasses.replace(case1_sc, noise_rms=np.array([1e-4, 3e-4]), sensor_seed=11)
+    run = sil.run(sc, duration=0.3)
+    e = run.y - run.X[:, :2]
+    assert np.all(np.abs(e.mean(axis=0)) < 5 * np.array([1e-4, 3e-4]) / math.sqrt(len(e)))
+    np.testing.assert_allclose(np.sqrt(np.mean(e ** 2, axis=0)), [1e-4, 3e-4], rtol=0.02)
+    for j in range(2):
+        assert abs(np.corrcoef(e[:-1, j], e[1:, j])[0, 1]) < 5 / math.sqrt(len(e))
+
+
+def test_ou_noise_of_the_loop_has_its_rms_and_autocorrelation(case1_sc):
+    bw = 20000.0
+    term = DisturbanceTerm("noise", rms=np.array([0.5, 0.2]), bandwidth=bw, seed=4)
+    sc = dataclasses.replace(case1_sc, disturbances=(term,))
+    run = sil.run(sc, duration=0.3)  # d at t_k: the process sampled every h
+    d = run.d
+    n_eff = len(d) * (1 - math.exp(-bw * run.h)) / (1 + math.exp(-bw * run.h))
+    assert np.all(np.abs(d.mean(axis=0)) < 5 * np.array([0.5, 0.2]) / math.sqrt(n_eff))
+    np.testing.assert_allclose(np.sqrt(np.mean(d ** 2, axis=0)), [0.5, 0.2], rtol=0.05)
+    rho = math.exp(-bw * run.h)  # exp(-bandwidth dt) per grid point, 2 S grid points per step
+    for j in range(2):
+        assert abs(np.corrcoef(d[:-1, j], d[1:, j])[0, 1] - rho) < 0.02
+        assert abs(np.corrcoef(d[:-5, j], d[5:, j])[0, 1] - rho ** 5) < 0.03
+    assert abs(np.corrcoef(d[:, 0], d[:, 1])[0, 1]) < 0.05  # the axes are independent
+
+
+# --------------------------------------------------------------------------------------
+# the controller hook and the sampled timing
+# --------------------------------------------------------------------------------------
+
+def test_step_hook_calling_tsg_step_gives_identical_commands(case1_sc):
+    setup = sil.prepare(case1_sc, duration=0.01, trace_every=1)
+    core = setup.ctl.binding
+    calls = []
+
+    @core.ffi.callback("tsg_sil_step_fn")
+    def hook(ctx, inst, y, r, v, u):
+        calls.append(1)
+        return core.lib.tsg_step(inst, y, r, v, u)
+
+    hooked = sil.execute(setup, step_hook=hook)
+    plain = sil.run(case1_sc, duration=0.01, trace_every=1)
+    assert len(calls) == plain.steps
+    for f in ("u", "X", "Xhat", "lhat", "status", "y"):
+        assert np.array_equal(getattr(hooked, f), getattr(plain, f)), f
+
+    @core.ffi.callback("tsg_sil_step_fn")
+    def lazy(ctx, inst, y, r, v, u):  # a hook that is not the controller: the loop must use what it returns
+        st = core.lib.tsg_step(inst, y, r, v, u)
+        u[2] = 0.0
+        return st
+
+    other = sil.execute(sil.prepare(case1_sc, duration=0.01, trace_every=1), step_hook=lazy)
+    assert np.all(other.u[:, 2] == 0) and not np.array_equal(other.X, plain.X)
+
+
+def test_timing_is_sampled_every_n_th_step(case1_sc):
+    ctl, coef, ts = sil.build_controller(case1_sc)
+    ctl.reset(case1_sc.xhat0)
+    core = ctl.binding
+    n, every = 200, 7
+    loop = sil._Loop(core, [(case1_sc, coef)], [core.instance], float(ctl.params.h), ts, n, ctl.nu, None,
+                     timing_every=every)
+    ns = np.zeros(n, dtype=np.int64)
+    loop.run(n, {"step_ns": ns})
+    timed = np.arange(n) % every == 0
+    assert np.all(ns[~timed] == -1) and np.all(ns[timed] >= 0)
+    assert loop.metrics[0].timed == timed.sum() and loop.metrics[0].done == n
+    assert int(loop.b.timed_steps) == timed.sum()
+    res = loop.online(0)
+    assert res["step_ns"]["max"] == float(ns[timed].max())
+    assert res["step_ns"]["median"] == float(np.median(ns[timed]))
+    assert res["deadline_misses"] == int(np.count_nonzero(ns[timed] > res["budget_ns"]))
+
+
+def test_timing_every_must_be_positive(case1_sc):
+    with pytest.raises(TsgError, match="timing_every must be"):
+        batch.run_batch([case1_sc], duration=0.001, timing_every=0)
