@@ -322,7 +322,8 @@ class OnlineMetrics:
             c = int(acc.status_bits[bit.bit_length() - 1])
             if c:
                 counts[name] = c
-        cum = np.cumsum(self.hist)
+        top = int(acc.ns_max) + 1 if acc.ns_max >= 0 else 1  # no counts above the largest time: a shorter sum
+        cum = np.cumsum(self.hist[:max(1, min(self.cap_ns, top))])
         at = self._order_stat(cum)
         nt = max(1, self.timed)  # the step times are those of the timed steps (all, or every N-th)
         median = (at((nt - 1) // 2) + at(nt // 2)) / 2  # np.median: the mean of the middle one or two

@@ -158,7 +158,11 @@ class DisturbanceTerm:
 
 
 class NoiseStream:
-    """The ``noise`` term of a disturbance on a uniform grid, drawn in consecutive pieces.
+    """The ``noise`` term of a disturbance on a uniform grid, drawn in consecutive pieces (numpy's generator).
+
+    This is the numpy model of the term (:meth:`Scenario.disturbance`, python-control
+    systems); the SIL loop draws its own stream in C (the same process, the generator of
+    DESIGN.md section 7.1), so the two agree in distribution, not value for value.
 
     Exact discretization of a stationary Ornstein-Uhlenbeck process: ``out[0] = w[0]``,
     ``out[m] = a out[m-1] + sqrt(1 - a^2) w[m]`` with ``a = exp(-bandwidth dt)`` and w
