@@ -100,7 +100,7 @@ def test_seeded_batch_runs_are_reproducible_and_seeds_matter(case1_sc):
 
 
 # --------------------------------------------------------------------------------------
-# the random streams: xoshiro256** seeded by SplitMix64, polar normals
+# the random streams: xoshiro256** seeded by SplitMix64, ziggurat normals
 # --------------------------------------------------------------------------------------
 
 def _splitmix(x: int) -> tuple[int, int]:
@@ -112,7 +112,7 @@ def _splitmix(x: int) -> tuple[int, int]:
 
 
 class _Xoshiro:
-    """xoshiro256** as Blackman and Vigna publish it, seeded as csrc/host/tsg_rng.h says."""
+    """xoshiro256** as Blackman and Vigna publish it, seeded and turned into normals as csrc/host/tsg_rng.h says."""
 
     def __init__(self, seed: int, domain: int) -> None:
         x = (seed ^ domain) & MASK
@@ -134,14 +134,46 @@ class _Xoshiro:
         s[3] = rotl(s[3], 45)
         return result
 
-    def normal2(self) -> tuple[float, float]:
+    def _open(self) -> float:
+        return ((self.next() >> 11) + 0.5) * 2.0 ** -53
+
+    def normal(self) -> float:
+        x, r = ZIG
         while True:
-            u = 2.0 * ((self.next() >> 11) * 2.0 ** -53) - 1.0
-            v = 2.0 * ((self.next() >> 11) * 2.0 ** -53) - 1.0
-            s = u * u + v * v
-            if 0.0 < s < 1.0:
-                f = math.sqrt(-2.0 * math.log(s) / s)
-                return u * f, v * f
+            w = self.next()
+            i = w & 0x7F
+            u = 2.0 * ((w >> 11) * 2.0 ** -53) - 1.0
+            if abs(u) < r[i]:
+                return u * x[i]
+            if i == 0:
+                while True:
+                    a = math.log(self._open()) / ZIG_R
+                    b = math.log(self._open())
+                    if not -2.0 * b < a * a:
+                        return a - ZIG_R if u < 0 else ZIG_R - a
+            v = u * x[i]
+            f0 = math.exp(-0.5 * (x[i] * x[i] - v * v))
+            f1 = math.exp(-0.5 * (x[i + 1] * x[i + 1] - v * v))
+            if f1 + self._open() * (f0 - f1) < 1.0:
+                return v
+
+    def normal2(self) -> tuple[float, float]:
+        return self.normal(), self.normal()
+
+
+def _ziggurat(c: int = 128, r: float = 3.442619855899, v: float = 9.91256303526217e-3):
+    """Doornik's ZIGNOR tables: layer edges x[0..c] and the ratios x[i+1] / x[i]."""
+    x = [0.0] * (c + 1)
+    f = math.exp(-0.5 * r * r)
+    x[0], x[1] = v / f, r
+    for i in range(2, c):
+        x[i] = math.sqrt(-2 * math.log(v / x[i - 1] + f))
+        f = math.exp(-0.5 * x[i] * x[i])
+    return x, [x[i + 1] / x[i] for i in range(c)]
+
+
+ZIG_R = 3.442619855899
+ZIG = _ziggurat()
 
 
 def test_splitmix_seeding_has_the_published_first_output():
@@ -160,9 +192,10 @@ def test_c_streams_equal_the_published_algorithms(seed, domain):
     lib.tsg_rng_seed(g, seed, getattr(lib, domain))
     ref = _Xoshiro(seed, getattr(lib, domain))
     assert [lib.tsg_rng_next(g) for _ in range(50)] == [ref.next() for _ in range(50)]
-    out = np.empty(2000)
-    lib.tsg_rng_normals(g, 1000, ffi.cast("double *", out.ctypes.data))
-    assert out.tolist() == [z for _ in range(1000) for z in ref.normal2()]
+    out = np.empty(200_000)  # enough draws to pass through the tail (1 in ~1000) and the wedges
+    lib.tsg_rng_normals(g, 100_000, ffi.cast("double *", out.ctypes.data))
+    assert out.tolist() == [z for _ in range(100_000) for z in ref.normal2()]
+    assert np.abs(out).max() > ZIG_R
 
 
 def test_c_normals_have_normal_statistics():

@@ -6,10 +6,12 @@
  * - seeding: the four state words are the first four outputs of SplitMix64 started
  *   at seed XOR domain (TSG_RNG_SENSOR for a run's sensor noise, TSG_RNG_DISTURBANCE
  *   for a noise disturbance term), seed taken modulo 2^64;
- * - uniforms: U = (x >> 11) * 2^-53 in [0, 1) from each 64-bit output x;
- * - normals: Marsaglia's polar method, u = 2 U1 - 1, v = 2 U2 - 1, s = u^2 + v^2,
- *   (U1, U2) rejected while s >= 1 or s == 0, then the pair
- *   (u f, v f) with f = sqrt(-2 ln(s) / s).
+ * - normals: the ziggurat method of Marsaglia and Tsang in Doornik's form (ZIGNOR,
+ *   128 layers, R = 3.442619855899, V = 9.91256303526217e-3): one output x gives the
+ *   layer i = x & 127 and u = 2 (x >> 11) 2^-53 - 1; u x_i is returned when
+ *   |u| < x_{i+1} / x_i, else the tail (i = 0: Marsaglia's exponential method with
+ *   uniforms ((x >> 11) + 1/2) 2^-53) or the wedge test (one more uniform), else the
+ *   next output; a pair is two normals in turn (x, then y).
  * Not part of the firmware sources.
  */
 #ifndef TSG_RNG_H
@@ -48,7 +50,14 @@ void tsg_rng_seed(tsg_rng_t *g, uint64_t seed, uint64_t domain);
 uint64_t tsg_rng_next(tsg_rng_t *g);
 
 /**
- * @brief Next pair of independent standard normal values (polar method).
+ * @brief Next standard normal value (ziggurat).
+ * @param[in,out] g generator
+ * @return the value
+ */
+double tsg_rng_normal(tsg_rng_t *g);
+
+/**
+ * @brief Next pair of independent standard normal values (two tsg_rng_normal() in turn).
  * @param[in,out] g generator
  * @param[out]    z the pair
  */

@@ -154,6 +154,7 @@ typedef struct {{
 }} tsg_rng_t;
 void tsg_rng_seed(tsg_rng_t *g, uint64_t seed, uint64_t domain);
 uint64_t tsg_rng_next(tsg_rng_t *g);
+double tsg_rng_normal(tsg_rng_t *g);
 void tsg_rng_normal2(tsg_rng_t *g, double z[2]);
 void tsg_rng_normals(tsg_rng_t *g, size_t n, double *out);
 #define TSG_SIL_LANES ...
