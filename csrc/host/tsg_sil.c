@@ -449,10 +449,12 @@ static void shared_dist(const tsg_sil_signals_t *sig, double t, double d[2])
  *  @param[in]  p  stride
  *  @param[in]  X  states
  *  @param[in]  u  inputs of the block, 4 rows of stride p
- *  @param[in]  d  disturbances of the block, 2 rows of stride p
+ *  @param[in]  d  disturbances of the block, 2 rows of stride dp
+ *  @param[in]  dp stride of d
  *  @param[out] dX derivatives */
 static TSG_SIL_INLINE void rhs_block(const double *restrict c, size_t p, const double X[restrict 4][TSG_SIL_LANES],
-                      const double *restrict u, const double *restrict d, double dX[restrict 4][TSG_SIL_LANES])
+                      const double *restrict u, const double *restrict d, size_t dp,
+                      double dX[restrict 4][TSG_SIL_LANES])
 {
     size_t l;
     for (l = 0u; l < TSG_SIL_LANES; ++l) {
@@ -465,7 +467,7 @@ static TSG_SIL_INLINE void rhs_block(const double *restrict c, size_t p, const d
         dX[2][l] = -c[l] * xd - c[2u * p + l] * yd - c[4u * p + l] * x - c[6u * p + l] * y
                    - c[8u * p + l] * (x * x * x) + u[2u * p + l] + d[l];
         dX[3][l] = -c[p + l] * yd - c[3u * p + l] * xd - c[5u * p + l] * y - c[7u * p + l] * x
-                   - c[9u * p + l] * (y * y * y) + u[3u * p + l] + d[p + l];
+                   - c[9u * p + l] * (y * y * y) + u[3u * p + l] + d[dp + l];
     }
 }
 
@@ -474,10 +476,12 @@ static TSG_SIL_INLINE void rhs_block(const double *restrict c, size_t p, const d
  *  @param[in]     p  stride
  *  @param[in,out] Xs states of the block (4 rows of stride p)
  *  @param[in]     u  inputs of the block (4 rows)
- *  @param[in]     dg disturbance of the block at t, t + dt/2, t + dt (6 rows: point-major, then dx, dy)
+ *  @param[in]     dg disturbance of the block at t, t + dt/2, t + dt (6 rows of stride dp: point-major,
+ *                    then dx, dy)
+ *  @param[in]     dp stride of dg
  *  @param[in]     dt step */
 TSG_SIL_CLONES static void rk4_block(const double *restrict c, size_t p, double *restrict Xs, const double *restrict u,
-                      const double *restrict dg, double dt)
+                      const double *restrict dg, size_t dp, double dt)
 {
     double X[4][TSG_SIL_LANES];
     double t[4][TSG_SIL_LANES];
@@ -494,25 +498,25 @@ TSG_SIL_CLONES static void rk4_block(const double *restrict c, size_t p, double 
             X[j][l] = Xs[j * p + l];
         }
     }
-    rhs_block(c, p, (const double(*)[TSG_SIL_LANES])X, u, &dg[0], k1);
+    rhs_block(c, p, (const double(*)[TSG_SIL_LANES])X, u, &dg[0], dp, k1);
     for (j = 0u; j < 4u; ++j) {
         for (l = 0u; l < TSG_SIL_LANES; ++l) {
             t[j][l] = X[j][l] + hdt * k1[j][l];
         }
     }
-    rhs_block(c, p, (const double(*)[TSG_SIL_LANES])t, u, &dg[2u * p], k2);
+    rhs_block(c, p, (const double(*)[TSG_SIL_LANES])t, u, &dg[2u * dp], dp, k2);
     for (j = 0u; j < 4u; ++j) {
         for (l = 0u; l < TSG_SIL_LANES; ++l) {
             t[j][l] = X[j][l] + hdt * k2[j][l];
         }
     }
-    rhs_block(c, p, (const double(*)[TSG_SIL_LANES])t, u, &dg[2u * p], k3);
+    rhs_block(c, p, (const double(*)[TSG_SIL_LANES])t, u, &dg[2u * dp], dp, k3);
     for (j = 0u; j < 4u; ++j) {
         for (l = 0u; l < TSG_SIL_LANES; ++l) {
             t[j][l] = X[j][l] + dt * k3[j][l];
         }
     }
-    rhs_block(c, p, (const double(*)[TSG_SIL_LANES])t, u, &dg[4u * p], k4);
+    rhs_block(c, p, (const double(*)[TSG_SIL_LANES])t, u, &dg[4u * dp], dp, k4);
     for (j = 0u; j < 4u; ++j) {
         for (l = 0u; l < TSG_SIL_LANES; ++l) {
             Xs[j * p + l] = X[j][l] + sdt * (k1[j][l] + 2.0 * k2[j][l] + 2.0 * k3[j][l] + k4[j][l]);
@@ -753,6 +757,9 @@ static void substep_dist(tsg_sil_batch_t *b, const double ds[3][2])
     size_t q;
     size_t i;
     size_t t;
+    if (b->n_noise == 0u) {
+        return; /* the plant reads the shared values (tsg_sil_batch_run) */
+    }
     for (q = 0u; q < 6u; ++q) {
         const double v = ds[q / 2u][q % 2u];
         for (i = 0u; i < p; ++i) {
@@ -791,6 +798,7 @@ int tsg_sil_batch_run(const tsg_sil_config_t *cfg, const tsg_sil_signals_t *sig,
     double dt;
     double gdt;
     uint64_t grid;
+    double dshared[6u * TSG_SIL_LANES];
     if (!batch_ok(cfg, sig, b)) {
         return -1;
     }
@@ -847,8 +855,23 @@ int tsg_sil_batch_run(const tsg_sil_config_t *cfg, const tsg_sil_signals_t *sig,
                 shared_dist(sig, (double)(g + 1u) * gdt, ds[1]);
                 shared_dist(sig, (double)(g + 2u) * gdt, ds[2]);
                 substep_dist(b, (const double(*)[2])ds);
-                for (base = 0u; base < b->stride; base += TSG_SIL_LANES) {
-                    rk4_block(&b->coef[base], b->stride, &b->X[base], &b->pin[base], &b->dgrid[base], dt);
+                if (b->n_noise == 0u) { /* every instance sees the shared disturbance: one block of it */
+                    size_t q;
+                    size_t l;
+                    for (q = 0u; q < 6u; ++q) {
+                        for (l = 0u; l < TSG_SIL_LANES; ++l) {
+                            dshared[q * TSG_SIL_LANES + l] = ds[q / 2u][q % 2u];
+                        }
+                    }
+                    for (base = 0u; base < b->stride; base += TSG_SIL_LANES) {
+                        rk4_block(&b->coef[base], b->stride, &b->X[base], &b->pin[base], dshared, TSG_SIL_LANES,
+                                  dt);
+                    }
+                } else {
+                    for (base = 0u; base < b->stride; base += TSG_SIL_LANES) {
+                        rk4_block(&b->coef[base], b->stride, &b->X[base], &b->pin[base], &b->dgrid[base],
+                                  b->stride, dt);
+                    }
                 }
                 ds[0][0] = ds[2][0];
                 ds[0][1] = ds[2][1];
