@@ -275,7 +275,7 @@ def test_timing_is_sampled_every_n_th_step(case1_sc):
     ctl.reset(case1_sc.xhat0)
     core = ctl.binding
     n, every = 200, 7
-    loop = sil._Loop(core, [(case1_sc, coef)], [core.instance], float(ctl.params.h), ts, n, ctl.nu, None,
+    loop = sil.BatchLoop(core, [(case1_sc, coef)], [core.instance], float(ctl.params.h), ts, n, ctl.nu, None,
                      timing_every=every)
     ns = np.zeros(n, dtype=np.int64)
     loop.run(n, {"step_ns": ns})

@@ -27,7 +27,7 @@ from .design import load_design
 from .errors import TsgError
 from .model import Coefficients, coefficients
 from .scenario import Scenario
-from .sil import CHUNK, _Loop, build_controller, check_scenario, signals_key, steps_of
+from .sil import CHUNK, BatchLoop, build_controller, check_scenario, signals_key, steps_of
 
 #: The clock is read around every TIMING_EVERY-th controller step of a batch (docs/performance.md: the cost).
 TIMING_EVERY = 64
@@ -38,7 +38,7 @@ CONTROLLER_KEYS = ("design", "header", "dob", "precision", "fast_pow")
 
 def _same(a: Any, b: Any) -> bool:
     if isinstance(a, Path) and isinstance(b, Path):
-        return a.resolve() == b.resolve()
+        return a == b or a.resolve() == b.resolve()
     return bool(a == b)
 
 
@@ -127,7 +127,7 @@ def run_batch(scenarios: Sequence[Scenario], duration: float | None = None, afte
             if st != 0:
                 raise TsgError(f"{members[i][0].source}: the controller refuses xhat0 (status 0x{st:04x})")
             ptrs.append(p)
-        loop = _Loop(core, [members[i] for i in idx], ptrs, h, time_scale, steps, ctl.nu, lam,
+        loop = BatchLoop(core, [members[i] for i in idx], ptrs, h, time_scale, steps, ctl.nu, lam,
                      timing_every=timing_every, after=after)
         for k0 in range(0, steps, CHUNK):
             loop.run(min(CHUNK, steps - k0))

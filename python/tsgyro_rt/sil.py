@@ -1,15 +1,16 @@
 """Software-in-the-loop harness: the compiled C step closed around the nonlinear plant.
 
-The loop itself runs in C (``csrc/host/tsg_sil.c``): per period it samples the
-plant, calls ``tsg_step`` (timed around the call alone with a monotonic clock)
-and integrates the cubic-spring gyroscope with RK4 substeps, u held (ZOH).
-Python prepares the signals (reference, its rate, the disturbance on the
-half-substep grid, sensor noise and injected faults) and evaluates the run.
+The loop runs in C (``tsg_sil_batch_run`` in ``csrc/host/tsg_sil.c``, the batched
+loop of :mod:`tsgyro_rt.batch` with one instance): per period it generates the
+signals (reference and its rate, sine, step and band-limited noise disturbances on
+the half-substep grid, seeded sensor noise, NaN faults, quantization; DESIGN.md
+section 7.1), calls the controller step (``tsg_step`` or a hook; timed around the
+call alone with a monotonic clock), accumulates the metrics and integrates the
+cubic-spring gyroscope with RK4 substeps, u held (ZOH). Python keeps the traces.
 
-Long runs take bounded memory: the signals are generated chunk by chunk
-(:data:`CHUNK` steps; the same values as for the whole run at once), the metrics
-are accumulated online (:class:`tsgyro_rt.metrics.OnlineMetrics`), and the
-traces keep every ``trace_every``-th step only (:func:`default_trace_every`).
+Long runs take bounded memory: the loop is called chunk by chunk (:data:`CHUNK`
+steps), the metrics are accumulated online (:class:`tsgyro_rt.metrics.OnlineMetrics`),
+and the traces keep every ``trace_every``-th step only (:func:`default_trace_every`).
 A run whose traces and buffers would not fit in the memory available is refused
 before it starts (:func:`check_memory`).
 """
@@ -36,7 +37,8 @@ from .synth import synthesize
 
 #: Steps per call of the C loop (the progress line is updated between calls).
 CHUNK = 20000
-#: Rows of the half-substep disturbance grid per chunk at most (fewer steps per chunk for many substeps).
+#: Rows of the half-substep disturbance grid per chunk at most (fewer steps per chunk for many substeps; the
+#: C loop holds no grid, the bound keeps a chunk of a run with huge substeps short).
 DIST_ROWS = 8 * CHUNK + 1
 #: Trace rows kept by default: longer runs keep every ``ceil(steps / TRACE_ROWS)``-th step (about 52 MB).
 TRACE_ROWS = 200_000
@@ -90,11 +92,10 @@ class SilRun:
     h, time_scale : float
     precision : str
     time_split : dict
-        Seconds spent in the step, the plant, the C loop's bookkeeping (``c_loop_s`` in
-        all), the signals (``signals_s``, in a second thread; ``signals_wait_s`` the
-        loop waited for them), the metrics and traces, and in Python (setup, calls);
-        ``steps_per_s`` is the throughput of the whole loop, ``c_loop_steps_per_s``
-        that of the C loop alone.
+        Seconds spent in the step, the plant, the C loop's signals, metrics and
+        bookkeeping (``c_bookkeeping_s``; ``c_loop_s`` in all), the traces
+        (``traces_s``) and in Python (setup, calls); ``steps_per_s`` is the throughput
+        of the whole loop, ``c_loop_steps_per_s`` that of the C loop alone.
     notes : list of str
         Things a user should know (header of another design, faults past the end).
     trace_every : int
@@ -392,7 +393,7 @@ def signals_key(sc: Scenario, steps: int) -> tuple[Any, ...]:
             sum(1 for t in sc.disturbances if t.kind == "noise"), int(sc.substeps))
 
 
-class _Loop:
+class BatchLoop:
     """K closed loops of one controller in the C batched loop (``tsg_sil_batch_run``), chunk after chunk.
 
     Everything a run needs is set up here and lives in C structs and numpy arrays kept
@@ -748,7 +749,7 @@ def execute(setup: SilSetup, progress: ProgressFn | None = None, inputs: IO[str]
     ctl.reset(sc.xhat0)
     core = ctl.binding  # the same compiled module as the controller
     lam = np.asarray(ctl.params.lam, dtype=float) if ctl.nu == 2 else None
-    loop = _Loop(core, [(sc, setup.coef)], [core.instance], h, setup.time_scale, n, ctl.nu, lam,
+    loop = BatchLoop(core, [(sc, setup.coef)], [core.instance], h, setup.time_scale, n, ctl.nu, lam,
                  timing_every=1, step_hook=step_hook)
 
     C = setup.chunk
@@ -835,4 +836,5 @@ def progress_printer(stream: Any = None, min_seconds: float = 2.0) -> ProgressFn
 __all__ = ["CHUNK", "DIST_ROWS", "TRACE_ROWS", "TRACE_ROW_BYTES", "CHUNK_STEP_BYTES", "DIST_ROW_BYTES",
            "FIGURE_ROW_BYTES", "FIGURE_BASE_BYTES", "FIXED_BYTES", "MAX_STEPS", "MAX_SUBSTEPS", "SilRun",
            "default_trace_every", "available_memory", "memory_needed", "chunk_steps", "check_memory", "steps_of",
-           "build_controller", "SilSetup", "prepare", "run", "execute", "progress_printer"]
+           "build_controller", "SilSetup", "prepare", "run", "execute", "progress_printer", "MAX_TERMS", "SEED_MASK",
+           "after_start", "signals_key", "check_substeps", "check_scenario", "BatchLoop"]
