@@ -292,3 +292,13 @@ def test_timing_is_sampled_every_n_th_step(case1_sc):
 def test_timing_every_must_be_positive(case1_sc):
     with pytest.raises(TsgError, match="timing_every must be"):
         batch.run_batch([case1_sc], duration=0.001, timing_every=0)
+
+
+def test_a_run_that_blows_up_returns_its_metrics_and_leaves_the_others_alone(case1_sc):
+    bad = dataclasses.replace(case1_sc, x0=np.array([1e80, 1e80, 0.0, 0.0]), xhat0=case1_sc.x0)
+    good, blown, good2 = batch.run_batch([case1_sc, bad, case1_sc], duration=0.01)
+    assert blown["error"] is None and blown["steps"] == good["steps"]
+    assert all(math.isnan(v) for v in blown["true_error_after_max"] + blown["true_error"]["max_abs"])
+    assert blown["status_counts"]["ERR_INPUT"] == blown["steps"] - 1  # the step refuses the non-finite y
+    alone = batch.run_batch([case1_sc], duration=0.01)[0]
+    assert without_timing(good) == without_timing(alone) == without_timing(good2)

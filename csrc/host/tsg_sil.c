@@ -226,47 +226,30 @@ int tsg_metrics_init(tsg_metrics_t *m, uint64_t final_start, const double band[T
  *  @param[in]     k step index */
 static void track(tsg_metrics_t *m, size_t c, double e, uint64_t k)
 {
+    /* minima and maxima as selects (e < mn ? e : mn keeps mn for a NaN e, as the
+     * comparisons of the branches did): no conditional stores, min/max instructions */
     const double a = fabs(e);
+    const uint32_t nan = isnan(e) ? 1u : 0u;
     if (k == 0u) {
         m->e_first[c] = e;
     }
     m->e_last[c] = e;
-    if (isnan(e)) {
-        m->e_nan[c] = 1u;
-    } else {
-        if (e < m->e_min[c]) {
-            m->e_min[c] = e;
-        }
-        if (e > m->e_max[c]) {
-            m->e_max[c] = e;
-        }
-        if (a > m->e_absmax[c]) {
-            m->e_absmax[c] = a;
-        }
-    }
+    m->e_nan[c] |= nan;
+    m->e_min[c] = e < m->e_min[c] ? e : m->e_min[c];
+    m->e_max[c] = e > m->e_max[c] ? e : m->e_max[c];
+    m->e_absmax[c] = a > m->e_absmax[c] ? a : m->e_absmax[c];
     if (!(a <= m->band[c])) { /* NaN counts as outside */
         m->last_out[c] = (int64_t)k;
         m->tail_min[c] = HUGE_VAL;
         m->tail_max[c] = -HUGE_VAL;
     } else {
-        if (e < m->tail_min[c]) {
-            m->tail_min[c] = e;
-        }
-        if (e > m->tail_max[c]) {
-            m->tail_max[c] = e;
-        }
+        m->tail_min[c] = e < m->tail_min[c] ? e : m->tail_min[c];
+        m->tail_max[c] = e > m->tail_max[c] ? e : m->tail_max[c];
     }
     if (k >= m->final_start) {
-        if (isnan(e)) {
-            m->fin_nan[c] = 1u;
-        } else {
-            if (e < m->fin_min[c]) {
-                m->fin_min[c] = e;
-            }
-            if (e > m->fin_max[c]) {
-                m->fin_max[c] = e;
-            }
-        }
+        m->fin_nan[c] |= nan;
+        m->fin_min[c] = e < m->fin_min[c] ? e : m->fin_min[c];
+        m->fin_max[c] = e > m->fin_max[c] ? e : m->fin_max[c];
     }
 }
 

@@ -9,6 +9,11 @@ all of them, the metrics accumulated online; no Python runs inside a call. A run
 of the batch equals ``sil.run`` of its scenario bit for bit (``sil`` is the same loop
 with K = 1); only the step times, measurements of the host, differ.
 
+The scenarios are grouped by what one call shares (:func:`tsgyro_rt.sil.signals_key`:
+reference, sine and step terms, fault steps, quantization, delay, limits, fault path,
+plant input, number of noise terms); a campaign that varies only the plant, the
+initial states, the noise levels and the seeds is one group, K = the chunk's runs.
+
 Step timing is sampled: the clock is read around the controller step of every
 :data:`TIMING_EVERY`-th step only (k % N == 0), so ``step_ns`` and ``deadline_misses``
 are over those steps.
