@@ -41,8 +41,11 @@ def varied(base, n: int) -> list:
     return out
 
 
-def test_k_runs_in_one_call_equal_separate_runs_and_sil(case1_sc):
-    scs = varied(case1_sc, 10)  # 10 instances: one full block of lanes and a padded one
+@pytest.mark.parametrize("noise_terms", [True, False], ids=["with-noise-terms", "shared-disturbance-only"])
+def test_k_runs_in_one_call_equal_separate_runs_and_sil(case1_sc, noise_terms):
+    scs = varied(case1_sc, 10)  # 10 instances: one full block of lanes and a padded one (K = 1: lane by lane)
+    if not noise_terms:
+        scs = [dataclasses.replace(sc, disturbances=case1_sc.disturbances) for sc in scs]
     dur, after = 0.02, 0.012
     res = batch.run_batch(scs, duration=dur, after=after)
     assert len(res) == 10

@@ -427,6 +427,86 @@ static void shared_dist(const tsg_sil_signals_t *sig, double t, double d[2])
     }
 }
 
+/** Sines of the deterministic disturbance terms across one period (angle-addition recurrence). */
+typedef struct {
+    double s[TSG_SIL_MAX_TERMS][2];  /**< sin(freq t + phase) at the current grid point */
+    double c[TSG_SIL_MAX_TERMS][2];  /**< cos(freq t + phase) at the current grid point */
+    double cd[TSG_SIL_MAX_TERMS][2]; /**< cos(freq dt_grid): the rotation by one grid point */
+    double sd[TSG_SIL_MAX_TERMS][2]; /**< sin(freq dt_grid) */
+} sines_t;
+
+/** @brief Rotation of every sine term by one grid point (libm).
+ *  @param[in]  sig shared signals
+ *  @param[in]  gdt grid spacing
+ *  @param[out] z   sines (cd, sd set) */
+static void sines_init(const tsg_sil_signals_t *sig, double gdt, sines_t *z)
+{
+    int i;
+    int j;
+    for (i = 0; i < sig->n_terms; ++i) {
+        for (j = 0; j < 2; ++j) {
+            z->cd[i][j] = cos(sig->freq[i][j] * gdt);
+            z->sd[i][j] = sin(sig->freq[i][j] * gdt);
+        }
+    }
+}
+
+/** @brief Sines at the first grid point of a period (libm).
+ *  @param[in]     sig shared signals
+ *  @param[in]     t   time of the point
+ *  @param[in,out] z   sines (s, c set) */
+static void sines_start(const tsg_sil_signals_t *sig, double t, sines_t *z)
+{
+    int i;
+    int j;
+    for (i = 0; i < sig->n_terms; ++i) {
+        for (j = 0; j < 2; ++j) {
+            const double ph = sig->freq[i][j] * t + sig->phase[i][j];
+            z->s[i][j] = sin(ph);
+            z->c[i][j] = cos(ph);
+        }
+    }
+}
+
+/** @brief Sines one grid point later: s' = s cd + c sd, c' = c cd - s sd.
+ *  @param[in]     sig shared signals
+ *  @param[in,out] z   sines */
+static void sines_advance(const tsg_sil_signals_t *sig, sines_t *z)
+{
+    int i;
+    int j;
+    for (i = 0; i < sig->n_terms; ++i) {
+        for (j = 0; j < 2; ++j) {
+            const double s0 = z->s[i][j];
+            const double c0 = z->c[i][j];
+            z->s[i][j] = s0 * z->cd[i][j] + c0 * z->sd[i][j];
+            z->c[i][j] = c0 * z->cd[i][j] - s0 * z->sd[i][j];
+        }
+    }
+}
+
+/** @brief The deterministic disturbance at a grid point inside a period: the sines of z, the steps at t.
+ *  @param[in]  sig shared signals
+ *  @param[in]  z   sines at the point
+ *  @param[in]  t   time of the point
+ *  @param[out] d   [dx, dy] (terms in order, from 0, as shared_dist()) */
+static void sines_dist(const tsg_sil_signals_t *sig, const sines_t *z, double t, double d[2])
+{
+    int i;
+    int j;
+    d[0] = 0.0;
+    d[1] = 0.0;
+    for (i = 0; i < sig->n_terms; ++i) {
+        for (j = 0; j < 2; ++j) {
+            if (sig->kind[i] == TSG_SIL_DIST_SINE) {
+                d[j] += z->s[i][j] * sig->amp[i][j];
+            } else {
+                d[j] += (t >= sig->time[i]) ? sig->amp[i][j] : 0.0;
+            }
+        }
+    }
+}
+
 /** @brief Right-hand side of the plant for one block of TSG_SIL_LANES instances (struct of arrays).
  *  @param[in]  c  coefficients of the block, 10 rows of stride p
  *  @param[in]  p  stride
@@ -782,11 +862,13 @@ int tsg_sil_batch_run(const tsg_sil_config_t *cfg, const tsg_sil_signals_t *sig,
     double gdt;
     uint64_t grid;
     double dshared[6u * TSG_SIL_LANES];
+    sines_t z;
     if (!batch_ok(cfg, sig, b)) {
         return -1;
     }
     dt = cfg->h / (double)cfg->substeps;
     gdt = cfg->h / (double)(2 * (uint64_t)cfg->substeps);
+    sines_init(sig, gdt, &z);
     grid = 2u * (uint64_t)cfg->substeps; /* half-substep grid points per period */
     if (!b->started) {
         noise_start(b);
@@ -833,10 +915,17 @@ int tsg_sil_batch_run(const tsg_sil_config_t *cfg, const tsg_sil_signals_t *sig,
         }
         {
             const int64_t p0 = timed ? tsg_clock_ns() : 0;
+            sines_start(sig, (double)(k * grid) * gdt, &z);
             for (sub = 0; sub < cfg->substeps; ++sub) {
                 const uint64_t g = k * grid + 2u * (uint64_t)sub;
-                shared_dist(sig, (double)(g + 1u) * gdt, ds[1]);
-                shared_dist(sig, (double)(g + 2u) * gdt, ds[2]);
+                sines_advance(sig, &z);
+                sines_dist(sig, &z, (double)(g + 1u) * gdt, ds[1]);
+                if (sub + 1 < cfg->substeps) {
+                    sines_advance(sig, &z);
+                    sines_dist(sig, &z, (double)(g + 2u) * gdt, ds[2]);
+                } else { /* the first point of the next period: libm, as there */
+                    shared_dist(sig, (double)(g + 2u) * gdt, ds[2]);
+                }
                 substep_dist(b, (const double(*)[2])ds);
                 if (b->n_noise == 0u) { /* every instance sees the shared disturbance: one block of it */
                     size_t q;
