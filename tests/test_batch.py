@@ -305,3 +305,14 @@ def test_a_run_that_blows_up_returns_its_metrics_and_leaves_the_others_alone(cas
     assert blown["status_counts"]["ERR_INPUT"] == blown["steps"] - 1  # the step refuses the non-finite y
     alone = batch.run_batch([case1_sc], duration=0.01)[0]
     assert without_timing(good) == without_timing(alone) == without_timing(good2)
+
+
+def test_a_force_design_batch_keeps_sigma_and_equals_sil():
+    f = load_scenario("force_case1")
+    runs = [dataclasses.replace(f, plant_uncertainty={"c2": 0.05 * i}, sensor_seed=i,
+                                noise_rms=np.array([1e-6, 1e-6])) for i in range(9)]
+    res = batch.run_batch(runs, duration=0.01)
+    for i in (0, 8):
+        on = sil.run(runs[i], duration=0.01).online
+        assert "sigma" in res[i] and res[i]["sigma"] == on["sigma"]
+        assert {k: v for k, v in without_timing(res[i]).items() if k != "true_error_after_max"} == without_timing(on)
