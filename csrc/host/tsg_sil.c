@@ -514,13 +514,14 @@ static void sines_dist(const tsg_sil_signals_t *sig, const sines_t *z, double t,
  *  @param[in]  u  inputs of the block, 4 rows of stride p
  *  @param[in]  d  disturbances of the block, 2 rows of stride dp
  *  @param[in]  dp stride of d
- *  @param[out] dX derivatives */
+ *  @param[out] dX derivatives
+ *  @param[in]  nl lanes (instances) of the block, at most TSG_SIL_LANES */
 static TSG_SIL_INLINE void rhs_block(const double *restrict c, size_t p, const double X[restrict 4][TSG_SIL_LANES],
                       const double *restrict u, const double *restrict d, size_t dp,
-                      double dX[restrict 4][TSG_SIL_LANES])
+                      double dX[restrict 4][TSG_SIL_LANES], size_t nl)
 {
     size_t l;
-    for (l = 0u; l < TSG_SIL_LANES; ++l) {
+    for (l = 0u; l < nl; ++l) {
         const double x = X[0][l];
         const double y = X[1][l];
         const double xd = X[2][l];
@@ -542,9 +543,11 @@ static TSG_SIL_INLINE void rhs_block(const double *restrict c, size_t p, const d
  *  @param[in]     dg disturbance of the block at t, t + dt/2, t + dt (6 rows of stride dp: point-major,
  *                    then dx, dy)
  *  @param[in]     dp stride of dg
- *  @param[in]     dt step */
-TSG_SIL_CLONES static void rk4_block(const double *restrict c, size_t p, double *restrict Xs, const double *restrict u,
-                      const double *restrict dg, size_t dp, double dt)
+ *  @param[in]     dt step
+ *  @param[in]     nl lanes (instances) of the block, at most TSG_SIL_LANES */
+static TSG_SIL_INLINE void rk4_lanes(const double *restrict c, size_t p, double *restrict Xs,
+                                     const double *restrict u, const double *restrict dg, size_t dp, double dt,
+                                     size_t nl)
 {
     double X[4][TSG_SIL_LANES];
     double t[4][TSG_SIL_LANES];
@@ -557,34 +560,62 @@ TSG_SIL_CLONES static void rk4_block(const double *restrict c, size_t p, double 
     size_t j;
     size_t l;
     for (j = 0u; j < 4u; ++j) {
-        for (l = 0u; l < TSG_SIL_LANES; ++l) {
+        for (l = 0u; l < nl; ++l) {
             X[j][l] = Xs[j * p + l];
         }
     }
-    rhs_block(c, p, (const double(*)[TSG_SIL_LANES])X, u, &dg[0], dp, k1);
+    rhs_block(c, p, (const double(*)[TSG_SIL_LANES])X, u, &dg[0], dp, k1, nl);
     for (j = 0u; j < 4u; ++j) {
-        for (l = 0u; l < TSG_SIL_LANES; ++l) {
+        for (l = 0u; l < nl; ++l) {
             t[j][l] = X[j][l] + hdt * k1[j][l];
         }
     }
-    rhs_block(c, p, (const double(*)[TSG_SIL_LANES])t, u, &dg[2u * dp], dp, k2);
+    rhs_block(c, p, (const double(*)[TSG_SIL_LANES])t, u, &dg[2u * dp], dp, k2, nl);
     for (j = 0u; j < 4u; ++j) {
-        for (l = 0u; l < TSG_SIL_LANES; ++l) {
+        for (l = 0u; l < nl; ++l) {
             t[j][l] = X[j][l] + hdt * k2[j][l];
         }
     }
-    rhs_block(c, p, (const double(*)[TSG_SIL_LANES])t, u, &dg[2u * dp], dp, k3);
+    rhs_block(c, p, (const double(*)[TSG_SIL_LANES])t, u, &dg[2u * dp], dp, k3, nl);
     for (j = 0u; j < 4u; ++j) {
-        for (l = 0u; l < TSG_SIL_LANES; ++l) {
+        for (l = 0u; l < nl; ++l) {
             t[j][l] = X[j][l] + dt * k3[j][l];
         }
     }
-    rhs_block(c, p, (const double(*)[TSG_SIL_LANES])t, u, &dg[4u * dp], dp, k4);
+    rhs_block(c, p, (const double(*)[TSG_SIL_LANES])t, u, &dg[4u * dp], dp, k4, nl);
     for (j = 0u; j < 4u; ++j) {
-        for (l = 0u; l < TSG_SIL_LANES; ++l) {
+        for (l = 0u; l < nl; ++l) {
             Xs[j * p + l] = X[j][l] + sdt * (k1[j][l] + 2.0 * k2[j][l] + 2.0 * k3[j][l] + k4[j][l]);
         }
     }
+}
+
+/** @brief rk4_lanes() for a block of TSG_SIL_LANES instances (the bulk of a batch).
+ *  @param[in]     c  coefficients of the block
+ *  @param[in]     p  stride
+ *  @param[in,out] Xs states of the block
+ *  @param[in]     u  inputs of the block
+ *  @param[in]     dg disturbance of the block (6 rows of stride dp)
+ *  @param[in]     dp stride of dg
+ *  @param[in]     dt step */
+TSG_SIL_CLONES static void rk4_block(const double *restrict c, size_t p, double *restrict Xs,
+                                     const double *restrict u, const double *restrict dg, size_t dp, double dt)
+{
+    rk4_lanes(c, p, Xs, u, dg, dp, dt, TSG_SIL_LANES);
+}
+
+/** @brief rk4_lanes() for 2 instances: a batch of one or two (sil) does not integrate a whole padded block.
+ *  @param[in]     c  coefficients of the block
+ *  @param[in]     p  stride
+ *  @param[in,out] Xs states of the block
+ *  @param[in]     u  inputs of the block
+ *  @param[in]     dg disturbance of the block (6 rows of stride dp)
+ *  @param[in]     dp stride of dg
+ *  @param[in]     dt step */
+TSG_SIL_CLONES static void rk4_pair(const double *restrict c, size_t p, double *restrict Xs,
+                                    const double *restrict u, const double *restrict dg, size_t dp, double dt)
+{
+    rk4_lanes(c, p, Xs, u, dg, dp, dt, 2u);
 }
 
 /** @brief Checks the arguments of tsg_sil_batch_run().
@@ -935,10 +966,16 @@ int tsg_sil_batch_run(const tsg_sil_config_t *cfg, const tsg_sil_signals_t *sig,
                             dshared[q * TSG_SIL_LANES + l] = ds[q / 2u][q % 2u];
                         }
                     }
-                    for (base = 0u; base < b->stride; base += TSG_SIL_LANES) {
-                        rk4_block(&b->coef[base], b->stride, &b->X[base], &b->pin[base], dshared, TSG_SIL_LANES,
-                                  dt);
+                    if (b->n_inst <= 2u) {
+                        rk4_pair(b->coef, b->stride, b->X, b->pin, dshared, TSG_SIL_LANES, dt);
+                    } else {
+                        for (base = 0u; base < b->stride; base += TSG_SIL_LANES) {
+                            rk4_block(&b->coef[base], b->stride, &b->X[base], &b->pin[base], dshared,
+                                      TSG_SIL_LANES, dt);
+                        }
                     }
+                } else if (b->n_inst <= 2u) {
+                    rk4_pair(b->coef, b->stride, b->X, b->pin, b->dgrid, b->stride, dt);
                 } else {
                     for (base = 0u; base < b->stride; base += TSG_SIL_LANES) {
                         rk4_block(&b->coef[base], b->stride, &b->X[base], &b->pin[base], &b->dgrid[base],
