@@ -267,7 +267,8 @@ typedef struct {
  * fault step, quantization), the controller step (cfg->step or tsg_step, timed when
  * k % timing_every == 0), the fault path, delay and actuator limits, and the online
  * metrics; then the plant (cfg->plant_input; coefficients per instance, cfg->coef is
- * not used) is integrated with RK4 substeps in blocks of TSG_SIL_LANES instances, the
+ * not used) is integrated with RK4 substeps in blocks of TSG_SIL_LANES instances (one
+ * block of 2 for a batch of one or two), the
  * disturbance of an instance being the shared one plus its noise terms. Every instance
  * follows the same operations whatever K: instance i of a batch equals the batch of
  * that instance alone, bit for bit.
