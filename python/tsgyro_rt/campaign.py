@@ -626,22 +626,16 @@ def run_scenario_text(camp: Campaign, run: int) -> str:
 # --------------------------------------------------------------------------------------
 
 def _evaluate(scenarios: Sequence[Scenario], duration: float, after: float) -> list[dict[str, Any]]:
-    """The metrics of each scenario: exactly what ``batch.run_batch(scenarios, duration, after)`` returns.
+    """The metrics of each scenario: :func:`tsgyro_rt.batch.run_batch`, the batched C loop (one
+    call advances the chunk's closed loops; step times sampled every ``TIMING_EVERY``-th step).
 
     One dict per scenario, in order: ``SilRun.online`` of the run, plus
     ``true_error_after_max`` (max over steps k with k h >= after of |X_r - X| per
     component, NaN if any NaN there) and ``error`` (None).
     """
-    from .sil import run as sil_run
+    from .batch import run_batch
 
-    out = []
-    for sc in scenarios:
-        r = sil_run(sc, duration, trace_every=1)
-        assert r.online is not None
-        E = np.abs(r.Xr - r.X)[r.t >= after]
-        mx = [math.nan if np.isnan(E[:, j]).any() else float(E[:, j].max()) for j in range(4)]
-        out.append({**r.online, "true_error_after_max": mx, "error": None})
-    return out
+    return run_batch(scenarios, duration, after)
 
 
 def _nan_max(xs: Sequence[float]) -> float:
