@@ -427,3 +427,22 @@ def test_given_augmented_gains_verify_like_synthesized_ones(aug):
 def test_bench_of_the_augmented_step_from_the_command_line(capsys):
     assert main(["bench", "--header", str(GAINS / "paper_case1_aug.h"), "--specialized", "--steps", "2000"]) == 0
     assert "paper_case1_aug_step.c" in capsys.readouterr().out
+
+
+def test_scenario_dob_false_switches_the_augmented_dob_off():
+    """``dob = false`` leaves the estimate at 0 in both DOB modes (bd = 0 alone would not touch M)."""
+    from tsgyro_rt import sil
+    from tsgyro_rt.scenario import BUILTIN, parse_scenario
+    from tsgyro_rt.resources import gains_dir
+
+    for name in ("paper_case1_aug", "paper_case1"):
+        text = BUILTIN[name] + "\ndob = false\n" if "\n[" not in BUILTIN[name] else None
+        if text is None:  # put the top-level key before the first table
+            head, sep, tail = BUILTIN[name].partition("\n[")
+            text = head + "\ndob = false\n" + sep + tail
+        sc = parse_scenario(text, f"<{name}, dob off>", base=gains_dir())
+        assert sc.dob is False
+        run = sil.run(sc, duration=0.01, trace_every=1)
+        assert np.all(run.lhat == 0.0), name
+        on = sil.run(parse_scenario(BUILTIN[name], name, base=gains_dir()), duration=0.01, trace_every=1)
+        assert np.any(on.lhat != 0.0), name

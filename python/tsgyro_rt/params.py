@@ -246,6 +246,11 @@ class StepParams:
 
         return replace(self, **changes)  # type: ignore[arg-type]
 
+    def without_dob(self) -> "StepParams":
+        """Copy with the disturbance observer switched off: the paper DOB's gain ``bd`` and
+        the augmented DOB's ``M`` zero, so that the estimate stays at its initial 0."""
+        return self.with_(bd=0.0, M=np.zeros((4, 2, 2)))
+
 
 def step_params(design: Design, L: np.ndarray, A: np.ndarray, M: np.ndarray | None = None) -> StepParams:
     """Assemble the step constants of a design with its observer gains.

@@ -335,7 +335,7 @@ def parse_scenario(text: str, source: str = "<memory>", base: Path | None = None
         rate = "discrete"                   # reference rate: (r_{k+1}-r_k)/h, or "analytic"
         x0 = [0.005, 0.015, 0.0, 0.0]       # initial plant state
         xhat0 = [0.005, 0.015, 0.0, 0.0]    # initial estimate (default: x0)
-        dob = true                          # false: DOB gain set to zero (bd = 0)
+        dob = true                          # false: DOB off (bd = 0; augmented: M = 0)
         trace_every = 1                     # keep every N-th step in traces.npz (default: from the
                                             # run length, full resolution up to 200,000 steps)
 

@@ -340,7 +340,8 @@ def build_controller(sc: Scenario) -> tuple[Controller, Coefficients, float]:
     """The controller, the plant's coefficients and the time scale of a scenario.
 
     With a header the core is compiled with it (what firmware runs); otherwise the
-    design is synthesized now. ``dob = false`` sets the DOB gain bd to zero.
+    design is synthesized now. ``dob = false`` switches the DOB off
+    (:meth:`StepParams.without_dob`: bd = 0, and M = 0 for the augmented DOB).
     """
     design = load_design(sc.design)
     coef = coefficients(design.plant).scaled(sc.plant_uncertainty)
@@ -348,11 +349,11 @@ def build_controller(sc: Scenario) -> tuple[Controller, Coefficients, float]:
         ctl = Controller.from_header(sc.header, precision=sc.precision, fast_pow=sc.fast_pow)
         ts = read_header(sc.header).time_scale or design.time_scale
         if not sc.dob:
-            ctl = Controller(ctl.params.with_(bd=0.0), precision=sc.precision, fast_pow=sc.fast_pow)
+            ctl = Controller(ctl.params.without_dob(), precision=sc.precision, fast_pow=sc.fast_pow)
     else:
         params: StepParams = from_synthesis(synthesize(design))
         if not sc.dob:
-            params = params.with_(bd=0.0)
+            params = params.without_dob()
         ctl = Controller(params, precision=sc.precision, fast_pow=sc.fast_pow)
         ts = design.time_scale
     return ctl, coef, ts
