@@ -407,6 +407,25 @@ def test_only_reruns_one_run_as_a_sil_run(small_run, capsys):
     assert "not a run" in capsys.readouterr().err
 
 
+
+def test_only_refuses_a_folder_of_another_campaign(small_run, tmp_path, capsys):
+    f, res = small_run
+    # --runs 2 maps run 3 to sample 1 of the second grid point (c2 = 0.1); in DIR it is sample 3 of the first
+    assert campaign.run_values(campaign.load_campaign(f, 2), 3)[1]["plant_uncertainty.c2"] == 0.1
+    assert main(["campaign", str(f), "--out", str(res.out), "--only", "3", "--runs", "2", "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert "manifest.json" in err and "--runs" in err
+    changed = _write(tmp_path, SMALL.replace("seed = 7", "seed = 8"))
+    assert main(["campaign", str(changed), "--out", str(res.out), "--only", "3", "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert "manifest.json" in err and "sha256 differs" in err
+    assert not (res.out / "run3").exists()
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "manifest.json").write_text("[]", encoding="utf-8")
+    assert main(["campaign", str(f), "--out", str(bad), "--only", "3", "--no-plots"]) == 2
+    assert "no readable manifest" in capsys.readouterr().err
+
 def test_progress_line_shows_runs_rate_and_eta():
     buf = io.StringIO()
     cb = campaign.progress_printer(buf, min_seconds=0.0)

@@ -1065,18 +1065,44 @@ def _check_out(out: Path, camp: Campaign, resume: bool) -> int | None:
         if out.exists() and any(out.iterdir()):
             raise TsgError(f"{out}: exists; give another --out, or --resume to finish the campaign written there")
         return None
+    return int(check_manifest(out, camp)["chunk"])
+
+
+def check_manifest(out: Path, camp: Campaign) -> dict[str, Any]:
+    """Check that ``out`` holds this campaign (same sha256 and runs), for ``--resume`` and ``--only``.
+
+    Parameters
+    ----------
+    out : Path
+        A campaign's output folder.
+    camp : Campaign
+
+    Returns
+    -------
+    dict
+        The manifest.
+
+    Raises
+    ------
+    TsgError
+        No readable manifest, or one of another campaign: the campaign file, its scenario,
+        design or header changed (sha256), or another ``--runs`` (which maps run indices
+        to other grid points).
+    """
     mpath = out / "manifest.json"
     try:
         man = json.loads(mpath.read_text(encoding="utf-8"))
+        if not isinstance(man, dict) or not isinstance(man.get("chunk"), int) or man["chunk"] < 1:
+            raise ValueError(mpath)
     except (OSError, ValueError):
         raise TsgError(f"{mpath}: no readable manifest; --resume continues a campaign started in {out}") from None
     if man.get("sha256") != camp.sha256:
-        raise TsgError(f"{mpath}: the campaign file or its scenario changed since the campaign in {out} started "
-                       "(sha256 differs); start it anew in another --out")
+        raise TsgError(f"{mpath}: the campaign file, its scenario, design or header changed since the campaign "
+                       f"in {out} started (sha256 differs); start it anew in another --out")
     if man.get("runs") != camp.runs:
         raise TsgError(f"{mpath}: the campaign in {out} has {man.get('runs')} runs, this one {camp.runs} "
                        "(--runs differs); give the same --runs")
-    return int(man["chunk"])
+    return man
 
 
 def run_campaign(path: str | Path, out: str | Path, executor: Any = None, resume: bool = False, *,
@@ -1285,4 +1311,4 @@ __all__ = ["EXTRA_INSTALL", "GAMMA", "MAX_RUNS", "CHUNKS_PER_WORKER", "MAX_CHUNK
            "noise_seed", "Param", "Campaign", "metric_columns", "parse_campaign", "load_campaign", "run_values", "run_document",
            "run_scenario", "toml_text", "run_scenario_text", "chunk_runs", "run_chunk", "schema", "chunk_path",
            "read_rows", "wilson", "summarize", "report_text", "write_figures", "worst_runs", "CampaignResult",
-           "progress_printer", "default_chunk", "run_campaign"]
+           "progress_printer", "default_chunk", "check_manifest", "run_campaign"]

@@ -413,6 +413,8 @@ def _campaign_only(args: argparse.Namespace, camp: Any, out: Path) -> int:
 
     if not 0 <= args.only < camp.runs:
         raise TsgError(f"--only: run {args.only} is not a run of {camp.name} (0 to {camp.runs - 1})")
+    if (out / "manifest.json").exists():  # the run of the campaign in DIR, not of another one
+        campaign.check_manifest(out, camp)
     target = out / f"run{args.only}"
     check_output_dir(target)
     sc = campaign.run_scenario(camp, args.only)
