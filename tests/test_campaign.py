@@ -408,6 +408,26 @@ def test_only_reruns_one_run_as_a_sil_run(small_run, capsys):
 
 
 
+def test_report_says_how_many_runs_each_quantile_covers(tmp_path):
+    # a settling time is null where the run never settles: its quantiles cover fewer runs than completed
+    camp = campaign.parse_campaign(SMALL, "c.toml", tmp_path)
+    n = 4
+    cols: dict = {c: np.full(n, 1e-3) for c in camp.metric_columns}
+    cols["s_settling[1]"] = np.array([0.1, np.nan, np.nan, np.nan])
+    cols["s_settling[2]"] = np.full(n, np.nan)
+    cols["true_position_max"] = np.array([1e-3, 2e-3, 3e-3, np.nan])
+    cols.update(run=np.arange(n), error=np.array([None, None, None, "run 3: bad"], dtype=object),
+                **{"pass": np.array([True, True, False, False])})
+    s = campaign.summarize(cols, camp, [], 1.0, 1, 0)
+    assert s["quantile_runs"]["s_settling[1]"] == 1 and s["quantile_runs"]["s_settling[2]"] == 0
+    assert s["quantile_runs"]["true_position_max"] == 3 and s["quantile_runs"]["s_settling[0]"] == 3
+    assert s["quantiles"]["s_settling[1]"] == {str(q): 0.1 for q in campaign.QUANTILES}
+    rep = campaign.report_text(s).splitlines()
+    assert rep[[i for i, x in enumerate(rep) if "metric" in x][0]].split()[-1] == "runs"
+    row = next(x for x in rep if x.strip().startswith("s_settling[1]"))
+    assert row.split()[1:] == ["0.1"] * len(campaign.QUANTILES) + ["1"]
+    assert next(x for x in rep if x.strip().startswith("true_position_max")).split()[-1] == "3"
+
 def test_only_refuses_a_folder_of_another_campaign(small_run, tmp_path, capsys):
     f, res = small_run
     # --runs 2 maps run 3 to sample 1 of the second grid point (c2 = 0.1); in DIR it is sample 3 of the first

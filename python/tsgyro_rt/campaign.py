@@ -834,6 +834,13 @@ def _quantiles(cols: dict[str, np.ndarray], camp: Campaign) -> dict[str, dict[st
     return out
 
 
+def _quantile_runs(cols: dict[str, np.ndarray], camp: Campaign) -> dict[str, int]:
+    """Runs behind each metric's quantiles: the runs without error whose value is not null or NaN
+    (a settling time is null where the run never settles, so fewer runs than completed)."""
+    ok = np.array([e is None for e in cols["error"]], dtype=bool)
+    return {c: int(np.sum(~np.isnan(np.asarray(cols[c][ok], dtype=float)))) for c in camp.metric_columns}
+
+
 def summarize(cols: dict[str, np.ndarray], camp: Campaign, failed: list[dict[str, Any]], wall_s: float,
               workers: int, instance_steps: int) -> dict[str, Any]:
     """summary.json: runs, passed, failed_chunks, yield, yield_ci95, instance_steps_per_s, wall_s, workers,
@@ -854,6 +861,7 @@ def summarize(cols: dict[str, np.ndarray], camp: Campaign, failed: list[dict[str
         "workers": workers,
         "spec": {"after": camp.after, **camp.spec},
         "quantiles": _quantiles(cols, camp),
+        "quantile_runs": _quantile_runs(cols, camp),
     }
 
 
@@ -877,9 +885,11 @@ def report_text(summary: dict[str, Any]) -> str:
              f"{_g(summary['instance_steps_per_s'])} instance-steps/s",
              "  spec             " + ", ".join(f"{k} <= {v:g}" if k != "after" else f"after {v:g}"
                                                for k, v in summary["spec"].items()),
-             "", f"  {'metric':22s}" + "".join(f"{'p' + str(q):>12s}" for q in QUANTILES)]
+             "", f"  {'metric':22s}" + "".join(f"{'p' + str(q):>12s}" for q in QUANTILES) + f"{'runs':>8s}"]
+    counts = summary.get("quantile_runs", {})
     for k, q in summary["quantiles"].items():
-        lines.append(f"  {k:22s}" + ("".join(f"{_g(q[str(p)]):>12s}" for p in QUANTILES) if q
+        n = f"{counts[k]:>8d}" if k in counts else ""
+        lines.append(f"  {k:22s}" + ("".join(f"{_g(q[str(p)]):>12s}" for p in QUANTILES) + n if q
                                       else f"{'(no value)':>12s}"))
     return "\n".join(lines) + "\n"
 
