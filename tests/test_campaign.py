@@ -196,6 +196,16 @@ def test_invalid_samples_are_rows_with_an_error(tmp_path):
     assert sorted(int(p.stem[3:]) for p in (res.out / "worst").glob("*.toml")) == [2, 3]  # invalid runs left out
 
 
+
+def test_cli_names_only_the_folders_it_wrote(tmp_path, capsys):
+    # every sample invalid: no run to reproduce (no worst/), and --no-plots: no figures/
+    f = _write(tmp_path, SMALL.replace('"plant_uncertainty.c2" = [-0.1, 0.1]', '"plant_uncertainty.a1" = [-1.5]')
+               .replace("runs = 4", "runs = 1"))
+    assert main(["campaign", str(f), "--out", str(tmp_path / "out"), "--workers", "1", "--no-plots"]) == 0
+    wrote = [x for x in capsys.readouterr().out.splitlines() if x.startswith("wrote ")]
+    assert wrote == [f"wrote {tmp_path / 'out'}/: runs/ (Parquet), summary.json, report.txt"]
+    assert not (tmp_path / "out" / "worst").exists() and not (tmp_path / "out" / "figures").exists()
+
 # --------------------------------------------------------------------------------------
 # faults
 # --------------------------------------------------------------------------------------

@@ -398,8 +398,9 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
         if executor is not None:
             executor.close()
     print(campaign.report_text(res.summary), end="")
-    print(f"wrote {out}/: runs/ (Parquet), summary.json, report.txt, worst/"
-          + ("" if args.no_plots else ", figures/"))
+    parents = {p.parent for p in res.files}  # worst/ and figures/ only where something was written
+    print(f"wrote {out}/: runs/ (Parquet), summary.json, report.txt"
+          + "".join(f", {d}/" for d in ("worst", "figures") if res.out / d in parents))
     if res.summary["failed_chunks"]:
         print(f"tsgyro-rt: warning: {len(res.summary['failed_chunks'])} chunks failed twice; their runs are "
               "missing (see summary.json failed_chunks; --resume retries them)", file=sys.stderr)
