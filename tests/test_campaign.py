@@ -438,6 +438,14 @@ def test_report_says_how_many_runs_each_quantile_covers(tmp_path):
     assert row.split()[1:] == ["0.1"] * len(campaign.QUANTILES) + ["1"]
     assert next(x for x in rep if x.strip().startswith("true_position_max")).split()[-1] == "3"
 
+@pytest.mark.parametrize("opt", [["--workers", "2"], ["--scheduler", "tcp://127.0.0.1:1"], ["--resume"]])
+def test_only_refuses_the_executor_options(tmp_path, capsys, opt):
+    f = _write(tmp_path)
+    assert main(["campaign", str(f), "--out", str(tmp_path / "out"), "--only", "0", *opt]) == 2
+    err = capsys.readouterr().err
+    assert f"{opt[0]} does not apply to --only" in err and err.count("\n") == 1
+    assert not (tmp_path / "out").exists()
+
 def test_only_refuses_a_folder_of_another_campaign(small_run, tmp_path, capsys):
     f, res = small_run
     # --runs 2 maps run 3 to sample 1 of the second grid point (c2 = 0.1); in DIR it is sample 3 of the first

@@ -376,6 +376,11 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
         raise TsgError(f"--workers must be in [1, 4096], got {args.workers}")
     if args.scheduler is not None and args.workers is not None:
         raise TsgError("--workers sizes the local process pool; a Dask cluster (--scheduler) has its own workers")
+    if args.only is not None:  # one sil run on the host: the executor options do not apply
+        for opt, given in (("--workers", args.workers is not None), ("--scheduler", args.scheduler is not None),
+                           ("--resume", args.resume)):
+            if given:
+                raise TsgError(f"{opt} does not apply to --only (one run as a sil run on this host)")
     camp = campaign.load_campaign(args.file, args.runs)
     out = Path(args.out) if args.out else Path("out") / "campaign" / camp.name
     if args.only is not None:
