@@ -224,9 +224,21 @@ def test_pil_figures(case1_pil):
     setup, run, res = case1_pil
     block = res.metrics_block()
     assert block["cycles_max"] == int(res.cycles.max()) and block["cycles_median"] == float(np.median(res.cycles))
-    assert block["budget_cycles"] == pytest.approx(168e6 * setup.h * setup.time_scale)
+    assert block["budget_cycles"] == pytest.approx(168e6 * 1e-5 * setup.time_scale, rel=1e-12)
     assert block["deadline_misses"] == int(np.sum(res.cycles > block["budget_cycles"]))
     assert 0 < block["stack_bytes_measured"] <= block["stack_bytes_static"]
+
+
+def test_budget_is_that_of_the_design_period_not_of_the_float_h(case1_pil):
+    # the float core's h is 1e-5 rounded to float32 (9.9999997e-6); the budget is the timer's period,
+    # 1680 cycles at 168 MHz and 100 kHz as bench --target reports it (not 1679.99996)
+    from tsgyro_rt import target
+
+    setup, run, res = case1_pil
+    assert setup.h != 1e-5
+    h, ts = target.header_timing(setup.scenario.header)
+    assert res.loop_hz == 1.0 / (h * ts) == pytest.approx(1e5, rel=1e-12)
+    assert res.budget_cycles == pytest.approx(1680.0, rel=1e-12)
 
 
 def test_deadline_misses_count_against_the_budget_at_the_clock(case1_pil):

@@ -636,6 +636,20 @@ def pil_scenario(sc: Any) -> tuple[Any, list[str]]:
     return dataclasses.replace(sc, precision="float", fast_pow=True), notes
 
 
+def _loop_hz(setup: SilSetup) -> float:
+    """The loop rate of the budget, ``1 / (h time_scale)`` with the design's h in double (the header's,
+    as ``bench --target`` takes it), not the float core's rounded h of ``setup.h`` (1e-5 in float32 is
+    9.9999997e-6: a budget of 1679.99996 cycles, where a step of exactly 1680 would be a miss)."""
+    from .design import load_design
+    from .export import read_header
+
+    sc = setup.scenario
+    h = read_header(sc.header).h if sc.header is not None else None
+    if h is None:
+        h = load_design(sc.design).h
+    return 1.0 / (h * setup.time_scale)
+
+
 def run(setup: SilSetup, mhz: float = DEFAULT_MHZ, specialized: bool = False, progress: ProgressFn | None = None,
         inputs: IO[str] | None = None, model: CycleModel | None = None, cycle_cap: int | None = None,
         session: PilSession | None = None) -> tuple[SilRun, PilResult]:
@@ -646,7 +660,8 @@ def run(setup: SilSetup, mhz: float = DEFAULT_MHZ, specialized: bool = False, pr
     setup : SilSetup
         Of a scenario with ``precision = "float"`` and ``fast_pow = true``.
     mhz : float
-        Core clock of the budget (the loop rate is ``1 / (h * time_scale)``).
+        Core clock of the budget (the loop rate is ``1 / (h * time_scale)``, with the design's h in
+        double as ``bench --target`` has it).
     specialized : bool
         The design-specialized step on the target.
     progress, inputs
@@ -675,7 +690,7 @@ def run(setup: SilSetup, mhz: float = DEFAULT_MHZ, specialized: bool = False, pr
     if session is None:
         image = build_image(setup, specialized)
         session = PilSession(image, setup.steps, np.asarray(setup.scenario.xhat0, dtype=float), mhz,
-                             1.0 / (setup.h * setup.time_scale), model,
+                             _loop_hz(setup), model,
                              DEFAULT_CYCLE_CAP if cycle_cap is None else cycle_cap)
     sil_run = session.execute(setup, progress, inputs)
     return sil_run, session.result()
