@@ -196,6 +196,16 @@ def test_invalid_samples_are_rows_with_an_error(tmp_path):
     assert sorted(int(p.stem[3:]) for p in (res.out / "worst").glob("*.toml")) == [2, 3]  # invalid runs left out
 
 
+
+def test_cli_names_only_the_folders_it_wrote(tmp_path, capsys):
+    # every sample invalid: no run to reproduce (no worst/), and --no-plots: no figures/
+    f = _write(tmp_path, SMALL.replace('"plant_uncertainty.c2" = [-0.1, 0.1]', '"plant_uncertainty.a1" = [-1.5]')
+               .replace("runs = 4", "runs = 1"))
+    assert main(["campaign", str(f), "--out", str(tmp_path / "out"), "--workers", "1", "--no-plots"]) == 0
+    wrote = [x for x in capsys.readouterr().out.splitlines() if x.startswith("wrote ")]
+    assert wrote == [f"wrote {tmp_path / 'out'}/: runs/ (Parquet), summary.json, report.txt"]
+    assert not (tmp_path / "out" / "worst").exists() and not (tmp_path / "out" / "figures").exists()
+
 # --------------------------------------------------------------------------------------
 # faults
 # --------------------------------------------------------------------------------------
@@ -406,6 +416,53 @@ def test_only_reruns_one_run_as_a_sil_run(small_run, capsys):
     assert main(["campaign", str(f), "--out", str(res.out), "--only", "8"]) == 2
     assert "not a run" in capsys.readouterr().err
 
+
+
+def test_report_says_how_many_runs_each_quantile_covers(tmp_path):
+    # a settling time is null where the run never settles: its quantiles cover fewer runs than completed
+    camp = campaign.parse_campaign(SMALL, "c.toml", tmp_path)
+    n = 4
+    cols: dict = {c: np.full(n, 1e-3) for c in camp.metric_columns}
+    cols["s_settling[1]"] = np.array([0.1, np.nan, np.nan, np.nan])
+    cols["s_settling[2]"] = np.full(n, np.nan)
+    cols["true_position_max"] = np.array([1e-3, 2e-3, 3e-3, np.nan])
+    cols.update(run=np.arange(n), error=np.array([None, None, None, "run 3: bad"], dtype=object),
+                **{"pass": np.array([True, True, False, False])})
+    s = campaign.summarize(cols, camp, [], 1.0, 1, 0)
+    assert s["quantile_runs"]["s_settling[1]"] == 1 and s["quantile_runs"]["s_settling[2]"] == 0
+    assert s["quantile_runs"]["true_position_max"] == 3 and s["quantile_runs"]["s_settling[0]"] == 3
+    assert s["quantiles"]["s_settling[1]"] == {str(q): 0.1 for q in campaign.QUANTILES}
+    rep = campaign.report_text(s).splitlines()
+    assert rep[[i for i, x in enumerate(rep) if "metric" in x][0]].split()[-1] == "runs"
+    row = next(x for x in rep if x.strip().startswith("s_settling[1]"))
+    assert row.split()[1:] == ["0.1"] * len(campaign.QUANTILES) + ["1"]
+    assert next(x for x in rep if x.strip().startswith("true_position_max")).split()[-1] == "3"
+
+@pytest.mark.parametrize("opt", [["--workers", "2"], ["--scheduler", "tcp://127.0.0.1:1"], ["--resume"]])
+def test_only_refuses_the_executor_options(tmp_path, capsys, opt):
+    f = _write(tmp_path)
+    assert main(["campaign", str(f), "--out", str(tmp_path / "out"), "--only", "0", *opt]) == 2
+    err = capsys.readouterr().err
+    assert f"{opt[0]} does not apply to --only" in err and err.count("\n") == 1
+    assert not (tmp_path / "out").exists()
+
+def test_only_refuses_a_folder_of_another_campaign(small_run, tmp_path, capsys):
+    f, res = small_run
+    # --runs 2 maps run 3 to sample 1 of the second grid point (c2 = 0.1); in DIR it is sample 3 of the first
+    assert campaign.run_values(campaign.load_campaign(f, 2), 3)[1]["plant_uncertainty.c2"] == 0.1
+    assert main(["campaign", str(f), "--out", str(res.out), "--only", "3", "--runs", "2", "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert "manifest.json" in err and "--runs" in err
+    changed = _write(tmp_path, SMALL.replace("seed = 7", "seed = 8"))
+    assert main(["campaign", str(changed), "--out", str(res.out), "--only", "3", "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert "manifest.json" in err and "sha256 differs" in err
+    assert not (res.out / "run3").exists()
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "manifest.json").write_text("[]", encoding="utf-8")
+    assert main(["campaign", str(f), "--out", str(bad), "--only", "3", "--no-plots"]) == 2
+    assert "no readable manifest" in capsys.readouterr().err
 
 def test_progress_line_shows_runs_rate_and_eta():
     buf = io.StringIO()

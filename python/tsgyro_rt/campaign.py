@@ -828,6 +828,13 @@ def _quantiles(cols: dict[str, np.ndarray], camp: Campaign) -> dict[str, dict[st
     return out
 
 
+def _quantile_runs(cols: dict[str, np.ndarray], camp: Campaign) -> dict[str, int]:
+    """Runs behind each metric's quantiles: the runs without error whose value is not null or NaN
+    (a settling time is null where the run never settles, so fewer runs than completed)."""
+    ok = np.array([e is None for e in cols["error"]], dtype=bool)
+    return {c: int(np.sum(~np.isnan(np.asarray(cols[c][ok], dtype=float)))) for c in camp.metric_columns}
+
+
 def summarize(cols: dict[str, np.ndarray], camp: Campaign, failed: list[dict[str, Any]], wall_s: float,
               workers: int, instance_steps: int) -> dict[str, Any]:
     """summary.json: runs, passed, failed_chunks, yield, yield_ci95, instance_steps_per_s, wall_s, workers,
@@ -848,6 +855,7 @@ def summarize(cols: dict[str, np.ndarray], camp: Campaign, failed: list[dict[str
         "workers": workers,
         "spec": {"after": camp.after, **camp.spec},
         "quantiles": _quantiles(cols, camp),
+        "quantile_runs": _quantile_runs(cols, camp),
     }
 
 
@@ -871,9 +879,11 @@ def report_text(summary: dict[str, Any]) -> str:
              f"{_g(summary['instance_steps_per_s'])} instance-steps/s",
              "  spec             " + ", ".join(f"{k} <= {v:g}" if k != "after" else f"after {v:g}"
                                                for k, v in summary["spec"].items()),
-             "", f"  {'metric':22s}" + "".join(f"{'p' + str(q):>12s}" for q in QUANTILES)]
+             "", f"  {'metric':22s}" + "".join(f"{'p' + str(q):>12s}" for q in QUANTILES) + f"{'runs':>8s}"]
+    counts = summary.get("quantile_runs", {})
     for k, q in summary["quantiles"].items():
-        lines.append(f"  {k:22s}" + ("".join(f"{_g(q[str(p)]):>12s}" for p in QUANTILES) if q
+        n = f"{counts[k]:>8d}" if k in counts else ""
+        lines.append(f"  {k:22s}" + ("".join(f"{_g(q[str(p)]):>12s}" for p in QUANTILES) + n if q
                                       else f"{'(no value)':>12s}"))
     return "\n".join(lines) + "\n"
 
@@ -1059,18 +1069,44 @@ def _check_out(out: Path, camp: Campaign, resume: bool) -> int | None:
         if out.exists() and any(out.iterdir()):
             raise TsgError(f"{out}: exists; give another --out, or --resume to finish the campaign written there")
         return None
+    return int(check_manifest(out, camp)["chunk"])
+
+
+def check_manifest(out: Path, camp: Campaign) -> dict[str, Any]:
+    """Check that ``out`` holds this campaign (same sha256 and runs), for ``--resume`` and ``--only``.
+
+    Parameters
+    ----------
+    out : Path
+        A campaign's output folder.
+    camp : Campaign
+
+    Returns
+    -------
+    dict
+        The manifest.
+
+    Raises
+    ------
+    TsgError
+        No readable manifest, or one of another campaign: the campaign file, its scenario,
+        design or header changed (sha256), or another ``--runs`` (which maps run indices
+        to other grid points).
+    """
     mpath = out / "manifest.json"
     try:
         man = json.loads(mpath.read_text(encoding="utf-8"))
+        if not isinstance(man, dict) or not isinstance(man.get("chunk"), int) or man["chunk"] < 1:
+            raise ValueError(mpath)
     except (OSError, ValueError):
         raise TsgError(f"{mpath}: no readable manifest; --resume continues a campaign started in {out}") from None
     if man.get("sha256") != camp.sha256:
-        raise TsgError(f"{mpath}: the campaign file or its scenario changed since the campaign in {out} started "
-                       "(sha256 differs); start it anew in another --out")
+        raise TsgError(f"{mpath}: the campaign file, its scenario, design or header changed since the campaign "
+                       f"in {out} started (sha256 differs); start it anew in another --out")
     if man.get("runs") != camp.runs:
         raise TsgError(f"{mpath}: the campaign in {out} has {man.get('runs')} runs, this one {camp.runs} "
                        "(--runs differs); give the same --runs")
-    return int(man["chunk"])
+    return man
 
 
 def run_campaign(path: str | Path, out: str | Path, executor: Any = None, resume: bool = False, *,
@@ -1279,4 +1315,4 @@ __all__ = ["EXTRA_INSTALL", "GAMMA", "MAX_RUNS", "CHUNKS_PER_WORKER", "MAX_CHUNK
            "noise_seed", "Param", "Campaign", "metric_columns", "parse_campaign", "load_campaign", "run_values", "run_document",
            "run_scenario", "toml_text", "run_scenario_text", "chunk_runs", "run_chunk", "schema", "chunk_path",
            "read_rows", "wilson", "summarize", "report_text", "write_figures", "worst_runs", "CampaignResult",
-           "progress_printer", "default_chunk", "run_campaign"]
+           "progress_printer", "default_chunk", "check_manifest", "run_campaign"]

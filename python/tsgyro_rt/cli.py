@@ -376,6 +376,11 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
         raise TsgError(f"--workers must be in [1, 4096], got {args.workers}")
     if args.scheduler is not None and args.workers is not None:
         raise TsgError("--workers sizes the local process pool; a Dask cluster (--scheduler) has its own workers")
+    if args.only is not None:  # one sil run on the host: the executor options do not apply
+        for opt, given in (("--workers", args.workers is not None), ("--scheduler", args.scheduler is not None),
+                           ("--resume", args.resume)):
+            if given:
+                raise TsgError(f"{opt} does not apply to --only (one run as a sil run on this host)")
     camp = campaign.load_campaign(args.file, args.runs)
     out = Path(args.out) if args.out else Path("out") / "campaign" / camp.name
     if args.only is not None:
@@ -398,8 +403,9 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
         if executor is not None:
             executor.close()
     print(campaign.report_text(res.summary), end="")
-    print(f"wrote {out}/: runs/ (Parquet), summary.json, report.txt, worst/"
-          + ("" if args.no_plots else ", figures/"))
+    parents = {p.parent for p in res.files}  # worst/ and figures/ only where something was written
+    print(f"wrote {out}/: runs/ (Parquet), summary.json, report.txt"
+          + "".join(f", {d}/" for d in ("worst", "figures") if res.out / d in parents))
     if res.summary["failed_chunks"]:
         print(f"tsgyro-rt: warning: {len(res.summary['failed_chunks'])} chunks failed twice; their runs are "
               "missing (see summary.json failed_chunks; --resume retries them)", file=sys.stderr)
@@ -413,6 +419,8 @@ def _campaign_only(args: argparse.Namespace, camp: Any, out: Path) -> int:
 
     if not 0 <= args.only < camp.runs:
         raise TsgError(f"--only: run {args.only} is not a run of {camp.name} (0 to {camp.runs - 1})")
+    if (out / "manifest.json").exists():  # the run of the campaign in DIR, not of another one
+        campaign.check_manifest(out, camp)
     target = out / f"run{args.only}"
     check_output_dir(target)
     sc = campaign.run_scenario(camp, args.only)
