@@ -377,6 +377,8 @@ def test_summary_yield_and_quantiles_against_the_rows(small_run):
     assert s["instance_steps_per_s"] > 0
     rep = (res.out / "report.txt").read_text()
     assert f"passed           {sum(by_hand)}" in rep and "true_position_max" in rep
+    w = s["workers"]
+    assert f" s on {w} worker{'' if w == 1 else 's'}, " in rep
     figs = sorted(p.name for p in (res.out / "figures").iterdir())
     assert "histograms.png" in figs and "yield_vs_plant_uncertainty_c1.png" in figs
     assert "true_position_max_vs_x0_2.png" in figs

@@ -875,7 +875,7 @@ def report_text(summary: dict[str, Any]) -> str:
              f"  failed chunks    {len(summary['failed_chunks'])}"
              + "".join(f"\n    chunk {f['chunk']} (runs {f['runs'][0]}..{f['runs'][1]}): {f['error']}"
                        for f in summary["failed_chunks"]),
-             f"  wall time        {summary['wall_s']:.3g} s on {summary['workers']} workers, "
+             f"  wall time        {summary['wall_s']:.3g} s on {summary['workers']} worker{'' if summary['workers'] == 1 else 's'}, "
              f"{_g(summary['instance_steps_per_s'])} instance-steps/s",
              "  spec             " + ", ".join(f"{k} <= {v:g}" if k != "after" else f"after {v:g}"
                                                for k, v in summary["spec"].items()),
