@@ -426,6 +426,7 @@ def parse_campaign(text: str, source: str = "<memory>", base: Path | None = None
     if camp.runs > MAX_RUNS:
         raise r.fail("runs", f"{camp.points} grid points x {samples} samples = {camp.runs} runs, more than "
                              f"{MAX_RUNS}")
+    _check_listed_values(r, camp)
     return camp
 
 
@@ -552,7 +553,19 @@ def run_document(camp: Campaign, run: int) -> tuple[int, dict[str, Any], dict[st
     document : dict
     """
     seed, values = run_values(camp, run)
-    doc = copy.deepcopy(camp.document)
+    doc = _with_values(camp.document, values)
+    doc.setdefault("sensor", {})["seed"] = seed
+    for i, term in enumerate(t for t in doc.get("disturbance", []) if t.get("kind") == "noise"):
+        term["seed"] = noise_seed(seed, i)
+    doc["duration"] = camp.duration
+    doc["name"] = f"{camp.name}_run{run}"
+    return seed, values, doc
+
+
+def _with_values(document: dict[str, Any], values: dict[str, Any]) -> dict[str, Any]:
+    """A copy of a scenario document with the varied keys set (``x0`` sets ``xhat0`` too,
+    unless ``xhat0`` is among the values)."""
+    doc = copy.deepcopy(document)
     for key, v in values.items():
         parts = key.split(".")
         if parts[0] == "disturbance":
@@ -564,12 +577,23 @@ def run_document(camp: Campaign, run: int) -> tuple[int, dict[str, Any], dict[st
             doc[key] = copy.deepcopy(v)
     if "x0" in values and "xhat0" not in values:
         doc["xhat0"] = list(values["x0"])
-    doc.setdefault("sensor", {})["seed"] = seed
-    for i, term in enumerate(t for t in doc.get("disturbance", []) if t.get("kind") == "noise"):
-        term["seed"] = noise_seed(seed, i)
-    doc["duration"] = camp.duration
-    doc["name"] = f"{camp.name}_run{run}"
-    return seed, values, doc
+    return doc
+
+
+def _check_listed_values(r: TableReader, camp: Campaign) -> None:
+    """Each listed value ([grid] lists, ``choice``) must make a valid scenario on its own: one
+    that never can is an error of the file (exit 2 naming it), not a column of error rows."""
+    for sect, params in (("grid", camp.grid), ("vary", camp.vary)):
+        for p in params:
+            if p.kind not in ("grid", "choice"):
+                continue
+            where = f"[{sect}].{p.key!r}" if "." in p.key else f"[{sect}].{p.key}"
+            for i, v in enumerate(p.args):
+                try:
+                    scenario_from_data(_with_values(camp.document, {p.key: v}), camp.source, camp.base)
+                except DesignError as exc:
+                    at = f"{where}{'.choice' if p.kind == 'choice' else ''}[{i}]"
+                    raise r.fail(at, f"{v!r:.60} makes no valid scenario: {exc}") from None
 
 
 def run_scenario(camp: Campaign, run: int) -> Scenario:
