@@ -964,6 +964,8 @@ def write_figures(cols: dict[str, np.ndarray], camp: Campaign, folder: Path, sta
         fig, ax = plt.subplots(figsize=(5, 3.5))
         for mask, colour, lab in ((passed, "tab:green", "pass"), (~passed, "tab:red", "fail")):
             ax.scatter(xi[mask], np.where(ok[mask], y[mask], np.nan), s=8, c=colour, label=lab)
+        if "true_position_max" in camp.spec:
+            ax.axhline(camp.spec["true_position_max"], color="tab:red", ls="--", lw=1, label="spec")
         if labels:
             ax.set_xticks(range(len(labels)), labels)
         if np.any(y[ok] > 0):
