@@ -367,6 +367,9 @@ def measure(runs: int, duration: float, rounds: int, threads: list[int]) -> dict
     times: dict[str, list[float]] = {f"peer_{v}_{n}t": [] for v in variants for n in threads}
     times["run_batch"] = []
     times["run_batch_c_loop"] = []
+    # CPU seconds of the process (all its threads): instance-steps per CPU-second is the
+    # per-core figure even when the machine is shared and a thread waits for a core
+    cpu: dict[str, list[float]] = {k: [] for k in times if k != "run_batch_c_loop"}
     orig = sil.BatchLoop.run
     c_s = [0.0]
     outs: dict[tuple[str, int], np.ndarray] = {}
@@ -380,16 +383,18 @@ def measure(runs: int, duration: float, rounds: int, threads: list[int]) -> dict
         for v, args in variants.items():
             for n in threads:
                 numba.set_num_threads(n)
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 peer_run(**args)
                 times[f"peer_{v}_{n}t"].append(time.perf_counter() - t0)
+                cpu[f"peer_{v}_{n}t"].append(time.process_time() - c0)
                 outs.setdefault((v, n), args["out"].copy())
         c_s[0] = 0.0
         sil.BatchLoop.run = timed_run  # type: ignore[method-assign]
         try:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             batch.run_batch(scs, duration=duration)
             times["run_batch"].append(time.perf_counter() - t0)
+            cpu["run_batch"].append(time.process_time() - c0)
         finally:
             sil.BatchLoop.run = orig  # type: ignore[method-assign]
         times["run_batch_c_loop"].append(c_s[0])
@@ -402,6 +407,8 @@ def measure(runs: int, duration: float, rounds: int, threads: list[int]) -> dict
     for key, ts in times.items():
         res[key] = {"median_s": statistics.median(ts), "instance_steps_per_s_median": inst_steps / statistics.median(ts),
                     "instance_steps_per_s_best": inst_steps / min(ts)}
+        if key in cpu:
+            res[key]["instance_steps_per_cpu_s_median"] = inst_steps / statistics.median(cpu[key])
     return res
 
 
@@ -430,8 +437,10 @@ def main(argv: list[str] | None = None) -> int:
           f"(numba {th['numba']}, layer {th['threading_layer']}, same results on every thread count: "
           f"{th['same_results_across_threads']}):")
     for key in [k for k in th if isinstance(th[k], dict)]:
+        per_cpu = th[key].get("instance_steps_per_cpu_s_median")
         print(f"  {key:20s} {th[key]['instance_steps_per_s_median'] / 1e6:6.2f} M instance-steps/s "
-              f"(best {th[key]['instance_steps_per_s_best'] / 1e6:.2f} M)")
+              f"(best {th[key]['instance_steps_per_s_best'] / 1e6:.2f} M)"
+              + ("" if per_cpu is None else f", {per_cpu / 1e6:.2f} M per CPU-second"))
     if a.json:
         with open(a.json, "w", encoding="utf-8") as fh:
             json.dump(report, fh, indent=1)
