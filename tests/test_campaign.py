@@ -183,23 +183,29 @@ def test_the_chunks_form_one_dataset_for_pyarrow_and_pandas_with_all_null_column
 
 
 def test_invalid_samples_are_rows_with_an_error(tmp_path):
-    f = _write(tmp_path, SMALL.replace('"plant_uncertainty.c2" = [-0.1, 0.1]', '"plant_uncertainty.a1" = [-1.5, 0.0]')
-               .replace("runs = 4", "runs = 2").replace("chunk = 3", "chunk = 1"))
+    # a drawn relative damping deviation <= -1 is an invalid sample (a listed one would be a bad file)
+    f = _write(tmp_path, SMALL.replace('"x0" = { uniform = [-0.01, 0.01] }',
+                                       '"plant_uncertainty.a1" = { uniform = [-2.0, 0.0] }')
+               .replace("runs = 4", "runs = 4").replace("chunk = 3", "chunk = 2"))
     res = campaign.run_campaign(f, tmp_path / "out", workers=1, plots=False)
     t = _table(res.out).to_pydict()
-    assert t["plant_uncertainty.a1"] == [-1.5, -1.5, 0.0, 0.0]
-    assert [e is not None for e in t["error"]] == [True, True, False, False]
-    assert "plant_uncertainty" in t["error"][0] and "> -1" in t["error"][0]
-    assert t["pass"][:2] == [False, False] and t["true_position_max"][0] is None
-    assert t["true_position_max"][2] is not None
-    assert res.summary["runs"] == 4 and res.summary["errors"] == 2
-    assert sorted(int(p.stem[3:]) for p in (res.out / "worst").glob("*.toml")) == [2, 3]  # invalid runs left out
-
+    a1 = np.array(t["plant_uncertainty.a1"])
+    bad = a1 <= -1.0
+    assert 0 < bad.sum() < len(a1), "the draws should give both kinds (change the seed if not)"
+    assert [e is not None for e in t["error"]] == bad.tolist()
+    first = int(np.argmax(bad))
+    assert "plant_uncertainty" in t["error"][first] and "> -1" in t["error"][first]
+    assert not any(p for p, b in zip(t["pass"], bad) if b)
+    assert all((tp is None) == b for tp, b in zip(t["true_position_max"], bad))
+    assert res.summary["runs"] == 8 and res.summary["errors"] == int(bad.sum())
+    worst = sorted(int(p.stem[3:]) for p in (res.out / "worst").glob("*.toml"))
+    assert worst and not any(bad[w] for w in worst)  # invalid runs left out
 
 
 def test_cli_names_only_the_folders_it_wrote(tmp_path, capsys):
     # every sample invalid: no run to reproduce (no worst/), and --no-plots: no figures/
-    f = _write(tmp_path, SMALL.replace('"plant_uncertainty.c2" = [-0.1, 0.1]', '"plant_uncertainty.a1" = [-1.5]')
+    f = _write(tmp_path, SMALL.replace('"x0" = { uniform = [-0.01, 0.01] }',
+                                       '"plant_uncertainty.a1" = { uniform = [-1.6, -1.4] }')
                .replace("runs = 4", "runs = 1"))
     assert main(["campaign", str(f), "--out", str(tmp_path / "out"), "--workers", "1", "--no-plots"]) == 0
     wrote = [x for x in capsys.readouterr().out.splitlines() if x.startswith("wrote ")]
