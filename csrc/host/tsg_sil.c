@@ -511,18 +511,21 @@ static void sines_dist(const tsg_sil_signals_t *sig, const sines_t *z, double t,
     }
 }
 
-/** @brief Right-hand side of the plant for one block of TSG_SIL_LANES instances (struct of arrays).
- *  @param[in]  c  coefficients of the block, 10 rows of stride p
- *  @param[in]  p  stride
- *  @param[in]  X  states
- *  @param[in]  u  inputs of the block, 4 rows of stride p
- *  @param[in]  d  disturbances of the block, 2 rows of stride dp
- *  @param[in]  dp stride of d
- *  @param[out] dX derivatives
- *  @param[in]  nl lanes (instances) of the block, at most TSG_SIL_LANES */
-static TSG_SIL_INLINE void rhs_block(const double *restrict c, size_t p, const double X[restrict 4][TSG_SIL_LANES],
-                      const double *restrict u, const double *restrict d, size_t dp,
-                      double dX[restrict 4][TSG_SIL_LANES], size_t nl)
+/** Substeps whose shared disturbance is evaluated ahead, before the plant runs them block by block. */
+#define TSG_SIL_SUB_CHUNK 16
+
+/** @brief Right-hand side of the plants of the lanes of a block (the operations of tsg_plant_rhs(), lane by lane).
+ *  @param[in]  c  coefficients, 10 rows (a1 a2 b1 b2 c1 c2 d1 d2 e1 e2)
+ *  @param[in]  X  states, 4 rows
+ *  @param[in]  u  inputs, 4 rows
+ *  @param[in]  d  disturbance, 2 rows (dx, dy)
+ *  @param[out] dX derivatives, 4 rows
+ *  @param[in]  nl lanes, at most TSG_SIL_LANES */
+static TSG_SIL_INLINE void rhs_lanes(const double c[restrict 10][TSG_SIL_LANES],
+                                     const double X[restrict 4][TSG_SIL_LANES],
+                                     const double u[restrict 4][TSG_SIL_LANES],
+                                     const double d[restrict 2][TSG_SIL_LANES], double dX[restrict 4][TSG_SIL_LANES],
+                                     size_t nl)
 {
     size_t l;
     for (l = 0u; l < nl; ++l) {
@@ -530,30 +533,24 @@ static TSG_SIL_INLINE void rhs_block(const double *restrict c, size_t p, const d
         const double y = X[1][l];
         const double xd = X[2][l];
         const double yd = X[3][l];
-        dX[0][l] = xd + u[l];
-        dX[1][l] = yd + u[p + l];
-        dX[2][l] = -c[l] * xd - c[2u * p + l] * yd - c[4u * p + l] * x - c[6u * p + l] * y
-                   - c[8u * p + l] * (x * x * x) + u[2u * p + l] + d[l];
-        dX[3][l] = -c[p + l] * yd - c[3u * p + l] * xd - c[5u * p + l] * y - c[7u * p + l] * x
-                   - c[9u * p + l] * (y * y * y) + u[3u * p + l] + d[dp + l];
+        dX[0][l] = xd + u[0][l];
+        dX[1][l] = yd + u[1][l];
+        dX[2][l] = -c[0][l] * xd - c[2][l] * yd - c[4][l] * x - c[6][l] * y - c[8][l] * (x * x * x) + u[2][l] + d[0][l];
+        dX[3][l] = -c[1][l] * yd - c[3][l] * xd - c[5][l] * y - c[7][l] * x - c[9][l] * (y * y * y) + u[3][l] + d[1][l];
     }
 }
 
-/** @brief One RK4 step of a block of TSG_SIL_LANES plants (the operations of rk4(), lane by lane).
- *  @param[in]     c  coefficients of the block (10 rows of stride p)
- *  @param[in]     p  stride
- *  @param[in,out] Xs states of the block (4 rows of stride p)
- *  @param[in]     u  inputs of the block (4 rows)
- *  @param[in]     dg disturbance of the block at t, t + dt/2, t + dt (6 rows of stride dp: point-major,
- *                    then dx, dy)
- *  @param[in]     dp stride of dg
+/** @brief One RK4 step of the plants of the lanes of a block (the operations of rk4(), lane by lane).
+ *  @param[in]     c  coefficients, 10 rows
+ *  @param[in,out] X  states, 4 rows
+ *  @param[in]     u  inputs (held), 4 rows
+ *  @param[in]     dg disturbance at t, t + dt/2, t + dt: 6 rows, point-major, then dx, dy
  *  @param[in]     dt step
- *  @param[in]     nl lanes (instances) of the block, at most TSG_SIL_LANES */
-static TSG_SIL_INLINE void rk4_lanes(const double *restrict c, size_t p, double *restrict Xs,
-                                     const double *restrict u, const double *restrict dg, size_t dp, double dt,
-                                     size_t nl)
+ *  @param[in]     nl lanes, at most TSG_SIL_LANES */
+static TSG_SIL_INLINE void rk4_lanes(const double c[restrict 10][TSG_SIL_LANES], double X[restrict 4][TSG_SIL_LANES],
+                                     const double u[restrict 4][TSG_SIL_LANES],
+                                     const double dg[restrict 6][TSG_SIL_LANES], double dt, size_t nl)
 {
-    double X[4][TSG_SIL_LANES];
     double t[4][TSG_SIL_LANES];
     double k1[4][TSG_SIL_LANES];
     double k2[4][TSG_SIL_LANES];
@@ -563,63 +560,137 @@ static TSG_SIL_INLINE void rk4_lanes(const double *restrict c, size_t p, double 
     const double sdt = dt / 6.0;
     size_t j;
     size_t l;
-    for (j = 0u; j < 4u; ++j) {
-        for (l = 0u; l < nl; ++l) {
-            X[j][l] = Xs[j * p + l];
-        }
-    }
-    rhs_block(c, p, (const double(*)[TSG_SIL_LANES])X, u, &dg[0], dp, k1, nl);
+    rhs_lanes(c, (const double(*)[TSG_SIL_LANES])X, u, &dg[0], k1, nl);
     for (j = 0u; j < 4u; ++j) {
         for (l = 0u; l < nl; ++l) {
             t[j][l] = X[j][l] + hdt * k1[j][l];
         }
     }
-    rhs_block(c, p, (const double(*)[TSG_SIL_LANES])t, u, &dg[2u * dp], dp, k2, nl);
+    rhs_lanes(c, (const double(*)[TSG_SIL_LANES])t, u, &dg[2], k2, nl);
     for (j = 0u; j < 4u; ++j) {
         for (l = 0u; l < nl; ++l) {
             t[j][l] = X[j][l] + hdt * k2[j][l];
         }
     }
-    rhs_block(c, p, (const double(*)[TSG_SIL_LANES])t, u, &dg[2u * dp], dp, k3, nl);
+    rhs_lanes(c, (const double(*)[TSG_SIL_LANES])t, u, &dg[2], k3, nl);
     for (j = 0u; j < 4u; ++j) {
         for (l = 0u; l < nl; ++l) {
             t[j][l] = X[j][l] + dt * k3[j][l];
         }
     }
-    rhs_block(c, p, (const double(*)[TSG_SIL_LANES])t, u, &dg[4u * dp], dp, k4, nl);
+    rhs_lanes(c, (const double(*)[TSG_SIL_LANES])t, u, &dg[4], k4, nl);
     for (j = 0u; j < 4u; ++j) {
         for (l = 0u; l < nl; ++l) {
-            Xs[j * p + l] = X[j][l] + sdt * (k1[j][l] + 2.0 * k2[j][l] + 2.0 * k3[j][l] + k4[j][l]);
+            X[j][l] = X[j][l] + sdt * (k1[j][l] + 2.0 * k2[j][l] + 2.0 * k3[j][l] + k4[j][l]);
         }
     }
 }
 
-/** @brief rk4_lanes() for a block of TSG_SIL_LANES instances (the bulk of a batch).
- *  @param[in]     c  coefficients of the block
- *  @param[in]     p  stride
- *  @param[in,out] Xs states of the block
- *  @param[in]     u  inputs of the block
- *  @param[in]     dg disturbance of the block (6 rows of stride dp)
- *  @param[in]     dp stride of dg
- *  @param[in]     dt step */
-TSG_SIL_CLONES static void rk4_block(const double *restrict c, size_t p, double *restrict Xs,
-                                     const double *restrict u, const double *restrict dg, size_t dp, double dt)
+/** @brief Adds the noise terms of the instances of a block to its disturbance at the three points of a
+ *         substep, advancing their processes by two grid points (instances past n_inst: none).
+ *  @param[in,out] b    batch (ou_z, ou_rng advanced)
+ *  @param[in]     base first instance of the block
+ *  @param[in]     nl   lanes of the block
+ *  @param[in,out] dg   disturbance of the block, 6 rows (point-major, then dx, dy) */
+static void block_noise(tsg_sil_batch_t *b, size_t base, size_t nl, double dg[6][TSG_SIL_LANES])
 {
-    rk4_lanes(c, p, Xs, u, dg, dp, dt, TSG_SIL_LANES);
+    const size_t p = b->stride;
+    const size_t end = base >= b->n_inst ? 0u : (b->n_inst - base < nl ? b->n_inst - base : nl);
+    size_t t;
+    size_t l;
+    size_t q;
+    for (t = 0u; t < b->n_noise; ++t) {
+        for (l = 0u; l < end; ++l) {
+            const size_t i = base + l;
+            double *zx = &b->ou_z[(2u * t) * p + i];
+            double *zy = &b->ou_z[(2u * t + 1u) * p + i];
+            const double a = b->ou_a[t * p + i];
+            const double c = b->ou_b[t * p + i];
+            const double rx = b->ou_rms[(2u * t) * p + i];
+            const double ry = b->ou_rms[(2u * t + 1u) * p + i];
+            double w[2];
+            dg[0][l] += rx * *zx;
+            dg[1][l] += ry * *zy;
+            for (q = 1u; q < 3u; ++q) {
+                tsg_rng_normal2(&b->ou_rng[t * b->n_inst + i], w);
+                *zx = a * *zx + c * w[0];
+                *zy = a * *zy + c * w[1];
+                dg[2u * q][l] += rx * *zx;
+                dg[2u * q + 1u][l] += ry * *zy;
+            }
+        }
+    }
 }
 
-/** @brief rk4_lanes() for 2 instances: a batch of one or two (sil) does not integrate a whole padded block.
- *  @param[in]     c  coefficients of the block
- *  @param[in]     p  stride
- *  @param[in,out] Xs states of the block
- *  @param[in]     u  inputs of the block
- *  @param[in]     dg disturbance of the block (6 rows of stride dp)
- *  @param[in]     dp stride of dg
- *  @param[in]     dt step */
-TSG_SIL_CLONES static void rk4_pair(const double *restrict c, size_t p, double *restrict Xs,
-                                    const double *restrict u, const double *restrict dg, size_t dp, double dt)
+/** @brief nsub RK4 substeps of the plants of one block, the state, coefficients and input held locally.
+ *  @param[in,out] b    batch (X advanced; noise processes advanced)
+ *  @param[in]     base first instance of the block
+ *  @param[in]     dsg  shared disturbance at the 2 nsub + 1 grid points of the substeps
+ *  @param[in]     nsub substeps
+ *  @param[in]     dt   step
+ *  @param[in]     nl   lanes of the block, at most TSG_SIL_LANES */
+static TSG_SIL_INLINE void plant_lanes(tsg_sil_batch_t *b, size_t base, const double (*dsg)[2], int nsub, double dt,
+                                       size_t nl)
 {
-    rk4_lanes(c, p, Xs, u, dg, dp, dt, 2u);
+    const size_t p = b->stride;
+    double c[10][TSG_SIL_LANES];
+    double X[4][TSG_SIL_LANES];
+    double u[4][TSG_SIL_LANES];
+    double dg[6][TSG_SIL_LANES];
+    int sub;
+    size_t j;
+    size_t l;
+    for (j = 0u; j < 10u; ++j) {
+        for (l = 0u; l < nl; ++l) {
+            c[j][l] = b->coef[j * p + base + l];
+        }
+    }
+    for (j = 0u; j < 4u; ++j) {
+        for (l = 0u; l < nl; ++l) {
+            X[j][l] = b->X[j * p + base + l];
+            u[j][l] = b->pin[j * p + base + l];
+        }
+    }
+    for (sub = 0; sub < nsub; ++sub) {
+        const double(*ds)[2] = &dsg[2 * sub];
+        for (j = 0u; j < 6u; ++j) {
+            const double v = ds[j / 2u][j % 2u];
+            for (l = 0u; l < nl; ++l) {
+                dg[j][l] = v;
+            }
+        }
+        if (b->n_noise > 0u) {
+            block_noise(b, base, nl, dg);
+        }
+        rk4_lanes((const double(*)[TSG_SIL_LANES])c, X, (const double(*)[TSG_SIL_LANES])u,
+                  (const double(*)[TSG_SIL_LANES])dg, dt, nl);
+    }
+    for (j = 0u; j < 4u; ++j) {
+        for (l = 0u; l < nl; ++l) {
+            b->X[j * p + base + l] = X[j][l];
+        }
+    }
+}
+
+/** @brief plant_lanes() for a block of TSG_SIL_LANES instances (the bulk of a batch).
+ *  @param[in,out] b    batch
+ *  @param[in]     base first instance of the block
+ *  @param[in]     dsg  shared disturbance at the 2 nsub + 1 grid points
+ *  @param[in]     nsub substeps
+ *  @param[in]     dt   step */
+TSG_SIL_CLONES static void plant_block(tsg_sil_batch_t *b, size_t base, const double (*dsg)[2], int nsub, double dt)
+{
+    plant_lanes(b, base, dsg, nsub, dt, TSG_SIL_LANES);
+}
+
+/** @brief plant_lanes() for 2 instances: a batch of one or two (sil) does not integrate a whole padded block.
+ *  @param[in,out] b    batch
+ *  @param[in]     dsg  shared disturbance at the 2 nsub + 1 grid points
+ *  @param[in]     nsub substeps
+ *  @param[in]     dt   step */
+TSG_SIL_CLONES static void plant_pair(tsg_sil_batch_t *b, const double (*dsg)[2], int nsub, double dt)
+{
+    plant_lanes(b, 0u, dsg, nsub, dt, 2u);
 }
 
 /** @brief Checks the arguments of tsg_sil_batch_run().
@@ -846,46 +917,6 @@ static void noise_start(tsg_sil_batch_t *b)
     }
 }
 
-/** @brief Fills the disturbance of every instance at the three points of a substep, advancing its noise.
- *  @param[in,out] b  batch
- *  @param[in]     ds shared part at the three points (3 x 2) */
-static void substep_dist(tsg_sil_batch_t *b, const double ds[3][2])
-{
-    const size_t p = b->stride;
-    size_t q;
-    size_t i;
-    size_t t;
-    if (b->n_noise == 0u) {
-        return; /* the plant reads the shared values (tsg_sil_batch_run) */
-    }
-    for (q = 0u; q < 6u; ++q) {
-        const double v = ds[q / 2u][q % 2u];
-        for (i = 0u; i < p; ++i) {
-            b->dgrid[q * p + i] = v;
-        }
-    }
-    for (t = 0u; t < b->n_noise; ++t) {
-        for (i = 0u; i < b->n_inst; ++i) {
-            double *zx = &b->ou_z[(2u * t) * p + i];
-            double *zy = &b->ou_z[(2u * t + 1u) * p + i];
-            const double a = b->ou_a[t * p + i];
-            const double c = b->ou_b[t * p + i];
-            const double rx = b->ou_rms[(2u * t) * p + i];
-            const double ry = b->ou_rms[(2u * t + 1u) * p + i];
-            double w[2];
-            b->dgrid[i] += rx * *zx;
-            b->dgrid[p + i] += ry * *zy;
-            for (q = 1u; q < 3u; ++q) {
-                tsg_rng_normal2(&b->ou_rng[t * b->n_inst + i], w);
-                *zx = a * *zx + c * w[0];
-                *zy = a * *zy + c * w[1];
-                b->dgrid[(2u * q) * p + i] += rx * *zx;
-                b->dgrid[(2u * q + 1u) * p + i] += ry * *zy;
-            }
-        }
-    }
-}
-
 int tsg_sil_batch_run(const tsg_sil_config_t *cfg, const tsg_sil_signals_t *sig, tsg_sil_batch_t *b, size_t n,
                       const tsg_sil_trace_t *tr)
 {
@@ -896,7 +927,7 @@ int tsg_sil_batch_run(const tsg_sil_config_t *cfg, const tsg_sil_signals_t *sig,
     double dt;
     double gdt;
     uint64_t grid;
-    double dshared[6u * TSG_SIL_LANES];
+    double dsg[2 * TSG_SIL_SUB_CHUNK + 1][2];
     sines_t z;
     if (!batch_ok(cfg, sig, b)) {
         return -1;
@@ -917,11 +948,10 @@ int tsg_sil_batch_run(const tsg_sil_config_t *cfg, const tsg_sil_signals_t *sig,
         double rd[4];
         double vd[4];
         double rn[4];
-        double ds[3][2];
+        double ds[2];
         tsg_real_t rc[4];
         tsg_real_t vc[4];
         int fault = 0;
-        int sub;
         size_t j;
         for (j = 0u; j < 4u; ++j) {
             rd[j] = b->r_next[j];
@@ -943,59 +973,49 @@ int tsg_sil_batch_run(const tsg_sil_config_t *cfg, const tsg_sil_signals_t *sig,
             fault = fault || sig->nan_steps[b->nan_pos] == k;
             b->nan_pos += 1u;
         }
-        ds[0][0] = b->d_next[0];
-        ds[0][1] = b->d_next[1];
+        ds[0] = b->d_next[0];
+        ds[1] = b->d_next[1];
         for (i = 0u; i < b->n_inst; ++i) {
-            instance_step(cfg, b, i, rd, vd, rc, vc, ds[0], fault, timed, (size_t)s * b->n_inst + i, tr);
+            instance_step(cfg, b, i, rd, vd, rc, vc, ds, fault, timed, (size_t)s * b->n_inst + i, tr);
         }
         {
             const int64_t p0 = timed ? tsg_clock_ns() : 0;
+            int sub0;
             sines_start(sig, (double)(k * grid) * gdt, &z);
-            for (sub = 0; sub < cfg->substeps; ++sub) {
-                const uint64_t g = k * grid + 2u * (uint64_t)sub;
-                sines_advance(sig, &z);
-                sines_dist(sig, &z, (double)(g + 1u) * gdt, ds[1]);
-                if (sub + 1 < cfg->substeps) {
+            dsg[0][0] = b->d_next[0];
+            dsg[0][1] = b->d_next[1];
+            for (sub0 = 0; sub0 < cfg->substeps; sub0 += TSG_SIL_SUB_CHUNK) {
+                const int nsub = cfg->substeps - sub0 < TSG_SIL_SUB_CHUNK ? cfg->substeps - sub0 : TSG_SIL_SUB_CHUNK;
+                int q;
+                for (q = 0; q < nsub; ++q) {
+                    const int sub = sub0 + q;
+                    const uint64_t g = k * grid + 2u * (uint64_t)sub;
                     sines_advance(sig, &z);
-                    sines_dist(sig, &z, (double)(g + 2u) * gdt, ds[2]);
-                } else { /* the first point of the next period: libm, as there */
-                    shared_dist(sig, (double)(g + 2u) * gdt, ds[2]);
+                    sines_dist(sig, &z, (double)(g + 1u) * gdt, dsg[2 * q + 1]);
+                    if (sub + 1 < cfg->substeps) {
+                        sines_advance(sig, &z);
+                        sines_dist(sig, &z, (double)(g + 2u) * gdt, dsg[2 * q + 2]);
+                    } else { /* the first point of the next period: libm, as there */
+                        shared_dist(sig, (double)(g + 2u) * gdt, dsg[2 * q + 2]);
+                    }
                 }
-                substep_dist(b, (const double(*)[2])ds);
-                if (b->n_noise == 0u) { /* every instance sees the shared disturbance: one block of it */
-                    size_t q;
-                    size_t l;
-                    for (q = 0u; q < 6u; ++q) {
-                        for (l = 0u; l < TSG_SIL_LANES; ++l) {
-                            dshared[q * TSG_SIL_LANES + l] = ds[q / 2u][q % 2u];
-                        }
-                    }
-                    if (b->n_inst <= 2u) {
-                        rk4_pair(b->coef, b->stride, b->X, b->pin, dshared, TSG_SIL_LANES, dt);
-                    } else {
-                        for (base = 0u; base < b->stride; base += TSG_SIL_LANES) {
-                            rk4_block(&b->coef[base], b->stride, &b->X[base], &b->pin[base], dshared,
-                                      TSG_SIL_LANES, dt);
-                        }
-                    }
-                } else if (b->n_inst <= 2u) {
-                    rk4_pair(b->coef, b->stride, b->X, b->pin, b->dgrid, b->stride, dt);
+                if (b->n_inst <= 2u) {
+                    plant_pair(b, (const double(*)[2])dsg, nsub, dt);
                 } else {
                     for (base = 0u; base < b->stride; base += TSG_SIL_LANES) {
-                        rk4_block(&b->coef[base], b->stride, &b->X[base], &b->pin[base], &b->dgrid[base],
-                                  b->stride, dt);
+                        plant_block(b, base, (const double(*)[2])dsg, nsub, dt);
                     }
                 }
-                ds[0][0] = ds[2][0];
-                ds[0][1] = ds[2][1];
+                dsg[0][0] = dsg[2 * nsub][0];
+                dsg[0][1] = dsg[2 * nsub][1];
             }
             if (timed) {
                 b->plant_ns_sum += tsg_clock_ns() - p0;
                 b->timed_steps += 1u;
             }
         }
-        b->d_next[0] = ds[0][0];
-        b->d_next[1] = ds[0][1];
+        b->d_next[0] = dsg[0][0];
+        b->d_next[1] = dsg[0][1];
         b->k = k + 1u;
     }
     b->loop_ns_sum += tsg_clock_ns() - loop0;
