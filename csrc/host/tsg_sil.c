@@ -273,7 +273,7 @@ static void absmax(double v, double *mx, uint32_t *nan)
     }
 }
 
-/** @brief Adds one step (all but its time) to the accumulator.
+/** @brief Adds one step (all but its time) to the accumulator, whatever its values (NaN tested everywhere).
  *  @param[in,out] m    accumulator
  *  @param[in]     r    reference, 4
  *  @param[in]     x    plant state, 4
@@ -282,8 +282,8 @@ static void absmax(double v, double *mx, uint32_t *nan)
  *  @param[in]     lhat disturbance estimate before the step, 2
  *  @param[in]     u    command, 4
  *  @param[in]     status step status */
-static void metrics_row(tsg_metrics_t *m, const double *r, const double *x, const double *xhat, const double *d,
-                        const double *lhat, const double *u, uint32_t status)
+static void metrics_row_any(tsg_metrics_t *m, const double *r, const double *x, const double *xhat,
+                            const double *d, const double *lhat, const double *u, uint32_t status)
 {
     const uint64_t k = m->steps;
     double est[4];
@@ -330,6 +330,116 @@ static void metrics_row(tsg_metrics_t *m, const double *r, const double *x, cons
         s >>= 1u;
     }
     m->steps = k + 1u;
+}
+
+/** @brief metrics_row() for a step without NaN in its errors, estimation error, d - lhat and u: the same
+ *         results as metrics_row_any() (whose NaN tests all fail then), as branch-free selects over arrays.
+ *  @param[in,out] m  accumulator
+ *  @param[in]     e  tracking errors, TSG_METRICS_NE
+ *  @param[in]     es estimation error x - xhat, 4
+ *  @param[in]     de d - lhat, 2
+ *  @param[in]     u  command, 4
+ *  @param[in]     status step status */
+TSG_SIL_CLONES static void metrics_row_finite(tsg_metrics_t *restrict m, const double e[restrict TSG_METRICS_NE],
+                               const double es[restrict 4], const double de[restrict 2], const double u[restrict 4],
+                               uint32_t status)
+{
+    const uint64_t k = m->steps;
+    uint32_t s = status;
+    size_t c;
+    size_t j;
+    if (k == 0u) {
+        for (c = 0u; c < TSG_METRICS_NE; ++c) {
+            m->e_first[c] = e[c];
+        }
+    }
+    for (c = 0u; c < TSG_METRICS_NE; ++c) {
+        const double v = e[c];
+        const double a = fabs(v);
+        const int out = !(a <= m->band[c]);
+        const double tmn = v < m->tail_min[c] ? v : m->tail_min[c];
+        const double tmx = v > m->tail_max[c] ? v : m->tail_max[c];
+        m->e_last[c] = v;
+        m->e_min[c] = v < m->e_min[c] ? v : m->e_min[c];
+        m->e_max[c] = v > m->e_max[c] ? v : m->e_max[c];
+        m->e_absmax[c] = a > m->e_absmax[c] ? a : m->e_absmax[c];
+        m->last_out[c] = out ? (int64_t)k : m->last_out[c];
+        m->tail_min[c] = out ? HUGE_VAL : tmn;
+        m->tail_max[c] = out ? -HUGE_VAL : tmx;
+    }
+    if (k >= m->final_start) {
+        for (c = 0u; c < TSG_METRICS_NE; ++c) {
+            const double v = e[c];
+            m->fin_min[c] = v < m->fin_min[c] ? v : m->fin_min[c];
+            m->fin_max[c] = v > m->fin_max[c] ? v : m->fin_max[c];
+        }
+    }
+    m->est_rows += 1u;
+    for (j = 0u; j < 4u; ++j) {
+        const double a = fabs(es[j]);
+        m->est_sq[j] += es[j] * es[j];
+        m->est_max[j] = a > m->est_max[j] ? a : m->est_max[j];
+    }
+    for (j = 0u; j < 2u; ++j) {
+        const double a = fabs(de[j]);
+        m->de_sq[j] += de[j] * de[j];
+        m->de_max[j] = a > m->de_max[j] ? a : m->de_max[j];
+    }
+    for (j = 0u; j < 4u; ++j) {
+        const double uj = u[j];
+        const double a = fabs(uj);
+        m->u_sq[j] += uj * uj;
+        m->u_max[j] = a > m->u_max[j] ? a : m->u_max[j];
+    }
+    for (j = 0u; j < 4u; ++j) { /* one loop: a loop of copies alone would become a call of memcpy */
+        const double uj = u[j];
+        if (k > 0u) {
+            m->u_tv[j] += fabs(uj - m->u_prev[j]);
+        }
+        m->u_prev[j] = uj;
+    }
+    for (j = 0u; s != 0u; ++j) {
+        if ((s & 1u) != 0u) {
+            m->status_bits[j] += 1u;
+        }
+        s >>= 1u;
+    }
+    m->steps = k + 1u;
+}
+
+/** @brief Adds one step (all but its time) to the accumulator: metrics_row_finite() for a step without NaN,
+ *         else metrics_row_any().
+ *  @param[in,out] m    accumulator
+ *  @param[in]     r    reference, 4
+ *  @param[in]     x    plant state, 4
+ *  @param[in]     xhat estimate before the step, 4
+ *  @param[in]     d    disturbance, 2
+ *  @param[in]     lhat disturbance estimate before the step, 2
+ *  @param[in]     u    command, 4
+ *  @param[in]     status step status */
+static void metrics_row(tsg_metrics_t *m, const double *r, const double *x, const double *xhat, const double *d,
+                        const double *lhat, const double *u, uint32_t status)
+{
+    double e[TSG_METRICS_NE];
+    double es[4];
+    double de[2];
+    double sum;
+    size_t j;
+    for (j = 0u; j < 4u; ++j) {
+        e[j] = r[j] - xhat[j];
+        e[4u + j] = r[j] - x[j];
+        es[j] = x[j] - xhat[j];
+    }
+    de[0] = d[0] - lhat[0];
+    de[1] = d[1] - lhat[1];
+    /* NaN in any of them makes the sum NaN (so may infinities; then the general path runs, as exact) */
+    sum = ((e[0] + e[1]) + (e[2] + e[3])) + ((e[4] + e[5]) + (e[6] + e[7]));
+    sum += ((es[0] + es[1]) + (es[2] + es[3])) + ((de[0] + de[1]) + ((u[0] + u[1]) + (u[2] + u[3])));
+    if (isnan(sum)) {
+        metrics_row_any(m, r, x, xhat, d, lhat, u, status);
+    } else {
+        metrics_row_finite(m, e, es, de, u, status);
+    }
 }
 
 /** @brief Adds the time of one step to the accumulator.
