@@ -100,7 +100,10 @@ static uint64_t rotl(uint64_t x, unsigned k)
     return (x << k) | (x >> (64u - k));
 }
 
-uint64_t tsg_rng_next(tsg_rng_t *g)
+/** @brief Next output of xoshiro256** (tsg_rng_next(), which a shared library may interpose: not inlined).
+ *  @param[in,out] g generator
+ *  @return the output */
+static inline uint64_t next_output(tsg_rng_t *g)
 {
     uint64_t *s = g->s;
     const uint64_t result = rotl(s[1] * 5u, 7u) * 9u;
@@ -114,18 +117,27 @@ uint64_t tsg_rng_next(tsg_rng_t *g)
     return result;
 }
 
+uint64_t tsg_rng_next(tsg_rng_t *g)
+{
+    return next_output(g);
+}
+
 /** @brief A uniform in the open interval (0, 1).
  *  @param[in,out] g generator
  *  @return ((x >> 11) + 1/2) 2^-53 */
 static double uniform_open(tsg_rng_t *g)
 {
-    return ((double)(tsg_rng_next(g) >> 11) + 0.5) * (1.0 / 9007199254740992.0);
+    return ((double)(next_output(g) >> 11) + 0.5) * (1.0 / 9007199254740992.0);
 }
 
-double tsg_rng_normal(tsg_rng_t *g)
+/** @brief The ziggurat from a first output x on: the layer test, then the tail or the wedge, then next outputs.
+ *  @param[in,out] g generator
+ *  @param[in]     x0 the first output
+ *  @return the value */
+static double normal_from(tsg_rng_t *g, uint64_t x0)
 {
+    uint64_t x = x0;
     for (;;) {
-        const uint64_t x = tsg_rng_next(g);
         const size_t i = (size_t)(x & 0x7Fu);
         const double u = 2.0 * ((double)(x >> 11) * (1.0 / 9007199254740992.0)) - 1.0;
         if (fabs(u) < zig_r[i]) {
@@ -148,13 +160,33 @@ double tsg_rng_normal(tsg_rng_t *g)
                 return v;
             }
         }
+        x = next_output(g);
     }
+}
+
+/** @brief Next standard normal value (tsg_rng_normal()): the layer test inline, the rest in normal_from().
+ *  @param[in,out] g generator
+ *  @return the value */
+static inline double normal(tsg_rng_t *g)
+{
+    const uint64_t x = next_output(g);
+    const size_t i = (size_t)(x & 0x7Fu);
+    const double u = 2.0 * ((double)(x >> 11) * (1.0 / 9007199254740992.0)) - 1.0;
+    if (fabs(u) < zig_r[i]) {
+        return u * zig_x[i];
+    }
+    return normal_from(g, x);
+}
+
+double tsg_rng_normal(tsg_rng_t *g)
+{
+    return normal(g);
 }
 
 void tsg_rng_normal2(tsg_rng_t *g, double z[2])
 {
-    z[0] = tsg_rng_normal(g);
-    z[1] = tsg_rng_normal(g);
+    z[0] = normal(g);
+    z[1] = normal(g);
 }
 
 void tsg_rng_normals(tsg_rng_t *g, size_t n, double *out)

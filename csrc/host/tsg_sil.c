@@ -718,13 +718,13 @@ static void block_noise(tsg_sil_batch_t *b, size_t base, size_t nl, double dg[6]
             const double c = b->ou_b[t * p + i];
             const double rx = b->ou_rms[(2u * t) * p + i];
             const double ry = b->ou_rms[(2u * t + 1u) * p + i];
-            double w[2];
             dg[0][l] += rx * *zx;
             dg[1][l] += ry * *zy;
             for (q = 1u; q < 3u; ++q) {
-                tsg_rng_normal2(&b->ou_rng[t * b->n_inst + i], w);
-                *zx = a * *zx + c * w[0];
-                *zy = a * *zy + c * w[1];
+                const double w0 = tsg_rng_normal(&b->ou_rng[t * b->n_inst + i]);
+                const double w1 = tsg_rng_normal(&b->ou_rng[t * b->n_inst + i]);
+                *zx = a * *zx + c * w0;
+                *zy = a * *zy + c * w1;
                 dg[2u * q][l] += rx * *zx;
                 dg[2u * q + 1u][l] += ry * *zy;
             }
@@ -879,10 +879,12 @@ static void instance_step(const tsg_sil_config_t *cfg, tsg_sil_batch_t *b, size_
     int64_t ns = -1;
     size_t j;
     if (b->sens_rms[i] != 0.0 || b->sens_rms[p + i] != 0.0) {
-        double z[2];
-        tsg_rng_normal2(&b->sens_rng[i], z);
-        noise[0] = z[0] * b->sens_rms[i];
-        noise[1] = z[1] * b->sens_rms[p + i];
+        /* two calls, not tsg_rng_normal2(): its pair, stored as two doubles and read back as one vector,
+         * would stall on the store forwarding */
+        const double z0 = tsg_rng_normal(&b->sens_rng[i]);
+        const double z1 = tsg_rng_normal(&b->sens_rng[i]);
+        noise[0] = z0 * b->sens_rms[i];
+        noise[1] = z1 * b->sens_rms[p + i];
     }
     if (fault) {
         noise[0] = (double)NAN;
