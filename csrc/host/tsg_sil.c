@@ -340,7 +340,7 @@ static void metrics_row_any(tsg_metrics_t *m, const double *r, const double *x, 
  *  @param[in]     de d - lhat, 2
  *  @param[in]     u  command, 4
  *  @param[in]     status step status */
-TSG_SIL_CLONES static void metrics_row_finite(tsg_metrics_t *restrict m, const double e[restrict TSG_METRICS_NE],
+static TSG_SIL_INLINE void metrics_row_finite(tsg_metrics_t *restrict m, const double e[restrict TSG_METRICS_NE],
                                const double es[restrict 4], const double de[restrict 2], const double u[restrict 4],
                                uint32_t status)
 {
@@ -417,8 +417,8 @@ TSG_SIL_CLONES static void metrics_row_finite(tsg_metrics_t *restrict m, const d
  *  @param[in]     lhat disturbance estimate before the step, 2
  *  @param[in]     u    command, 4
  *  @param[in]     status step status */
-static void metrics_row(tsg_metrics_t *m, const double *r, const double *x, const double *xhat, const double *d,
-                        const double *lhat, const double *u, uint32_t status)
+TSG_SIL_CLONES static void metrics_row(tsg_metrics_t *m, const double *r, const double *x, const double *xhat,
+                                       const double *d, const double *lhat, const double *u, uint32_t status)
 {
     double e[TSG_METRICS_NE];
     double es[4];
