@@ -20,6 +20,12 @@
 #define TSG_SIL_INLINE __attribute__((always_inline)) inline
 #endif
 #endif
+/* Loops of the batched plant that GCC's -O2 keeps (4 state rows): unrolled. */
+#if defined(__GNUC__) && !defined(__clang__)
+#define TSG_SIL_UNROLL _Pragma("GCC unroll 8")
+#else
+#define TSG_SIL_UNROLL
+#endif
 #ifndef TSG_SIL_CLONES
 #define TSG_SIL_CLONES
 #define TSG_SIL_INLINE inline
@@ -671,24 +677,28 @@ static TSG_SIL_INLINE void rk4_lanes(const double c[restrict 10][TSG_SIL_LANES],
     size_t j;
     size_t l;
     rhs_lanes(c, (const double(*)[TSG_SIL_LANES])X, u, &dg[0], k1, nl);
+    TSG_SIL_UNROLL
     for (j = 0u; j < 4u; ++j) {
         for (l = 0u; l < nl; ++l) {
             t[j][l] = X[j][l] + hdt * k1[j][l];
         }
     }
     rhs_lanes(c, (const double(*)[TSG_SIL_LANES])t, u, &dg[2], k2, nl);
+    TSG_SIL_UNROLL
     for (j = 0u; j < 4u; ++j) {
         for (l = 0u; l < nl; ++l) {
             t[j][l] = X[j][l] + hdt * k2[j][l];
         }
     }
     rhs_lanes(c, (const double(*)[TSG_SIL_LANES])t, u, &dg[2], k3, nl);
+    TSG_SIL_UNROLL
     for (j = 0u; j < 4u; ++j) {
         for (l = 0u; l < nl; ++l) {
             t[j][l] = X[j][l] + dt * k3[j][l];
         }
     }
     rhs_lanes(c, (const double(*)[TSG_SIL_LANES])t, u, &dg[4], k4, nl);
+    TSG_SIL_UNROLL
     for (j = 0u; j < 4u; ++j) {
         for (l = 0u; l < nl; ++l) {
             X[j][l] = X[j][l] + sdt * (k1[j][l] + 2.0 * k2[j][l] + 2.0 * k3[j][l] + k4[j][l]);
