@@ -20,7 +20,8 @@
 #define TSG_SIL_INLINE __attribute__((always_inline)) inline
 #endif
 #endif
-/* Loops of the batched plant that GCC's -O2 keeps (4 state rows): unrolled. */
+/* Short loops over state rows, commands and coefficients that GCC's -O2 keeps: unrolled (no counters, no
+ * address arithmetic; the same operations in the same order). */
 #if defined(__GNUC__) && !defined(__clang__)
 #define TSG_SIL_UNROLL _Pragma("GCC unroll 8")
 #else
@@ -760,11 +761,13 @@ static TSG_SIL_INLINE void plant_lanes(tsg_sil_batch_t *b, size_t base, const do
     int sub;
     size_t j;
     size_t l;
+    TSG_SIL_UNROLL
     for (j = 0u; j < 10u; ++j) {
         for (l = 0u; l < nl; ++l) {
             c[j][l] = b->coef[j * p + base + l];
         }
     }
+    TSG_SIL_UNROLL
     for (j = 0u; j < 4u; ++j) {
         for (l = 0u; l < nl; ++l) {
             X[j][l] = b->X[j * p + base + l];
@@ -773,6 +776,7 @@ static TSG_SIL_INLINE void plant_lanes(tsg_sil_batch_t *b, size_t base, const do
     }
     for (sub = 0; sub < nsub; ++sub) {
         const double(*ds)[2] = &dsg[2 * sub];
+        TSG_SIL_UNROLL
         for (j = 0u; j < 6u; ++j) {
             const double v = ds[j / 2u][j % 2u];
             for (l = 0u; l < nl; ++l) {
@@ -785,6 +789,7 @@ static TSG_SIL_INLINE void plant_lanes(tsg_sil_batch_t *b, size_t base, const do
         rk4_lanes((const double(*)[TSG_SIL_LANES])c, X, (const double(*)[TSG_SIL_LANES])u,
                   (const double(*)[TSG_SIL_LANES])dg, dt, nl);
     }
+    TSG_SIL_UNROLL
     for (j = 0u; j < 4u; ++j) {
         for (l = 0u; l < nl; ++l) {
             b->X[j * p + base + l] = X[j][l];
@@ -900,12 +905,14 @@ static void instance_step(const tsg_sil_config_t *cfg, tsg_sil_batch_t *b, size_
         noise[0] = (double)NAN;
         noise[1] = (double)NAN;
     }
+    TSG_SIL_UNROLL
     for (j = 0u; j < 4u; ++j) {
         xs[j] = b->X[j * p + i];
         xh[j] = (double)inst->xhat[j];
     }
     lh[0] = (double)inst->lhat[0];
     lh[1] = (double)inst->lhat[1];
+    TSG_SIL_UNROLL
     for (j = 0u; j < 2u; ++j) {
         double m = xs[j] + noise[j];
         if (cfg->quant > 0.0) {
@@ -922,16 +929,19 @@ static void instance_step(const tsg_sil_config_t *cfg, tsg_sil_batch_t *b, size_
         status = cfg->step != NULL ? cfg->step(cfg->step_ctx, inst, y, rc, vc, u) : tsg_step(inst, y, rc, vc, u);
     }
     if ((status & TSG_STATUS_ERR_MASK) != 0u && cfg->hold_on_error) {
+        TSG_SIL_UNROLL
         for (j = 0u; j < 4u; ++j) {
             u[j] = (tsg_real_t)b->u_valid[j * p + i];
         }
     } else if ((status & TSG_STATUS_ERR_MASK) == 0u) {
+        TSG_SIL_UNROLL
         for (j = 0u; j < 4u; ++j) {
             b->u_valid[j * p + i] = (double)u[j];
         }
     } else {
         /* u = 0 as the core wrote it */
     }
+    TSG_SIL_UNROLL
     for (j = 0u; j < 4u; ++j) {
         const double uc = (double)u[j];
         double a = cfg->delay ? b->u_prev[j * p + i] : uc;
@@ -955,6 +965,7 @@ static void instance_step(const tsg_sil_config_t *cfg, tsg_sil_batch_t *b, size_
         b->pin[2u * p + i] = ua[off];
         b->pin[3u * p + i] = ua[off + 1u];
     } else {
+        TSG_SIL_UNROLL
         for (j = 0u; j < 4u; ++j) {
             b->pin[j * p + i] = ua[j];
         }
@@ -977,11 +988,13 @@ static void instance_step(const tsg_sil_config_t *cfg, tsg_sil_batch_t *b, size_
         }
     }
     if (b->k >= b->after_start) {
+        TSG_SIL_UNROLL
         for (j = 0u; j < 4u; ++j) {
             absmax(rd[j] - xs[j], &b->after_max[j * b->n_inst + i], &b->after_nan[j * b->n_inst + i]);
         }
     }
     if (tr != NULL) {
+        TSG_SIL_UNROLL
         for (j = 0u; j < 4u; ++j) {
             if (tr->x != NULL) {
                 tr->x[row * 4u + j] = xs[j];
@@ -1002,6 +1015,7 @@ static void instance_step(const tsg_sil_config_t *cfg, tsg_sil_batch_t *b, size_
                 tr->v[row * 4u + j] = vd[j];
             }
         }
+        TSG_SIL_UNROLL
         for (j = 0u; j < 2u; ++j) {
             if (tr->y != NULL) {
                 tr->y[row * 2u + j] = (double)y[j];
