@@ -235,7 +235,7 @@ def test_budget_is_that_of_the_design_period_not_of_the_float_h(case1_pil):
     from tsgyro_rt import target
 
     setup, run, res = case1_pil
-    assert setup.h != 1e-5
+    assert float(setup.ctl.params.h) != 1e-5 and setup.h == 1e-5
     h, ts = target.header_timing(setup.scenario.header)
     assert res.loop_hz == 1.0 / (h * ts) == pytest.approx(1e5, rel=1e-12)
     assert res.budget_cycles == pytest.approx(1680.0, rel=1e-12)

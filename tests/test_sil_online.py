@@ -362,3 +362,15 @@ def test_sil_loop_and_metrics_compile_warning_free(cc, real, tmp_path):
     p = subprocess.run([cc, *flags, *([real] if real else []), f"-I{CSRC}", "-c", str(CSRC / "host" / "tsg_sil.c"),
                         "-o", str(tmp_path / "s.o")], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
+
+
+def test_a_float_run_keeps_the_period_and_budget_in_double():
+    """The float core keeps h in float32 (9.9999997e-6 for 1e-5); the loop, the plant and the
+    budget run at the timer's period: the header's h in double (budget 10,000 ns, not 9,999.9997)."""
+    sc = dataclasses.replace(load_scenario("paper_case1"), precision="float")
+    setup = sil.prepare(sc, duration=1e-3)
+    assert float(setup.ctl.params.h) != 1e-5  # the float core's constant
+    assert setup.h == 1e-5 == sil.loop_period(sc)
+    run = sil.execute(setup)
+    assert run.budget_ns == run.online["budget_ns"] == pytest.approx(1e4, rel=1e-15)
+    assert run.t[1] == 1e-5 and run.steps == 100

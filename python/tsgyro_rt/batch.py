@@ -32,7 +32,7 @@ from .design import load_design
 from .errors import TsgError
 from .model import Coefficients, coefficients
 from .scenario import Scenario
-from .sil import CHUNK, BatchLoop, build_controller, check_scenario, signals_key, steps_of
+from .sil import CHUNK, BatchLoop, build_controller, check_scenario, loop_period, signals_key, steps_of
 
 #: The clock is read around every TIMING_EVERY-th controller step of a batch (docs/performance.md: the cost).
 TIMING_EVERY = 64
@@ -105,7 +105,7 @@ def run_batch(scenarios: Sequence[Scenario], duration: float | None = None, afte
         raise TsgError(f"after must be a finite number, got {after!r}")
     first = scenarios[0]
     ctl, _, time_scale = build_controller(first)
-    h = float(ctl.params.h)
+    h = loop_period(first)
     steps = steps_of(first.duration if duration is None else duration, h)
     designs: dict[Path, Any] = {}
     members: list[tuple[Scenario, Coefficients]] = []

@@ -637,17 +637,9 @@ def pil_scenario(sc: Any) -> tuple[Any, list[str]]:
 
 
 def _loop_hz(setup: SilSetup) -> float:
-    """The loop rate of the budget, ``1 / (h time_scale)`` with the design's h in double (the header's,
-    as ``bench --target`` takes it), not the float core's rounded h of ``setup.h`` (1e-5 in float32 is
-    9.9999997e-6: a budget of 1679.99996 cycles, where a step of exactly 1680 would be a miss)."""
-    from .design import load_design
-    from .export import read_header
-
-    sc = setup.scenario
-    h = read_header(sc.header).h if sc.header is not None else None
-    if h is None:
-        h = load_design(sc.design).h
-    return 1.0 / (h * setup.time_scale)
+    """The loop rate of the budget, ``1 / (h time_scale)`` with the loop's period in double
+    (:func:`tsgyro_rt.sil.loop_period`: the header's h, as ``bench --target`` takes it)."""
+    return 1.0 / (setup.h * setup.time_scale)
 
 
 def run(setup: SilSetup, mhz: float = DEFAULT_MHZ, specialized: bool = False, progress: ProgressFn | None = None,

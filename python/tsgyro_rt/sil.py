@@ -336,6 +336,20 @@ def plant_input_mode(nu: int, plant_actuation: str | None) -> int:
     return 2 if plant_actuation == "force" else 0
 
 
+def loop_period(sc: Scenario) -> float:
+    """The control period h of a scenario in double: the header's literal, or the design's h.
+
+    Not the float core's ``params.h`` (1e-5 in float32 is 9.9999997e-6): the loop, its
+    plant and the real-time budget run at the period the timer gives, whatever precision
+    the core keeps its constant in.
+    """
+    if sc.header is not None:
+        hh = read_header(sc.header).h
+        if hh is not None:
+            return float(hh)
+    return float(load_design(sc.design).h)
+
+
 def build_controller(sc: Scenario) -> tuple[Controller, Coefficients, float]:
     """The controller, the plant's coefficients and the time scale of a scenario.
 
@@ -661,7 +675,7 @@ def prepare(sc: Scenario, duration: float | None = None, trace_every: int | None
     """
     t_start = time.perf_counter()
     ctl, coef, time_scale = build_controller(sc)
-    h = float(ctl.params.h)
+    h = loop_period(sc)
     steps = steps_of(sc.duration if duration is None else duration, h)
     S = sc.substeps
     check_substeps(sc)
@@ -838,5 +852,5 @@ def progress_printer(stream: Any = None, min_seconds: float = 2.0) -> ProgressFn
 __all__ = ["CHUNK", "DIST_ROWS", "TRACE_ROWS", "TRACE_ROW_BYTES", "CHUNK_STEP_BYTES", "DIST_ROW_BYTES",
            "FIGURE_ROW_BYTES", "FIGURE_BASE_BYTES", "FIXED_BYTES", "MAX_STEPS", "MAX_SUBSTEPS", "SilRun",
            "default_trace_every", "available_memory", "memory_needed", "chunk_steps", "check_memory", "steps_of",
-           "build_controller", "SilSetup", "prepare", "run", "execute", "progress_printer", "MAX_TERMS", "SEED_MASK",
+           "loop_period", "build_controller", "SilSetup", "prepare", "run", "execute", "progress_printer", "MAX_TERMS", "SEED_MASK",
            "after_start", "signals_key", "check_substeps", "check_scenario", "BatchLoop"]
