@@ -73,7 +73,7 @@ def test_a_batch_with_different_shared_signals_is_split_and_still_equal(case1_sc
 
 
 @pytest.mark.parametrize("key,value", [("dob", False), ("precision", "float"), ("fast_pow", True),
-                                       ("duration", 0.5), ("substeps", 2)])
+                                       ("duration", 0.5), ("substeps", 2), ("step", None)])
 def test_run_batch_rejects_scenarios_that_do_not_share_the_controller(case1_sc, key, value):
     other = dataclasses.replace(case1_sc, **{key: value}, source="other.toml")
     with pytest.raises(TsgError, match=rf"other\.toml: {key} = .* differs from the first scenario's"):

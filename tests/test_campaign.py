@@ -308,6 +308,7 @@ def test_ctrl_c_leaves_only_complete_chunk_files(small_run, tmp_path, monkeypatc
 BAD = [
     ('[vary]\ndesign = { choice = ["x.toml"] }', "[vary].design", "controller"),
     ('[vary]\nheader = { choice = ["x.h"] }', "[vary].header", "controller"),
+    ('[vary]\nstep = { choice = ["x_step.c"] }', "[vary].step", "controller"),
     ('[vary]\ndob = { choice = [false] }', "[vary].dob", "controller"),
     ('[vary]\nprecision = { choice = ["float"] }', "[vary].precision", "controller"),
     ('[grid]\nfast_pow = [true]', "[grid].fast_pow", "controller"),

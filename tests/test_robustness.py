@@ -397,7 +397,7 @@ def test_outputs_inside_an_output_folder_cannot_overwrite_an_input(tmp_path):
                    r"is the input .*paper_case1\.toml; writing it would overwrite the input")
     sc = tmp_path / "sc.toml"
     sc.write_text(BUILTIN["paper_case1"].replace('design = "paper_case1.toml"', f'design = "{design}"')
-                  .replace('header = "paper_case1.h"\n', ""))
+                  .replace('header = "paper_case1.h"\n', "").replace('step = "paper_case1_step.c"\n', ""))
     s = tmp_path / "s"
     s.mkdir()
     (s / "metrics.json").symlink_to(sc)

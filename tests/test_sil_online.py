@@ -374,3 +374,24 @@ def test_a_float_run_keeps_the_period_and_budget_in_double():
     run = sil.execute(setup)
     assert run.budget_ns == run.online["budget_ns"] == pytest.approx(1e4, rel=1e-15)
     assert run.t[1] == 1e-5 and run.steps == 100
+
+
+def test_a_scenario_step_runs_the_specialized_step_with_the_same_bits():
+    """``step`` compiles the header's design-specialized step in place of the generic one: same run, bit for bit."""
+    from tsgyro_rt.scenario import BUILTIN
+
+    spec = load_scenario("paper_case1")
+    assert spec.step is not None and spec.step.name == "paper_case1_step.c"
+    generic = dataclasses.replace(spec, step=None)
+    a, b = sil.prepare(spec, duration=0.02, trace_every=1), sil.prepare(generic, duration=0.02, trace_every=1)
+    assert a.ctl.step_file is not None and b.ctl.step_file is None  # which step each one compiled
+    ra, rb = sil.execute(a), sil.execute(b)
+    for f in ("u", "X", "Xhat", "lhat", "status", "y"):
+        assert np.array_equal(getattr(ra, f), getattr(rb, f)), f
+    # dob = false changes the constants: the generic step runs them (a specialized one would refuse them)
+    off = sil.prepare(dataclasses.replace(spec, dob=False), duration=0.002)
+    assert off.ctl.step_file is None and float(off.ctl.params.bd) == 0.0
+    with pytest.raises(TsgError, match=r"step: a specialized step is compiled with its header"):
+        parse_scenario(BUILTIN["paper_case1"].replace('header = "paper_case1.h"\n', ""), "s.toml", base=GAINS)
+    with pytest.raises(TsgError, match=r"step: step file not found: .*nope_step\.c"):
+        parse_scenario(BUILTIN["paper_case1"].replace("paper_case1_step.c", "nope_step.c"), "s.toml", base=GAINS)

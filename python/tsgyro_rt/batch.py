@@ -38,7 +38,7 @@ from .sil import CHUNK, BatchLoop, build_controller, check_scenario, loop_period
 TIMING_EVERY = 64
 
 #: Scenario fields that must be equal across a batch: they make the controller.
-CONTROLLER_KEYS = ("design", "header", "dob", "precision", "fast_pow")
+CONTROLLER_KEYS = ("design", "header", "step", "dob", "precision", "fast_pow")
 
 
 def _same(a: Any, b: Any) -> bool:

@@ -48,6 +48,7 @@ import numpy as np
 
 from .design import TableReader, load_design, read_toml_text
 from .errors import DesignError, TsgError
+from .batch import CONTROLLER_KEYS, run_batch
 from .resources import gains_dir
 from .scenario import BUILTIN, UNCERTAIN, Scenario, scenario_from_data
 
@@ -68,7 +69,6 @@ QUANTILES = (0, 50, 95, 99, 100)
 #: Two-sided 95 % normal quantile of the Wilson interval.
 Z95 = 1.959963984540054
 #: Keys that would change the controller, shared by every run.
-CONTROLLER_KEYS = ("design", "header", "dob", "precision", "fast_pow")
 #: Keys every run shares by construction (the campaign sets duration itself).
 SHARED_KEYS = ("name", "duration", "substeps", "trace_every")
 #: Variable keys of the scenario format: number of elements (0: a number), or the value type.
@@ -488,7 +488,7 @@ def load_campaign(path: str | Path, runs: int | None = None) -> Campaign:
     camp = parse_campaign(text, str(p), p.resolve().parent, runs)
     _, _, _, sraw = _scenario_document(TableReader(str(p), {}), camp.scenario, p.resolve().parent)
     parts = [raw, sraw]
-    for key in ("design", "header"):  # the controller and plant files (checked to exist by the scenario)
+    for key in ("design", "header", "step"):  # the controller and plant files (checked to exist by the scenario)
         if isinstance(camp.document.get(key), str):
             f = Path(camp.document[key])
             parts.append((f if f.is_absolute() else camp.base / f).read_bytes())
@@ -635,7 +635,7 @@ def toml_text(doc: dict[str, Any]) -> str:
 def run_scenario_text(camp: Campaign, run: int) -> str:
     """A scenario file that reproduces run ``run`` with ``tsgyro-rt sil`` (absolute design and header paths)."""
     seed, values, doc = run_document(camp, run)
-    for key in ("design", "header"):
+    for key in ("design", "header", "step"):
         if key in doc:
             p = Path(doc[key])
             doc[key] = (p if p.is_absolute() else camp.base / p).resolve().as_posix()
@@ -657,8 +657,6 @@ def _evaluate(scenarios: Sequence[Scenario], duration: float, after: float) -> l
     ``true_error_after_max`` (max over steps k with k h >= after of |X_r - X| per
     component, NaN if any NaN there) and ``error`` (None).
     """
-    from .batch import run_batch
-
     return run_batch(scenarios, duration, after)
 
 

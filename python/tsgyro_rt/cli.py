@@ -206,7 +206,7 @@ def _cmd_sil(args: argparse.Namespace) -> int:
 
         text = BUILTIN[args.scenario]
         gains = gains_dir()
-        for key in ("design", "header"):  # absolute paths: the template works wherever it is saved
+        for key in ("design", "header", "step"):  # absolute paths: the template works wherever it is saved
             text = re.sub(rf'^{key} = "([^"]+)"', lambda m: f'{key} = "{(gains / m.group(1)).as_posix()}"',
                           text, flags=re.MULTILINE)
         print(text, end="")

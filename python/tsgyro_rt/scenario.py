@@ -281,6 +281,7 @@ class Scenario:
     source: str = "<memory>"
     trace_every: int | None = None
     plant_actuation: str | None = None
+    step: Path | None = None
 
     def reference(self, t: np.ndarray) -> np.ndarray:
         """X_r(t) = [Ax sin(wx t), Ay sin(wy t), derivatives], shape (len(t), 4)."""
@@ -328,6 +329,8 @@ def parse_scenario(text: str, source: str = "<memory>", base: Path | None = None
         name = "my_run"
         design = "gains/paper_case1.toml"   # required: controller design and plant parameters
         header = "gains/paper_case1.h"      # optional: run the core compiled with this header
+        step = "gains/paper_case1_step.c"   # optional, with header: its design-specialized step
+                                            # (tsgyro-rt synth --step): the same bits, faster
         precision = "double"                # or "float"
         fast_pow = false                    # true: core built with -DTSG_FAST_POW (fast float powers)
         duration = 1.0                      # model time
@@ -429,7 +432,7 @@ def scenario_from_data(data: dict[str, Any], source: str = "<memory>", base: Pat
 
 
 #: Top-level keys and sections of a scenario file.
-_TOP_KEYS = ("name", "design", "header", "precision", "fast_pow", "duration", "substeps", "rate", "x0", "xhat0", "dob",
+_TOP_KEYS = ("name", "design", "header", "step", "precision", "fast_pow", "duration", "substeps", "rate", "x0", "xhat0", "dob",
              "trace_every")
 _SECTIONS = ("reference", "disturbance", "plant_uncertainty", "sensor", "actuator", "metrics", "paper", "plant")
 
@@ -480,8 +483,15 @@ def _top_level(r: TableReader, data: dict[str, Any], base: Path) -> dict[str, An
         header = _resolve(base, r.string(data, "", "header", None))
         if not header.is_file():
             raise r.fail("header", f"header file not found: {header}")
+    step = None
+    if "step" in data:
+        if header is None:
+            raise r.fail("step", "a specialized step is compiled with its header: give header too")
+        step = _resolve(base, r.string(data, "", "step", None))
+        if not step.is_file():
+            raise r.fail("step", f"step file not found: {step}")
     x0 = r.array(data, "", "x0", (4,)) if "x0" in data else CASE1_X0.copy()
-    return dict(name=name, design=design, header=header,
+    return dict(name=name, design=design, header=header, step=step,
                 precision=r.string(data, "", "precision", "double", ("double", "float")),
                 fast_pow=r.boolean(data, "", "fast_pow", False),
                 duration=r.number(data, "", "duration", default=1.0, positive=True),
@@ -608,6 +618,7 @@ BUILTIN = {
 name = "paper_case1"
 design = "paper_case1.toml"
 header = "paper_case1.h"
+step = "paper_case1_step.c"
 duration = 1.0
 x0 = [0.005, 0.015, 0.0, 0.0]
 
@@ -629,6 +640,7 @@ band = [[-5.618e-12, 5.619e-12], [-4.358e-12, 4.358e-12], [-4.657e-11, 5.656e-11
 name = "paper_case2"
 design = "paper_case2.toml"
 header = "paper_case2.h"
+step = "paper_case2_step.c"
 duration = 1.0
 x0 = [0.05, 0.15, 0.0, 0.0]
 
@@ -649,6 +661,7 @@ settling_time = ["< 0.17", "< 0.1", "< 0.151", "~ 0"]
 name = "force_case1"
 design = "force_case1.toml"
 header = "force_case1.h"
+step = "force_case1_step.c"
 duration = 1.0
 x0 = [0.005, 0.015, 0.0, 0.0]
 
@@ -666,6 +679,7 @@ frequency = [6.283185307179586, 8.63937979737193]
 name = "force_case2"
 design = "force_case2.toml"
 header = "force_case2.h"
+step = "force_case2_step.c"
 duration = 1.0
 x0 = [0.05, 0.15, 0.0, 0.0]
 
@@ -683,6 +697,7 @@ frequency = [6.283185307179586, 6.283185307179586]
 name = "paper_case1_aug"
 design = "paper_case1_aug.toml"
 header = "paper_case1_aug.h"
+step = "paper_case1_aug_step.c"
 duration = 1.0
 x0 = [0.005, 0.015, 0.0, 0.0]
 
@@ -700,6 +715,7 @@ frequency = [6.283185307179586, 8.63937979737193]
 name = "force_case1_aug"
 design = "force_case1_aug.toml"
 header = "force_case1_aug.h"
+step = "force_case1_aug_step.c"
 duration = 1.0
 x0 = [0.005, 0.015, 0.0, 0.0]
 

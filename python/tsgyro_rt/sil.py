@@ -353,16 +353,18 @@ def loop_period(sc: Scenario) -> float:
 def build_controller(sc: Scenario) -> tuple[Controller, Coefficients, float]:
     """The controller, the plant's coefficients and the time scale of a scenario.
 
-    With a header the core is compiled with it (what firmware runs); otherwise the
-    design is synthesized now. ``dob = false`` switches the DOB off
+    With a header the core is compiled with it (what firmware runs), and with the
+    scenario's ``step`` the design-specialized step replaces the generic one (the same
+    bits); otherwise the design is synthesized now. ``dob = false`` switches the DOB off
     (:meth:`StepParams.without_dob`: bd = 0, and M = 0 for the augmented DOB).
     """
     design = load_design(sc.design)
     coef = coefficients(design.plant).scaled(sc.plant_uncertainty)
     if sc.header is not None:
-        ctl = Controller.from_header(sc.header, precision=sc.precision, fast_pow=sc.fast_pow)
+        ctl = Controller.from_header(sc.header, step=sc.step if sc.dob else None, precision=sc.precision,
+                                     fast_pow=sc.fast_pow)
         ts = read_header(sc.header).time_scale or design.time_scale
-        if not sc.dob:
+        if not sc.dob:  # other constants than the header's: the generic step (a specialized one refuses them)
             ctl = Controller(ctl.params.without_dob(), precision=sc.precision, fast_pow=sc.fast_pow)
     else:
         params: StepParams = from_synthesis(synthesize(design))
