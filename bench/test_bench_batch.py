@@ -6,7 +6,8 @@ substeps, one process: the plant's stiffness, damping and coupling spread (norma
 instance-steps per second of the whole ``run_batch`` call and of the C loop alone,
 against ``sil.run`` of one of the runs (the K = 1 loop, every step timed), and the
 same batch with the clock around every step (timing_every = 1) to show what the
-sampled timing saves.
+sampled timing saves, and the same batch on the generic step (the built-in runs the
+header's design-specialized step, scenario key ``step``), rounds interleaved.
 """
 
 from __future__ import annotations
@@ -58,7 +59,12 @@ def test_batch_throughput(benchmark):
     batch.run_batch(scs[:2], duration=0.001)  # compile/load the header build outside the timing
     steps = sil.steps_of(DURATION, 1e-5) * RUNS
     benchmark.pedantic(batch.run_batch, args=(scs,), kwargs={"duration": DURATION}, rounds=3, iterations=1)
-    wall, c_s = min(_c_loop_seconds(scs, batch.TIMING_EVERY) for _ in range(3))
+    generic = [dataclasses.replace(sc, step=None) for sc in scs]
+    batch.run_batch(generic[:2], duration=0.001)
+    rounds = [(_c_loop_seconds(scs, batch.TIMING_EVERY), _c_loop_seconds(generic, batch.TIMING_EVERY))
+              for _ in range(5)]
+    wall, c_s = min(r[0] for r in rounds)
+    wall_g, c_g = min(r[1] for r in rounds)
     wall1, c1 = min(_c_loop_seconds(scs, 1) for _ in range(3))
     single = min((sil.run(scs[0], duration=DURATION) for _ in range(3)),
                  key=lambda r: r.time_split["loop_wall_s"])
@@ -66,6 +72,8 @@ def test_batch_throughput(benchmark):
         "runs": RUNS, "instance_steps": steps,
         "batch_instance_steps_per_s": steps / wall,
         "batch_c_loop_instance_steps_per_s": steps / c_s,
+        "batch_generic_step_instance_steps_per_s": steps / wall_g,
+        "batch_generic_step_c_loop_instance_steps_per_s": steps / c_g,
         "batch_timing_every_1_instance_steps_per_s": steps / wall1,
         "batch_timing_every_1_c_loop_instance_steps_per_s": steps / c1,
         "sil_single_run_steps_per_s": single.time_split["steps_per_s"],

@@ -290,3 +290,14 @@ def test_a_force_design_batch_keeps_sigma_and_equals_sil():
         on = sil.run(runs[i], duration=0.01).online
         assert "sigma" in res[i] and res[i]["sigma"] == on["sigma"]
         assert {k: v for k, v in without_timing(res[i]).items() if k != "true_error_after_max"} == without_timing(on)
+
+
+def test_lanes_is_the_c_loops_block_and_campaign_chunks_fill_it(case1_sc):
+    from tsgyro_rt import campaign
+
+    ctl, _, _ = sil.build_controller(case1_sc)
+    assert batch.LANES == int(ctl.binding.lib.TSG_SIL_LANES)
+    assert campaign.default_chunk(48, 1) == 16  # 12 runs a chunk would integrate 16 lanes
+    assert campaign.default_chunk(20, 1) == 5 and campaign.default_chunk(10_000, 2) == campaign.MAX_CHUNK
+    assert all(campaign.default_chunk(n, w) % batch.LANES == 0 or campaign.default_chunk(n, w) <= batch.LANES
+               for n in range(1, 3000, 7) for w in (1, 2, 3, 8))

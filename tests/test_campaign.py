@@ -643,3 +643,13 @@ def test_the_documented_campaign_files_are_valid():
     block = text.split("```toml\n", 1)[1].split("```", 1)[0]
     doc = campaign.parse_campaign(block, "docs/campaigns.md", root)
     assert doc.runs == 3000 and [p.key for p in doc.grid] == ["plant_uncertainty.e1"] and doc.after == 0.4
+
+
+def test_the_own_pool_is_started_and_warm_before_the_clock():
+    """Like a Dask cluster's, the own pool's start-up is not in wall_s: its processes are up when it returns."""
+    pool = campaign._own_pool(2)
+    try:
+        assert len(pool._processes) == 2 and all(p.is_alive() for p in pool._processes.values())
+        assert pool.submit(os.getpid).result() in pool._processes
+    finally:
+        pool.shutdown()

@@ -38,6 +38,8 @@ from .sil import CHUNK, BatchLoop, build_controller, check_scenario, loop_period
 TIMING_EVERY = 64
 
 #: Scenario fields that must be equal across a batch: they make the controller.
+LANES = 8
+"""Instances the C loop integrates side by side (``TSG_SIL_LANES``): a batch of a multiple of it pads nothing."""
 CONTROLLER_KEYS = ("design", "header", "step", "dob", "precision", "fast_pow")
 
 
@@ -141,4 +143,4 @@ def run_batch(scenarios: Sequence[Scenario], duration: float | None = None, afte
     return [o for o in out if o is not None]
 
 
-__all__ = ["TIMING_EVERY", "CONTROLLER_KEYS", "check_shared", "run_batch"]
+__all__ = ["TIMING_EVERY", "LANES", "CONTROLLER_KEYS", "check_shared", "run_batch"]

@@ -48,7 +48,7 @@ import numpy as np
 
 from .design import TableReader, load_design, read_toml_text
 from .errors import DesignError, TsgError
-from .batch import CONTROLLER_KEYS, run_batch
+from .batch import CONTROLLER_KEYS, LANES, run_batch
 from .resources import gains_dir
 from .scenario import BUILTIN, UNCERTAIN, Scenario, scenario_from_data
 
@@ -718,10 +718,11 @@ def run_chunk(camp: Campaign, chunk: int, index: int) -> list[dict[str, Any]]:
     """
     runs = chunk_runs(camp, chunk, index)
     prepared: list[tuple[int, int, dict[str, Any], Scenario | None, str | None]] = []
+    designs: dict[Path, Any] = {}  # the runs share a design: loaded once
     for r in runs:
         seed, values, doc = run_document(camp, r)
         try:
-            prepared.append((r, seed, values, scenario_from_data(doc, f"run {r}", camp.base), None))
+            prepared.append((r, seed, values, scenario_from_data(doc, f"run {r}", camp.base, designs), None))
         except TsgError as exc:
             prepared.append((r, seed, values, None, str(exc)))
     ok = [p for p in prepared if p[3] is not None]
@@ -1065,18 +1066,37 @@ def _workers_of(executor: Any) -> int:
     return int(getattr(executor, "_max_workers", 1) or 1)
 
 
+def _warm() -> None:
+    """Initializer of the own pool's processes: the imports a chunk needs, done as the process starts."""
+    from . import batch  # noqa: F401
+
+
 def _own_pool(workers: int) -> Any:
+    """The package's own process pool, its processes started and warm (:func:`_warm`) when it
+    returns: their start-up is not the campaign's wall time, as a Dask cluster's is not (a
+    pool spawns a process per submit while none is idle). A pool that breaks while starting
+    is returned as it is: the campaign's fault handling rebuilds it."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
 
     methods = multiprocessing.get_all_start_methods()
     ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else None)
-    return ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_warm)
+    try:
+        for f in [pool.submit(os.getpid) for _ in range(workers)]:
+            f.result()
+    except BrokenProcessPool:
+        pass
+    return pool
 
 
 def default_chunk(runs: int, workers: int) -> int:
-    """Runs per chunk: about CHUNKS_PER_WORKER chunks per worker, 1 to MAX_CHUNK runs."""
-    return max(1, min(MAX_CHUNK, -(-runs // (CHUNKS_PER_WORKER * max(1, workers)))))
+    """Runs per chunk: about CHUNKS_PER_WORKER chunks per worker, 1 to MAX_CHUNK runs, and above
+    :data:`~tsgyro_rt.batch.LANES` a multiple of it (the C loop integrates the plant in blocks of
+    LANES instances: 12 runs would integrate 16)."""
+    c = max(1, min(MAX_CHUNK, -(-runs // (CHUNKS_PER_WORKER * max(1, workers)))))
+    return min(MAX_CHUNK, -(-c // LANES) * LANES) if c > LANES else c
 
 
 def _manifest(camp: Campaign, chunk: int) -> dict[str, Any]:

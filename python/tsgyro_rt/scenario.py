@@ -399,7 +399,8 @@ def parse_scenario(text: str, source: str = "<memory>", base: Path | None = None
     return scenario_from_data(data, source, base)
 
 
-def scenario_from_data(data: dict[str, Any], source: str = "<memory>", base: Path | None = None) -> Scenario:
+def scenario_from_data(data: dict[str, Any], source: str = "<memory>", base: Path | None = None,
+                       designs: dict[Path, Any] | None = None) -> Scenario:
     """Validate an already-parsed scenario document (the dict ``tomllib`` gives) into a Scenario.
 
     The same checks and messages as :func:`parse_scenario`, which calls it; campaigns use it
@@ -413,6 +414,9 @@ def scenario_from_data(data: dict[str, Any], source: str = "<memory>", base: Pat
         Name for messages.
     base : Path, optional
         Folder that relative paths are resolved against (default: the current folder).
+    designs : dict, optional
+        The caller's cache of loaded designs by path (filled here): many scenarios of one
+        design (a campaign's chunk) load it once.
 
     Returns
     -------
@@ -427,7 +431,7 @@ def scenario_from_data(data: dict[str, Any], source: str = "<memory>", base: Pat
     r.check_keys("", data, _TOP_KEYS + _SECTIONS)
     return Scenario(**_top_level(r, data, Path.cwd() if base is None else base), **_reference(r, data),
                     **_disturbances(r, data), **_plant_uncertainty(r, data), **_sensor(r, data),
-                    **_actuator_sized(r, data, base), **_plant(r, data), **_metrics(r, data), **_paper(r, data),
+                    **_actuator_sized(r, data, base, designs), **_plant(r, data), **_metrics(r, data), **_paper(r, data),
                     source=source)
 
 
@@ -437,14 +441,18 @@ _TOP_KEYS = ("name", "design", "header", "step", "precision", "fast_pow", "durat
 _SECTIONS = ("reference", "disturbance", "plant_uncertainty", "sensor", "actuator", "metrics", "paper", "plant")
 
 
-def _actuator_sized(r: TableReader, data: dict[str, Any], base: Path | None) -> dict[str, Any]:
+def _actuator_sized(r: TableReader, data: dict[str, Any], base: Path | None,
+                    designs: dict[Path, Any] | None = None) -> dict[str, Any]:
     """``[actuator]`` with the default limits sized to the design's inputs (4, or 2 for a force design)."""
     out = _actuator(r, data)
     if out["act_max"] is None:
         from .design import load_design
 
-        design = _resolve(Path.cwd() if base is None else base, r.string(data, "", "design", None))
-        out["act_max"] = np.zeros(2 if load_design(design).smc.actuation == "force" else 4)
+        path = _resolve(Path.cwd() if base is None else base, r.string(data, "", "design", None))
+        cache: dict[Path, Any] = {} if designs is None else designs
+        if path not in cache:
+            cache[path] = load_design(path)
+        out["act_max"] = np.zeros(2 if cache[path].smc.actuation == "force" else 4)
     return out
 
 
