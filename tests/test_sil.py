@@ -262,3 +262,10 @@ def test_header_of_another_design_and_late_faults_are_warned(tmp_path, capsys):
     assert main(["sil", str(sc), "--out", str(tmp_path / "o"), "--no-plots"]) == 0
     err = capsys.readouterr().err
     assert "paper_case2.h was not generated from paper_case1.toml" in err and "past the end of the run" in err
+
+
+def test_sil_names_the_specialized_step_it_runs(tmp_path, capsys):
+    assert main(["sil", "paper_case1", "--duration", "0.001", "--no-plots", "--out", str(tmp_path / "o")]) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first.startswith("sil paper_case1: design paper_case1.toml, header paper_case1.h, "
+                            "specialized step paper_case1_step.c, double")

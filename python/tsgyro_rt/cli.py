@@ -234,8 +234,9 @@ def _cmd_sil(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else child_path(Path("out") / "sil", sc.name)
     check_output_dir(out)
     setup = sil.prepare(sc, duration=args.duration, trace_every=args.trace_every, plots=not args.no_plots)
+    step = setup.ctl.step_file
     print(f"sil {sc.name}: design {sc.design.name}" + (f", header {sc.header.name}" if sc.header else "")
-          + f", {sc.precision}, {setup.steps * setup.h:g} model time ({setup.steps:,} steps"
+          + (f", specialized step {step.name}" if step is not None else "") + f", {sc.precision}, {setup.steps * setup.h:g} model time ({setup.steps:,} steps"
           + (f", traces keep every {setup.trace_every}-th" if setup.trace_every > 1 else "") + ")")
     for note in pil_notes + setup.notes:
         print(f"tsgyro-rt: warning: {note}", file=sys.stderr)
