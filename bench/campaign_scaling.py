@@ -2,7 +2,8 @@
 
     .venv/bin/python bench/campaign_scaling.py [--runs 1000] [--duration 0.02]
 
-1. throughput per core: a 48-run campaign of 0.3 model time (paper_case1, 4 RK4 substeps) on one worker;
+1. throughput per core: a 48-run campaign of 0.3 model time (paper_case1, 4 RK4 substeps) on one worker,
+   5 times (median, min, max);
 2. scaling: a --runs campaign of --duration on the own process pool with 1 and 2 workers, and on a Dask
    LocalCluster of 2 single-thread worker processes (cluster start-up excluded: wall_s of summary.json is
    measured from the first submit).
@@ -43,9 +44,11 @@ def main() -> None:
         d = Path(tmp)
         f48 = d / "t48.toml"
         f48.write_text(FILE.format(runs=48, duration=0.3), encoding="utf-8")
-        s = campaign.run_campaign(f48, d / "t48", workers=1, plots=False).summary
-        print(f"48 runs x 0.3 model time, 1 worker: {s['wall_s']:.2f} s, "
-              f"{s['instance_steps_per_s']:,.0f} instance-steps/s")
+        # a 0.2 s campaign: one run says little on a shared machine, the median of 5 more
+        rates = sorted(campaign.run_campaign(f48, d / f"t48_{i}", workers=1, plots=False)
+                       .summary["instance_steps_per_s"] for i in range(5))
+        print(f"48 runs x 0.3 model time, 1 worker, 5 campaigns: median {rates[2]:,.0f} instance-steps/s "
+              f"(min {rates[0]:,.0f}, max {rates[-1]:,.0f})")
         f = d / "scale.toml"
         f.write_text(FILE.format(runs=args.runs, duration=args.duration), encoding="utf-8")
         walls = {}
