@@ -21,6 +21,7 @@ import shutil
 import sys
 from pathlib import Path
 from types import ModuleType
+from typing import Any, Callable
 
 from cffi import FFI
 
@@ -416,7 +417,6 @@ def compile_with_header(header: str | Path, precision: str = "double", fast_pow:
         A missing header or step file, a file that is not a gains header, missing C
         sources, or a failed compilation.
     """
-    from ._cache import cache_dir, cached_entry
     from .errors import BuildError
     from .resources import csrc_dir
 
@@ -441,29 +441,61 @@ def compile_with_header(header: str | Path, precision: str = "double", fast_pow:
                            header_copy=copy)
         except ValueError as exc:
             raise BuildError(str(exc)) from None
-        from ._capture import captured_output
+        what = f"{header}" + (f" and {step}" if step is not None else "")
+        compile_ffi(ffi, folder, f"{what}: compiling the core with this header failed", BuildError)
 
-        try:
-            with captured_output() as out:  # the compiler's messages go into the error, not the terminal
-                ffi.compile(tmpdir=str(folder), verbose=False)
-        except Exception as exc:  # cffi raises distutils/setuptools errors of several kinds
-            what = f"{header}" + (f" and {step}" if step is not None else "")
-            detail = out.text.strip()
-            raise BuildError(f"{what}: compiling the core with this header failed: {str(exc).splitlines()[0]}"
-                             + (f"\n{detail}" if detail else "")) from None
-        for p in folder.iterdir():  # keep the module, its C source and the header; drop the objects
-            if p.is_dir():
-                shutil.rmtree(p)
-            elif p.suffix in (".o", ".obj"):
-                p.unlink()
+    return load_cached_module(name, build, BuildError)
 
+
+def compile_ffi(ffi: Any, folder: Path, failed: str, error: type[Exception]) -> None:
+    """Compile a configured cffi builder into ``folder`` and keep only the module and its C source.
+
+    Parameters
+    ----------
+    ffi : cffi.FFI
+        With ``cdef`` and ``set_source`` done.
+    folder : Path
+        The (private) build folder of a cache entry.
+    failed : str
+        Start of the error message (the compiler's first line and its output follow).
+    error : exception class
+        Raised when the compilation fails (a TsgError subclass).
+    """
+    from ._capture import captured_output
+
+    try:
+        with captured_output() as out:  # the compiler's messages go into the error, not the terminal
+            ffi.compile(tmpdir=str(folder), verbose=False)
+    except Exception as exc:  # cffi raises distutils/setuptools errors of several kinds
+        detail = out.text.strip()
+        raise error(f"{failed}: {str(exc).splitlines()[0]}" + (f"\n{detail}" if detail else "")) from None
+    for p in folder.iterdir():  # keep the module and its sources; drop the objects
+        if p.is_dir():
+            shutil.rmtree(p)
+        elif p.suffix in (".o", ".obj"):
+            p.unlink()
+
+
+def load_cached_module(name: str, build: Callable[[Path], None], error: type[Exception]) -> ModuleType:
+    """The extension module ``name``: built by ``build(folder)`` into its run-time cache entry
+    (:func:`tsgyro_rt._cache.cached_entry`) unless it is there, then imported (once a process).
+
+    Raises
+    ------
+    error
+        A cache entry without the module.
+    """
+    from ._cache import cache_dir, cached_entry
+
+    if name in sys.modules:
+        return sys.modules[name]
     entry = cached_entry(cache_dir() / name, build)
     path = _module_file(entry, name)
     if path is None:
-        raise BuildError(f"{entry}: cache entry without the extension module {name}; delete the folder")
+        raise error(f"{entry}: cache entry without the extension module {name}; delete the folder")
     spec = importlib.util.spec_from_file_location(name, path)
     if spec is None or spec.loader is None:  # pragma: no cover
-        raise BuildError(f"cannot load {path}")
+        raise error(f"cannot load {path}")
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     sys.modules[name] = mod

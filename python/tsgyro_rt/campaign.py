@@ -389,12 +389,9 @@ def parse_campaign(text: str, source: str = "<memory>", base: Path | None = None
         raise DesignError(f"{source}: TOML syntax error: {exc}") from None
     r = TableReader(source, data)
     r.check_keys("", data, ("name", "scenario", "runs", "seed", "duration", "chunk", "vary", "grid", "spec"))
-    from .scenario import SCENARIO_NAME_RE
+    from .scenario import folder_name
 
-    name = r.string(data, "", "name", None)
-    if not SCENARIO_NAME_RE.fullmatch(name):
-        raise r.fail("name", f"must be 1 to 100 letters, digits, '_', '-' or '.', not starting with '.' or '-' "
-                             f"(it names the output folder), got {name!r}")
+    name = folder_name(r, data, None)
     doc, sbase, ssource, _ = _scenario_document(r, r.string(data, "", "scenario", None),
                                                 Path.cwd() if base is None else base)
     base_sc = scenario_from_data(doc, ssource, sbase)  # the scenario itself must be valid

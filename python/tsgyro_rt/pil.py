@@ -26,9 +26,7 @@ from __future__ import annotations
 import ctypes
 import dataclasses
 import hashlib
-import importlib.util
 import re
-import shutil
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -162,7 +160,7 @@ def host_module() -> ModuleType:
     """
     from cffi import FFI
 
-    from ._capture import captured_output
+    from ._build import compile_ffi, load_cached_module
 
     csrc = csrc_dir()
     h = hashlib.sha256(_CDEF.encode())
@@ -170,8 +168,6 @@ def host_module() -> ModuleType:
         h.update((csrc / name).read_bytes())
     h.update(sys.version.encode())
     name = f"_tsg_pil_host_{h.hexdigest()[:16]}"
-    if name in sys.modules:
-        return sys.modules[name]
 
     def build(folder: Path) -> None:
         ffi = FFI()
@@ -179,29 +175,9 @@ def host_module() -> ModuleType:
         ffi.set_source(name, '#include "host/tsg_pil_host.h"\n', sources=[str(csrc / "host/tsg_pil_host.c")],
                        include_dirs=[str(csrc)], define_macros=[("TSG_USE_FLOAT", "1")],
                        extra_compile_args=["-std=c99", "-O2", "-ffp-contract=off"])
-        try:
-            with captured_output() as out:
-                ffi.compile(tmpdir=str(folder), verbose=False)
-        except Exception as exc:  # cffi raises setuptools errors of several kinds
-            raise TargetError(f"compiling csrc/host/tsg_pil_host.c failed: {str(exc).splitlines()[0]}\n"
-                              f"{out.text.strip()}") from None
-        for p in folder.iterdir():
-            if p.is_dir():
-                shutil.rmtree(p)
-            elif p.suffix in (".o", ".obj"):
-                p.unlink()
+        compile_ffi(ffi, folder, "compiling csrc/host/tsg_pil_host.c failed", TargetError)
 
-    entry = cached_entry(cache_dir() / name, build)
-    found = sorted(p for p in entry.iterdir() if p.name.startswith(name + ".") and p.suffix in (".so", ".pyd"))
-    if not found:
-        raise TargetError(f"{entry}: cache entry without the module {name}; delete the folder")
-    spec = importlib.util.spec_from_file_location(name, found[0])
-    if spec is None or spec.loader is None:  # pragma: no cover
-        raise TargetError(f"cannot load {found[0]}")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    sys.modules[name] = mod
-    return mod
+    return load_cached_module(name, build, TargetError)
 
 
 # --------------------------------------------------------------------------------------

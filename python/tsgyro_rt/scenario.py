@@ -477,12 +477,19 @@ def _section(r: TableReader, data: dict[str, Any], name: str, allowed: tuple[str
     return t
 
 
-def _top_level(r: TableReader, data: dict[str, Any], base: Path) -> dict[str, Any]:
-    """The top-level keys: name, controller (design, header, precision), run length, initial states."""
-    name = r.string(data, "", "name", "scenario")
+def folder_name(r: TableReader, data: dict[str, Any], default: str | None) -> str:
+    """The top-level ``name`` of a scenario or campaign file, which names an output folder
+    (:data:`SCENARIO_NAME_RE`), or DesignError naming the key."""
+    name = r.string(data, "", "name", default)
     if not SCENARIO_NAME_RE.fullmatch(name):
         raise r.fail("name", f"must be 1 to 100 letters, digits, '_', '-' or '.', not starting with '.' or '-' "
                              f"(it names the output folder), got {name!r}")
+    return name
+
+
+def _top_level(r: TableReader, data: dict[str, Any], base: Path) -> dict[str, Any]:
+    """The top-level keys: name, controller (design, header, precision), run length, initial states."""
+    name = folder_name(r, data, "scenario")
     design = _resolve(base, r.string(data, "", "design", None))
     if not design.is_file():
         raise r.fail("design", f"design file not found: {design}")
@@ -758,5 +765,5 @@ def load_scenario(name_or_path: str) -> Scenario:
 
 __all__ = ["paper_reference", "SineDisturbance", "CASE1_DISTURBANCE", "CASE1_X0", "discrete_rate",
            "reference_closed_loop", "SCENARIO_NAME_RE", "RATES", "DIST_KINDS", "UNCERTAIN", "DisturbanceTerm",
-           "NoiseStream", "DisturbanceStream", "Scenario", "parse_scenario", "scenario_from_data", "BUILTIN",
+           "NoiseStream", "DisturbanceStream", "Scenario", "folder_name", "parse_scenario", "scenario_from_data", "BUILTIN",
            "load_scenario"]
