@@ -507,7 +507,7 @@ def test_a_broken_own_pool_is_rebuilt_and_its_chunks_retried(small_run, tmp_path
     class Pool:
         """The own pool's stand-in: the first one breaks on its first task, as when a worker is killed."""
 
-        def __init__(self, workers: int) -> None:
+        def __init__(self, workers: int, camp: object = None) -> None:
             self.inner = ThreadPoolExecutor(max_workers=workers)
             self.broken = not made
             self.shut = False
@@ -555,7 +555,7 @@ class _Killing:
     killed: list[int] = []
     always = False
 
-    def __init__(self, workers: int) -> None:
+    def __init__(self, workers: int, camp: object = None) -> None:
         from concurrent.futures import ProcessPoolExecutor
 
         self.pool = ProcessPoolExecutor(max_workers=workers)
@@ -653,3 +653,68 @@ def test_the_own_pool_is_started_and_warm_before_the_clock():
         assert pool.submit(os.getpid).result() in pool._processes
     finally:
         pool.shutdown()
+
+
+def _core_modules() -> list[str]:
+    """The names of the compiled cores with a header loaded in this process."""
+    return sorted(m for m in sys.modules if m.startswith("_tsg_hdr_"))
+
+
+def test_the_own_pool_loads_the_campaigns_controller_as_it_starts(tmp_path):
+    """Loading the core is start-up (as a process's own is), not the first chunk's time."""
+    camp = campaign.load_campaign(_write(tmp_path))
+    pool = campaign._own_pool(1, camp)
+    try:
+        assert pool.submit(_core_modules).result() != []
+    finally:
+        pool.shutdown()
+    bare = campaign._own_pool(1)
+    try:
+        assert bare.submit(_core_modules).result() == []
+    finally:
+        bare.shutdown()
+
+
+def test_dask_workers_are_warmed_with_client_run_and_a_failure_is_left_to_the_chunks(tmp_path):
+    camp = campaign.load_campaign(_write(tmp_path))
+    calls = []
+
+    class Client:
+        def run(self, fn, *args):  # type: ignore[no-untyped-def]
+            calls.append((fn, args))
+            raise OSError("a worker went away")
+
+    campaign._warm_dask(Client(), camp)  # no exception: the chunks report what fails
+    assert calls == [(campaign._warm, (camp,))]
+
+
+def test_a_chunk_reads_its_design_once(tmp_path, monkeypatch):
+    from tsgyro_rt import design
+
+    camp = campaign.load_campaign(_write(tmp_path))
+    campaign.run_chunk(camp, 3, 0)  # the controller compiled and loaded
+    read = []
+    orig = design.load_design
+    monkeypatch.setattr(design, "load_design", lambda p: read.append(p) or orig(p))
+    rows = campaign.run_chunk(camp, 3, 0)
+    assert len(rows) == 3 and all(r["error"] is None for r in rows)
+    assert len(read) == 1
+
+
+def test_a_runs_document_leaves_the_campaigns_and_other_runs_documents_as_they_were(tmp_path):
+    import copy
+
+    text = SMALL.replace("[grid]", '"disturbance.0.rms" = { uniform = [1e-4, 1e-3] }\n\n[grid]')
+    base = tmp_path / "s.toml"
+    base.write_text('name = "s"\ndesign = "%s"\n[[disturbance]]\nkind = "noise"\nrms = [0.0, 0.0]\n'
+                    "bandwidth = 100.0\n" % (Path(__file__).resolve().parents[1] / "gains" / "paper_case1.toml"),
+                    encoding="utf-8")
+    camp = campaign.load_campaign(_write(tmp_path, text.replace('scenario = "paper_case1"', 'scenario = "s.toml"')))
+    before = copy.deepcopy(camp.document)
+    docs = [campaign.run_document(camp, r)[2] for r in range(4)]
+    assert camp.document == before
+    for a, b in zip(docs, docs[1:]):
+        assert a["sensor"] is not b["sensor"] and a["sensor"]["seed"] != b["sensor"]["seed"]
+        assert a["disturbance"][0]["seed"] != b["disturbance"][0]["seed"]
+        assert a["plant_uncertainty"]["c1"] != b["plant_uncertainty"]["c1"] and a["x0"] != b["x0"]
+        assert a["xhat0"] == a["x0"] and a["disturbance"][0]["rms"] != b["disturbance"][0]["rms"]

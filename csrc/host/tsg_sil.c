@@ -10,13 +10,17 @@
 
 #include "tsg_clock.h"
 
-/* The batched plant is compiled for AVX2 as well where the compiler can dispatch on the
- * CPU at load time (GNU ifunc): the same IEEE operations in wider registers (no FMA
- * contraction: -ffp-contract=off holds for every clone), so the results do not depend
- * on the clone that runs. */
+/* The batched plant and the online metrics are compiled for AVX2 as well where the compiler
+ * can dispatch on the CPU at load time (GNU ifunc), and the blocks of the plant for AVX-512
+ * too (a block of TSG_SIL_LANES = 8 plants is one register per row): the same IEEE
+ * operations in wider registers (no FMA contraction: -ffp-contract=off holds for every
+ * clone), so the results do not depend on the clone that runs. The metrics' AVX-512 clone
+ * was slower: it reads its 8 errors, stored as two 4-wide halves, as one 8-wide vector, which
+ * stalls on the store forwarding. */
 #if defined(__x86_64__) && defined(__linux__) && defined(__has_attribute)
 #if __has_attribute(target_clones)
 #define TSG_SIL_CLONES __attribute__((target_clones("avx2", "default")))
+#define TSG_SIL_PLANT_CLONES __attribute__((target_clones("avx512f", "avx2", "default")))
 #define TSG_SIL_INLINE __attribute__((always_inline)) inline
 #endif
 #endif
@@ -29,6 +33,7 @@
 #endif
 #ifndef TSG_SIL_CLONES
 #define TSG_SIL_CLONES
+#define TSG_SIL_PLANT_CLONES
 #define TSG_SIL_INLINE inline
 #endif
 
@@ -803,7 +808,7 @@ static TSG_SIL_INLINE void plant_lanes(tsg_sil_batch_t *b, size_t base, const do
  *  @param[in]     dsg  shared disturbance at the 2 nsub + 1 grid points
  *  @param[in]     nsub substeps
  *  @param[in]     dt   step */
-TSG_SIL_CLONES static void plant_block(tsg_sil_batch_t *b, size_t base, const double (*dsg)[2], int nsub, double dt)
+TSG_SIL_PLANT_CLONES static void plant_block(tsg_sil_batch_t *b, size_t base, const double (*dsg)[2], int nsub, double dt)
 {
     plant_lanes(b, base, dsg, nsub, dt, TSG_SIL_LANES);
 }

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from .design import load_design
+from .design import Design, load_design_cached
 from .errors import TsgError
 from .model import Coefficients, coefficients
 from .scenario import Scenario
@@ -69,7 +69,7 @@ def check_shared(scenarios: Sequence[Scenario], duration: float | None = None) -
 
 
 def run_batch(scenarios: Sequence[Scenario], duration: float | None = None, after: float = 0.0,
-              timing_every: int = TIMING_EVERY) -> list[dict[str, Any]]:
+              timing_every: int = TIMING_EVERY, designs: dict[Path, Design] | None = None) -> list[dict[str, Any]]:
     """Run K scenarios of one controller in the batched C loop.
 
     Parameters
@@ -82,6 +82,9 @@ def run_batch(scenarios: Sequence[Scenario], duration: float | None = None, afte
         Start of the window of ``true_error_after_max`` (model time).
     timing_every : int
         The clock is read around every N-th step (default :data:`TIMING_EVERY`).
+    designs : dict, optional
+        The caller's cache of loaded designs by path (:func:`~tsgyro_rt.design.load_design_cached`):
+        a campaign's chunk reads its design once for its scenarios and this call.
 
     Returns
     -------
@@ -106,17 +109,16 @@ def run_batch(scenarios: Sequence[Scenario], duration: float | None = None, afte
     if not (isinstance(after, (int, float)) and math.isfinite(after)):
         raise TsgError(f"after must be a finite number, got {after!r}")
     first = scenarios[0]
-    ctl, _, time_scale = build_controller(first)
+    ctl, _, time_scale = build_controller(first, designs)
     h = loop_period(first)
     steps = steps_of(first.duration if duration is None else duration, h)
-    designs: dict[Path, Any] = {}
+    coefs: dict[Path, Coefficients] = {}
     members: list[tuple[Scenario, Coefficients]] = []
     for sc in scenarios:
         check_scenario(sc, ctl.nu)
-        key = sc.design.resolve()
-        if key not in designs:
-            designs[key] = coefficients(load_design(sc.design).plant)
-        members.append((sc, designs[key].scaled(sc.plant_uncertainty)))
+        if sc.design not in coefs:
+            coefs[sc.design] = coefficients(load_design_cached(sc.design, designs).plant)
+        members.append((sc, coefs[sc.design].scaled(sc.plant_uncertainty)))
     core = ctl.binding
     lam = np.asarray(ctl.params.lam, dtype=float) if ctl.nu == 2 else None
     groups: dict[tuple[Any, ...], list[int]] = {}

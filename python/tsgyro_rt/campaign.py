@@ -561,8 +561,16 @@ def run_document(camp: Campaign, run: int) -> tuple[int, dict[str, Any], dict[st
 
 def _with_values(document: dict[str, Any], values: dict[str, Any]) -> dict[str, Any]:
     """A copy of a scenario document with the varied keys set (``x0`` sets ``xhat0`` too,
-    unless ``xhat0`` is among the values)."""
-    doc = copy.deepcopy(document)
+    unless ``xhat0`` is among the values).
+
+    The copy is of the tables and of the disturbance terms, the only objects a run's keys
+    and seeds are set in; the values inside them are shared with ``document`` (the
+    scenario reader does not modify its document): a deep copy per run took more time than
+    validating the run's scenario.
+    """
+    doc = {k: (dict(v) if isinstance(v, dict)
+               else [dict(t) if isinstance(t, dict) else t for t in v] if k == "disturbance" and isinstance(v, list)
+               else v) for k, v in document.items()}
     for key, v in values.items():
         parts = key.split(".")
         if parts[0] == "disturbance":
@@ -646,15 +654,16 @@ def run_scenario_text(camp: Campaign, run: int) -> str:
 # Evaluation and rows
 # --------------------------------------------------------------------------------------
 
-def _evaluate(scenarios: Sequence[Scenario], duration: float, after: float) -> list[dict[str, Any]]:
+def _evaluate(scenarios: Sequence[Scenario], duration: float, after: float,
+              designs: dict[Path, Any] | None = None) -> list[dict[str, Any]]:
     """The metrics of each scenario: :func:`tsgyro_rt.batch.run_batch`, the batched C loop (one
     call advances the chunk's closed loops; step times sampled every ``TIMING_EVERY``-th step).
 
     One dict per scenario, in order: ``SilRun.online`` of the run, plus
     ``true_error_after_max`` (max over steps k with k h >= after of |X_r - X| per
-    component, NaN if any NaN there) and ``error`` (None).
+    component, NaN if any NaN there) and ``error`` (None). ``designs``: the chunk's cache of loaded designs.
     """
-    return run_batch(scenarios, duration, after)
+    return run_batch(scenarios, duration, after, designs=designs)
 
 
 def _nan_max(xs: Sequence[float]) -> float:
@@ -725,13 +734,13 @@ def run_chunk(camp: Campaign, chunk: int, index: int) -> list[dict[str, Any]]:
     ok = [p for p in prepared if p[3] is not None]
     scs = [p[3] for p in ok if p[3] is not None]
     try:
-        results: list[dict[str, Any] | None] = list(_evaluate(scs, camp.duration, camp.after))
+        results: list[dict[str, Any] | None] = list(_evaluate(scs, camp.duration, camp.after, designs))
         errors: list[str | None] = [None] * len(ok)
     except TsgError:  # one run the loop refuses: evaluate them one by one to find it
         results, errors = [], []
         for sc in scs:
             try:
-                results.append(_evaluate([sc], camp.duration, camp.after)[0])
+                results.append(_evaluate([sc], camp.duration, camp.after, designs)[0])
                 errors.append(None)
             except TsgError as exc:
                 results.append(None)
@@ -756,6 +765,7 @@ def _require_pyarrow() -> Any:
         raise TsgError(f"campaigns need the 'campaign' extra (pyarrow, dask[distributed]): {EXTRA_INSTALL}") from None
     import pyarrow as pa
 
+    pa.array([0.0])  # the first conversion of Python values imports pandas where it is installed (0.25 s): now
     return pa
 
 
@@ -1063,29 +1073,51 @@ def _workers_of(executor: Any) -> int:
     return int(getattr(executor, "_max_workers", 1) or 1)
 
 
-def _warm() -> None:
-    """Initializer of the own pool's processes: the imports a chunk needs, done as the process starts."""
-    from . import batch  # noqa: F401
+def _warm(camp: Campaign | None = None) -> None:
+    """Start-up of a worker process (the own pool's initializer; ``Client.run`` on Dask): the imports a
+    chunk needs and, with ``camp``, its controller, compiled or taken from the build cache and loaded.
+
+    A worker's first chunk then costs what the others cost: loading the campaign's core is
+    start-up, as the process's own is, not the campaign's wall time. A failure here is left
+    to the chunks, which report it.
+    """
+    from . import batch
+
+    if camp is not None:
+        try:
+            batch.build_controller(scenario_from_data(camp.document, camp.scenario, camp.base))
+        except TsgError:
+            pass
 
 
-def _own_pool(workers: int) -> Any:
-    """The package's own process pool, its processes started and warm (:func:`_warm`) when it
-    returns: their start-up is not the campaign's wall time, as a Dask cluster's is not (a
-    pool spawns a process per submit while none is idle). A pool that breaks while starting
-    is returned as it is: the campaign's fault handling rebuilds it."""
+def _own_pool(workers: int, camp: Campaign | None = None) -> Any:
+    """The package's own process pool, its processes started and warm (:func:`_warm`, with the
+    campaign's controller loaded) when it returns: their start-up is not the campaign's wall
+    time, as a Dask cluster's is not (a pool spawns a process per submit while none is idle).
+    A pool that breaks while starting is returned as it is: the campaign's fault handling
+    rebuilds it."""
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
     from concurrent.futures.process import BrokenProcessPool
 
     methods = multiprocessing.get_all_start_methods()
     ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else None)
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_warm)
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_warm, initargs=(camp,))
     try:
         for f in [pool.submit(os.getpid) for _ in range(workers)]:
             f.result()
     except BrokenProcessPool:
         pass
     return pool
+
+
+def _warm_dask(client: Any, camp: Campaign) -> None:
+    """:func:`_warm` on every worker of a Dask client (``Client.run``), before the clock starts, as the
+    own pool's processes are warm when they start. A failure is left to the chunks."""
+    try:
+        client.run(_warm, camp)
+    except Exception:  # a worker that cannot run it: its chunks report what fails
+        pass
 
 
 def default_chunk(runs: int, workers: int) -> int:
@@ -1208,7 +1240,9 @@ def run_campaign(path: str | Path, out: str | Path, executor: Any = None, resume
     nchunks = -(-camp.runs // chunk)
     todo = [i for i in range(nchunks) if not chunk_path(out, i).exists()]
     total_runs = sum(len(chunk_runs(camp, chunk, i)) for i in todo)
-    pools = [_own_pool(nworkers) if own else executor]  # the own pool, and any rebuilt one
+    pools = [_own_pool(nworkers, camp) if own else executor]  # the own pool, and any rebuilt one
+    if _is_dask(executor):
+        _warm_dask(executor, camp)
     t0 = time.perf_counter()
     ok = False
     try:
@@ -1297,7 +1331,7 @@ def _drive(camp: Campaign, chunk: int, todo: list[int], out: Path, sch: Any, poo
                 broken = own and isinstance(exc, BrokenProcessPool)
                 if broken and gen == generation:
                     pools[-1].shutdown(wait=False, cancel_futures=True)
-                    pools.append(_own_pool(workers))
+                    pools.append(_own_pool(workers, camp))
                     generation += 1
                 if broken and not alone:  # which chunk broke the pool is not known: run each alone
                     suspects.append((index, attempt))

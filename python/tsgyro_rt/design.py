@@ -530,6 +530,28 @@ def load_design(path: str | Path) -> Design:
     return replace(d, sha256=_sha256(raw))
 
 
+def load_design_cached(path: str | Path, cache: dict[Path, Design] | None) -> Design:
+    """:func:`load_design` through the caller's cache (by path; None: no cache): the runs of a
+    campaign's chunk share a design, which is then read and validated once.
+
+    Parameters
+    ----------
+    path : str or Path
+    cache : dict or None
+        Filled here.
+
+    Returns
+    -------
+    Design
+    """
+    if cache is None:
+        return load_design(path)
+    p = Path(path)
+    if p not in cache:
+        cache[p] = load_design(p)
+    return cache[p]
+
+
 __all__ = ["PLANT_KEYS", "METHODS", "DOB_METHODS", "DOB_FILTER_KEYS", "OBJECTIVES", "NAME_RE", "PlantParams", "ObserverSpec", "DobSpec", "SmcSpec",
            "Design", "TableReader", "dob_coefficients", "parse_design", "MAX_TOML_BYTES", "read_toml_text",
-           "load_design"]
+           "load_design", "load_design_cached"]

@@ -446,13 +446,10 @@ def _actuator_sized(r: TableReader, data: dict[str, Any], base: Path | None,
     """``[actuator]`` with the default limits sized to the design's inputs (4, or 2 for a force design)."""
     out = _actuator(r, data)
     if out["act_max"] is None:
-        from .design import load_design
+        from .design import load_design_cached
 
         path = _resolve(Path.cwd() if base is None else base, r.string(data, "", "design", None))
-        cache: dict[Path, Any] = {} if designs is None else designs
-        if path not in cache:
-            cache[path] = load_design(path)
-        out["act_max"] = np.zeros(2 if cache[path].smc.actuation == "force" else 4)
+        out["act_max"] = np.zeros(2 if load_design_cached(path, designs).smc.actuation == "force" else 4)
     return out
 
 

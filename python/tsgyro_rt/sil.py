@@ -27,7 +27,7 @@ from typing import IO, Any, Callable
 import numpy as np
 
 from .controller import Controller
-from .design import load_design
+from .design import Design, load_design, load_design_cached
 from .errors import TsgError
 from .export import read_header
 from .model import Coefficients, coefficients
@@ -350,15 +350,17 @@ def loop_period(sc: Scenario) -> float:
     return float(load_design(sc.design).h)
 
 
-def build_controller(sc: Scenario) -> tuple[Controller, Coefficients, float]:
+def build_controller(sc: Scenario, designs: dict[Path, Design] | None = None
+                     ) -> tuple[Controller, Coefficients, float]:
     """The controller, the plant's coefficients and the time scale of a scenario.
 
     With a header the core is compiled with it (what firmware runs), and with the
     scenario's ``step`` the design-specialized step replaces the generic one (the same
     bits); otherwise the design is synthesized now. ``dob = false`` switches the DOB off
     (:meth:`StepParams.without_dob`: bd = 0, and M = 0 for the augmented DOB).
+    ``designs`` is the caller's cache of loaded designs (:func:`~tsgyro_rt.design.load_design_cached`).
     """
-    design = load_design(sc.design)
+    design = load_design_cached(sc.design, designs)
     coef = coefficients(design.plant).scaled(sc.plant_uncertainty)
     if sc.header is not None:
         ctl = Controller.from_header(sc.header, step=sc.step if sc.dob else None, precision=sc.precision,
