@@ -1,17 +1,19 @@
 """Campaign throughput and scaling (docs/performance.md, "Campaigns"): not a test, a measurement.
 
-    .venv/bin/python bench/campaign_scaling.py [--runs 1000] [--duration 0.02]
+    .venv/bin/python bench/campaign_scaling.py [--runs 1000] [--duration 0.3] [--rounds 3] [--repeats 7]
 
 1. throughput per core: a 48-run campaign of 0.3 model time (paper_case1, 4 RK4 substeps) on one worker,
-   5 times (median, min, max);
+   --repeats times (median, min, max: one 0.2 s campaign says little on a shared machine);
 2. scaling: a --runs campaign of --duration on the own process pool with 1 and 2 workers, and on a Dask
-   LocalCluster of 2 single-thread worker processes (cluster start-up excluded: wall_s of summary.json is
-   measured from the first submit).
+   LocalCluster of 2 single-thread worker processes (started once; its start-up excluded, as the own
+   pool's: wall_s of summary.json is measured from the first submit), --rounds rounds interleaved; the
+   ratios are computed per round, and their median printed.
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import tempfile
 from pathlib import Path
 
@@ -36,37 +38,45 @@ true_position_max = 2e-3
 
 def main() -> None:
     """Run the measurements and print one line each."""
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--runs", type=int, default=1000)
-    ap.add_argument("--duration", type=float, default=0.02)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--runs", type=int, default=1000, help="runs of the scaling campaign (default 1000)")
+    ap.add_argument("--duration", type=float, default=0.3, help="model time of its runs (default 0.3)")
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds of the scaling runs (default 3)")
+    ap.add_argument("--repeats", type=int, default=7, help="48-run campaigns for the throughput (default 7)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="tsg-camp-bench-") as tmp:
         d = Path(tmp)
         f48 = d / "t48.toml"
         f48.write_text(FILE.format(runs=48, duration=0.3), encoding="utf-8")
-        # a 0.2 s campaign: one run says little on a shared machine, the median of 5 more
         rates = sorted(campaign.run_campaign(f48, d / f"t48_{i}", workers=1, plots=False)
-                       .summary["instance_steps_per_s"] for i in range(5))
-        print(f"48 runs x 0.3 model time, 1 worker, 5 campaigns: median {rates[2]:,.0f} instance-steps/s "
-              f"(min {rates[0]:,.0f}, max {rates[-1]:,.0f})")
+                       .summary["instance_steps_per_s"] for i in range(args.repeats))
+        print(f"48 runs x 0.3 model time, 1 worker, {args.repeats} campaigns: median "
+              f"{statistics.median(rates):,.0f} instance-steps/s (min {rates[0]:,.0f}, max {rates[-1]:,.0f})")
         f = d / "scale.toml"
         f.write_text(FILE.format(runs=args.runs, duration=args.duration), encoding="utf-8")
-        walls = {}
-        for w in (1, 2):
-            s = campaign.run_campaign(f, d / f"pool{w}", workers=w, plots=False).summary
-            walls[f"pool{w}"] = s["wall_s"]
-            print(f"{args.runs} runs x {args.duration} model time, process pool, {w} worker(s): {s['wall_s']:.2f} s, "
-                  f"{s['instance_steps_per_s']:,.0f} instance-steps/s")
         from distributed import Client, LocalCluster
 
+        walls: dict[str, list[float]] = {"pool1": [], "pool2": [], "dask": []}
         with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as lc, \
                 Client(lc) as client:
-            s = campaign.run_campaign(f, d / "dask", executor=client, plots=False).summary
-        walls["dask"] = s["wall_s"]
-        print(f"{args.runs} runs x {args.duration} model time, Dask LocalCluster, 2 workers: {s['wall_s']:.2f} s, "
-              f"{s['instance_steps_per_s']:,.0f} instance-steps/s")
-        print(f"2 workers / 1 worker: {walls['pool1'] / walls['pool2']:.2f}x; "
-              f"Dask / process pool (2 workers): {walls['dask'] / walls['pool2']:.2f}x")
+            for r in range(args.rounds):
+                for key in walls:
+                    out = d / f"{key}_{r}"
+                    s = (campaign.run_campaign(f, out, executor=client, plots=False) if key == "dask" else
+                         campaign.run_campaign(f, out, workers=int(key[-1]), plots=False)).summary
+                    walls[key].append(s["wall_s"])
+                print(f"round {r + 1}: {args.runs} runs x {args.duration} model time, wall s: process pool 1 worker "
+                      f"{walls['pool1'][-1]:.2f}, 2 workers {walls['pool2'][-1]:.2f}, Dask LocalCluster 2 workers "
+                      f"{walls['dask'][-1]:.2f}; 2 workers / 1 worker "
+                      f"{walls['pool1'][-1] / walls['pool2'][-1]:.2f}x, Dask / process pool "
+                      f"{walls['dask'][-1] / walls['pool2'][-1]:.2f}x")
+        steps = args.runs * round(args.duration / 1e-5)
+        scale = [a / b for a, b in zip(walls["pool1"], walls["pool2"])]
+        dask = [a / b for a, b in zip(walls["dask"], walls["pool2"])]
+        print(f"median of {args.rounds} rounds: 1 worker {statistics.median(walls['pool1']):.2f} s "
+              f"({steps / statistics.median(walls['pool1']):,.0f} instance-steps/s); "
+              f"2 workers / 1 worker {statistics.median(scale):.2f}x; "
+              f"Dask / process pool (2 workers) {statistics.median(dask):.2f}x")
 
 
 if __name__ == "__main__":
