@@ -301,3 +301,49 @@ def test_lanes_is_the_c_loops_block_and_campaign_chunks_fill_it(case1_sc):
     assert campaign.default_chunk(20, 1) == 5 and campaign.default_chunk(10_000, 2) == campaign.MAX_CHUNK
     assert all(campaign.default_chunk(n, w) % batch.LANES == 0 or campaign.default_chunk(n, w) <= batch.LANES
                for n in range(1, 3000, 7) for w in (1, 2, 3, 8))
+
+
+def _lean_view(full: dict, force: bool) -> dict:
+    """The keys of a lean run's metrics, taken from the full metrics of the same run."""
+    out = {"duration": full["duration"], "steps": full["steps"], "s": {"settling_time": full["s"]["settling_time"]},
+           "dob_error_rms": full["dob_error_rms"], "control": {"rms": full["control"]["rms"]},
+           "budget_ns": full["budget_ns"], "status_counts": full["status_counts"],
+           "true_error_after_max": full["true_error_after_max"]}
+    if force:
+        out["sigma"] = {"settling_time": full["sigma"]["settling_time"]}
+    return out
+
+
+def _same_nan(a: object, b: object) -> bool:
+    """Equal, NaN equal to NaN (json-like nested values)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same_nan(a[k], b[k]) for k in a)
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same_nan(x, y) for x, y in zip(a, b))
+    if isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b):
+        return True
+    return a == b
+
+
+def test_lean_metrics_equal_the_full_metrics_of_a_campaigns_columns(case1_sc):
+    """A campaign's loop accumulates its columns only: the same values, NaN faults and blow-ups included."""
+    scs = varied(case1_sc, 9)
+    scs[2] = dataclasses.replace(scs[2], nan_steps=(5, 6, 400))
+    scs[4] = dataclasses.replace(scs[4], x0=np.array([1e80, 1e80, 0.0, 0.0]))
+    scs = [dataclasses.replace(sc, s_band=[1e-6, 1e-4, 1e-3][i % 3]) for i, sc in enumerate(scs)]
+    groups = [scs, [dataclasses.replace(load_scenario("force_case1"), plant_uncertainty={"c2": 0.05 * i},
+                                        sensor_seed=i, noise_rms=np.array([1e-6, 1e-6]), s_band=1e-4,
+                                        act_max=np.array([30.0, 30.0]) if i % 2 else np.zeros(2))
+                for i in range(9)]]
+    for force, group in enumerate(groups):
+        full = batch.run_batch(group, duration=0.25, after=0.1)
+        lean = batch.run_batch(group, duration=0.25, after=0.1, lean=True)
+        for f, ln in zip(full, lean):
+            assert set(ln["step_ns"]) == {"median", "max"} and ln["error"] is None
+            assert _same_nan({k: v for k, v in ln.items() if k not in ("step_ns", "deadline_misses", "error")},
+                             _lean_view(f, bool(force)))
+        settled = [t for ln in lean for t in ln["sigma" if force else "s"]["settling_time"]]
+        assert any(t is not None and 0.0 < t < 0.25 for t in settled)  # settling is exercised
+        assert None in [t for ln in lean for t in ln["s"]["settling_time"]]  # and a run that does not settle
+        if not force:  # the NaN faults and the blow-up are counted
+            assert lean[2]["status_counts"]["ERR_INPUT"] == 3 and lean[4]["status_counts"]["ERR_INPUT"] > 3

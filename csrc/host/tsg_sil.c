@@ -454,6 +454,46 @@ TSG_SIL_CLONES static void metrics_row(tsg_metrics_t *m, const double *r, const 
     }
 }
 
+/** @brief Adds one step to the accumulators of a campaign's columns only (tsg_sil_batch_t.lean): the last step
+ *         outside the band of s (settling), the sums of (d - lhat)^2 and u^2, the status bits and the step
+ *         count, by the same operations as metrics_row() on them (NaN needs no other path there: it counts
+ *         as outside the band, and the sums propagate it); the other fields are left as they are.
+ *  @param[in,out] m    accumulator
+ *  @param[in]     r    reference, 4
+ *  @param[in]     xhat estimate before the step, 4
+ *  @param[in]     d    disturbance, 2
+ *  @param[in]     lhat disturbance estimate before the step, 2
+ *  @param[in]     u    command, 4
+ *  @param[in]     status step status */
+static void metrics_lean(tsg_metrics_t *restrict m, const double *r, const double *xhat, const double *d,
+                         const double *lhat, const double *u, uint32_t status)
+{
+    const uint64_t k = m->steps;
+    uint32_t s = status;
+    size_t j;
+    TSG_SIL_UNROLL
+    for (j = 0u; j < 4u; ++j) {
+        const double a = fabs(r[j] - xhat[j]);
+        m->last_out[j] = !(a <= m->band[j]) ? (int64_t)k : m->last_out[j];
+    }
+    TSG_SIL_UNROLL
+    for (j = 0u; j < 2u; ++j) {
+        const double de = d[j] - lhat[j];
+        m->de_sq[j] += de * de;
+    }
+    TSG_SIL_UNROLL
+    for (j = 0u; j < 4u; ++j) {
+        m->u_sq[j] += u[j] * u[j];
+    }
+    for (j = 0u; s != 0u; ++j) {
+        if ((s & 1u) != 0u) {
+            m->status_bits[j] += 1u;
+        }
+        s >>= 1u;
+    }
+    m->steps = k + 1u;
+}
+
 /** @brief Adds the time of one step to the accumulator.
  *  @param[in,out] m    accumulator
  *  @param[in]     ns   step time, ns
@@ -976,7 +1016,11 @@ static void instance_step(const tsg_sil_config_t *cfg, tsg_sil_batch_t *b, size_
         }
     }
     instance_dist(b, ds, i, dd);
-    metrics_row(b->metrics[i], rd, xs, xh, dd, lh, ud, status);
+    if (b->lean) {
+        metrics_lean(b->metrics[i], rd, xh, dd, lh, ud, status);
+    } else {
+        metrics_row(b->metrics[i], rd, xs, xh, dd, lh, ud, status);
+    }
     if (timed) {
         metrics_time(b->metrics[i], ns, b->hist == NULL ? NULL : b->hist[i], b->hist_bins);
     }
@@ -987,7 +1031,11 @@ static void instance_step(const tsg_sil_config_t *cfg, tsg_sil_batch_t *b, size_
         sg[1] = (rd[3] - xh[3]) + b->lam[1] * (rd[1] - xh[1]);
         sg[2] = 0.0;
         sg[3] = 0.0;
-        metrics_row(b->sigma[i], sg, zero, zero, dd, lh, ud, status);
+        if (b->lean) {
+            metrics_lean(b->sigma[i], sg, zero, dd, lh, ud, status);
+        } else {
+            metrics_row(b->sigma[i], sg, zero, zero, dd, lh, ud, status);
+        }
         if (timed) {
             metrics_time(b->sigma[i], ns, NULL, 0u);
         }

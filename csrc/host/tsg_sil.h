@@ -229,6 +229,9 @@ typedef struct {
     tsg_metrics_t *const *sigma;    /**< force design: metrics fed with r = [sigma_x, sigma_y, 0, 0],
                                          x = xhat = 0 (its s is the sliding variable), K; NULL: none */
     double lam[2];                  /**< lambda of the force design's sliding variable */
+    int lean;                       /**< 1: the metrics accumulate a campaign's columns only (the settling
+                                         of s, the sums of (d - lhat)^2 and u^2, the status bits; the
+                                         other fields stay as tsg_metrics_init() set them) */
     uint64_t after_start;           /**< first step of the after-window of after_max */
     double *after_max;              /**< max |r - x| per component over the steps >= after_start, 4 x K */
     uint32_t *after_nan;            /**< 1 once r - x was NaN there, 4 x K */

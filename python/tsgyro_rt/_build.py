@@ -202,6 +202,7 @@ typedef struct {{
     size_t hist_bins;
     tsg_metrics_t *const *sigma;
     double lam[2];
+    int lean;
     uint64_t after_start;
     double *after_max;
     uint32_t *after_nan;

@@ -69,7 +69,8 @@ def check_shared(scenarios: Sequence[Scenario], duration: float | None = None) -
 
 
 def run_batch(scenarios: Sequence[Scenario], duration: float | None = None, after: float = 0.0,
-              timing_every: int = TIMING_EVERY, designs: dict[Path, Design] | None = None) -> list[dict[str, Any]]:
+              timing_every: int = TIMING_EVERY, designs: dict[Path, Design] | None = None,
+              lean: bool = False) -> list[dict[str, Any]]:
     """Run K scenarios of one controller in the batched C loop.
 
     Parameters
@@ -85,6 +86,12 @@ def run_batch(scenarios: Sequence[Scenario], duration: float | None = None, afte
     designs : dict, optional
         The caller's cache of loaded designs by path (:func:`~tsgyro_rt.design.load_design_cached`):
         a campaign's chunk reads its design once for its scenarios and this call.
+    lean : bool
+        Accumulate only the metrics of a campaign's columns: each dict then holds the keys
+        of :meth:`~tsgyro_rt.metrics.OnlineMetrics.campaign_result` (``s`` or ``sigma`` with
+        ``settling_time`` only, ``dob_error_rms``, ``control`` with ``rms`` only, ``step_ns``
+        with ``median`` and ``max``, ``budget_ns``, ``deadline_misses``, ``status_counts``),
+        with the same values as the full metrics, plus ``true_error_after_max`` and ``error``.
 
     Returns
     -------
@@ -137,7 +144,7 @@ def run_batch(scenarios: Sequence[Scenario], duration: float | None = None, afte
                 raise TsgError(f"{members[i][0].source}: the controller refuses xhat0 (status 0x{st:04x})")
             ptrs.append(p)
         loop = BatchLoop(core, [members[i] for i in idx], ptrs, h, time_scale, steps, ctl.nu, lam,
-                     timing_every=timing_every, after=after)
+                     timing_every=timing_every, after=after, lean=lean)
         for k0 in range(0, steps, CHUNK):
             loop.run(min(CHUNK, steps - k0))
         for j, i in enumerate(idx):

@@ -661,9 +661,10 @@ def _evaluate(scenarios: Sequence[Scenario], duration: float, after: float,
 
     One dict per scenario, in order: ``SilRun.online`` of the run, plus
     ``true_error_after_max`` (max over steps k with k h >= after of |X_r - X| per
-    component, NaN if any NaN there) and ``error`` (None). ``designs``: the chunk's cache of loaded designs.
+    component, NaN if any NaN there) and ``error`` (None); only the metrics of the columns
+    (``lean``). ``designs``: the chunk's cache of loaded designs.
     """
-    return run_batch(scenarios, duration, after, designs=designs)
+    return run_batch(scenarios, duration, after, designs=designs, lean=True)
 
 
 def _nan_max(xs: Sequence[float]) -> float:

@@ -31,7 +31,7 @@ taken in the order of the run, as numpy sums along axis 0).
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 
@@ -249,6 +249,16 @@ class OnlineMetrics:
     def _vec(self, name: str, lo: int, hi: int) -> np.ndarray:
         return np.array(list(getattr(self._acc, name))[lo:hi], dtype=float)
 
+    def _settling(self, c: int) -> float | None:
+        """Settling time of error c: 0 if it never left its band, None if it is outside at the last step,
+        else the time of the step after the last one outside."""
+        last, n = int(self._acc.last_out[c]), self.steps
+        if last < 0:
+            return 0.0
+        if last == n - 1:
+            return None
+        return float(np.float64(last + 1) * self.h)
+
     def _tracking(self, off: int, bands: np.ndarray) -> dict[str, Any]:
         acc, n = self._acc, self.steps
         st: list[float | None] = []
@@ -261,16 +271,8 @@ class OnlineMetrics:
             emin = math.nan if nan else float(acc.e_min[c])
             emax = math.nan if nan else float(acc.e_max[c])
             amax = math.nan if nan else float(acc.e_absmax[c])
-            last = int(acc.last_out[c])
-            if last < 0:
-                st.append(0.0)
-                bd.append([float(acc.tail_min[c]), float(acc.tail_max[c])])
-            elif last == n - 1:
-                st.append(None)
-                bd.append(None)
-            else:
-                st.append(float(np.float64(last + 1) * self.h))
-                bd.append([float(acc.tail_min[c]), float(acc.tail_max[c])])
+            st.append(self._settling(c))
+            bd.append(None if int(acc.last_out[c]) == n - 1 else [float(acc.tail_min[c]), float(acc.tail_max[c])])
             e0 = float(acc.e_first[c])
             if e0 > 0:
                 ov.append(float(max(0.0, -emin)))
@@ -308,8 +310,7 @@ class OnlineMetrics:
             ``control``, ``step_ns``, ``budget_ns``, ``deadline_misses``, ``status_counts``.
         """
         acc, n = self._acc, self.steps
-        if self.done != n:
-            raise ValueError(f"{self.done} of the {n} steps of the run were added")
+        self._check_done()
 
         def nanmax(name: str, flag: str, k: int) -> list[float]:
             return [math.nan if getattr(acc, flag)[j] else float(getattr(acc, name)[j]) for j in range(k)]
@@ -317,16 +318,7 @@ class OnlineMetrics:
         rows = int(acc.est_rows)
         est_rms = np.sqrt(self._vec("est_sq", 0, 4) / rows) if rows else np.full(4, np.nan)
         est_max = self._vec("est_max", 0, 4) if rows else np.full(4, np.nan)
-        counts: dict[str, int] = {}
-        for bit, name in STATUS_NAMES.items():
-            c = int(acc.status_bits[bit.bit_length() - 1])
-            if c:
-                counts[name] = c
-        top = int(acc.ns_max) + 1 if acc.ns_max >= 0 else 1  # no counts above the largest time: a shorter sum
-        cum = np.cumsum(self.hist[:max(1, min(self.cap_ns, top))])
-        at = self._order_stat(cum)
-        nt = max(1, self.timed)  # the step times are those of the timed steps (all, or every N-th)
-        median = (at((nt - 1) // 2) + at(nt // 2)) / 2  # np.median: the mean of the middle one or two
+        at, nt, median = self._step_times()
         return {
             "duration": float(n * self.h),
             "steps": n,
@@ -342,7 +334,55 @@ class OnlineMetrics:
                         "max": float(acc.ns_max), "cap": float(self.cap_ns), "over_cap": int(acc.ns_over)},
             "budget_ns": self.budget_ns,
             "deadline_misses": int(acc.deadline_misses),
-            "status_counts": counts,
+            "status_counts": self._status_counts(),
+        }
+
+    def _check_done(self) -> None:
+        if self.done != self.steps:
+            raise ValueError(f"{self.done} of the {self.steps} steps of the run were added")
+
+    def _status_counts(self) -> dict[str, int]:
+        counts: dict[str, int] = {}
+        for bit, name in STATUS_NAMES.items():
+            c = int(self._acc.status_bits[bit.bit_length() - 1])
+            if c:
+                counts[name] = c
+        return counts
+
+    def _step_times(self) -> tuple[Callable[[int], float], int, float]:
+        """The order statistic of the timed steps' times, their count and their median."""
+        top = int(self._acc.ns_max) + 1 if self._acc.ns_max >= 0 else 1  # no counts above the largest time
+        cum = np.cumsum(self.hist[:max(1, min(self.cap_ns, top))])
+        at = self._order_stat(cum)
+        nt = max(1, self.timed)  # the step times are those of the timed steps (all, or every N-th)
+        return at, nt, (at((nt - 1) // 2) + at(nt // 2)) / 2  # np.median: the mean of the middle one or two
+
+    def campaign_result(self) -> dict[str, Any]:
+        """The metrics of a campaign's columns, from an accumulator the batched loop fed with
+        ``tsg_sil_batch_t.lean`` set (only those accumulated; :meth:`result` of such an
+        accumulator would report the others as never fed).
+
+        Returns
+        -------
+        dict
+            ``duration``, ``steps``, ``s`` (``settling_time`` of the four errors s),
+            ``dob_error_rms``, ``control`` (``rms``), ``step_ns`` (``median``, ``max``),
+            ``budget_ns``, ``deadline_misses``, ``status_counts``: the same values as
+            :meth:`result` gives for them.
+        """
+        acc, n = self._acc, self.steps
+        self._check_done()
+        _, _, median = self._step_times()
+        return {
+            "duration": float(n * self.h),
+            "steps": n,
+            "s": {"settling_time": [self._settling(c) for c in range(4)]},
+            "dob_error_rms": np.sqrt(self._vec("de_sq", 0, 2) / n).tolist(),
+            "control": {"rms": np.sqrt(self._vec("u_sq", 0, 4) / n).tolist()},
+            "step_ns": {"median": float(median), "max": float(acc.ns_max)},
+            "budget_ns": self.budget_ns,
+            "deadline_misses": int(acc.deadline_misses),
+            "status_counts": self._status_counts(),
         }
 
 

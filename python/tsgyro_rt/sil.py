@@ -440,11 +440,14 @@ class BatchLoop:
         Start of the window of ``true_error_after_max`` (model time).
     step_hook : (function pointer, void pointer) or None
         ``tsg_sil_config_t.step`` and ``step_ctx`` (default ``tsg_step``); see :func:`execute`.
+    lean : bool
+        Accumulate only the metrics of a campaign's columns (``tsg_sil_batch_t.lean``):
+        :meth:`online` then gives :meth:`OnlineMetrics.campaign_result`.
     """
 
     def __init__(self, core: Any, members: list[tuple[Scenario, Coefficients]], instances: list[Any], h: float,
                  time_scale: float, steps: int, nu: int, lam: np.ndarray | None, timing_every: int = 1,
-                 after: float = 0.0, step_hook: tuple[Any, Any] | None = None) -> None:
+                 after: float = 0.0, step_hook: tuple[Any, Any] | None = None, lean: bool = False) -> None:
         from .metrics import OnlineMetrics
 
         ffi, lib = core.ffi, core.lib
@@ -554,6 +557,8 @@ class BatchLoop:
         b.after_start = after_start(after, h)
         b.after_max, b.after_nan = ptr(self.after_max), ptr(self.after_nan, "uint32_t *")
         b.timing_every = int(timing_every)
+        b.lean = 1 if lean else 0
+        self.lean = lean
         self.b = b
         self._tr = ffi.new("tsg_sil_trace_t *")
 
@@ -570,11 +575,12 @@ class BatchLoop:
             raise TsgError("SIL loop rejected its arguments (substeps < 1, h <= 0 or an inconsistent batch)")
 
     def online(self, i: int) -> dict[str, Any]:
-        """The online metrics of instance i (:meth:`OnlineMetrics.result`, with ``sigma`` for a force design)."""
-        res = self.metrics[i].result()
+        """The online metrics of instance i (:meth:`OnlineMetrics.result`, or its ``campaign_result`` for a lean
+        loop, with ``sigma`` for a force design)."""
+        res = self.metrics[i].campaign_result() if self.lean else self.metrics[i].result()
         if self.sigma is None:
             return res
-        s = self.sigma[i].result()["s"]
+        s = (self.sigma[i].campaign_result() if self.lean else self.sigma[i].result())["s"]
         return {**res, "sigma": {k: list(v)[:2] for k, v in s.items()}}
 
     def after_max_of(self, i: int) -> list[float]:
