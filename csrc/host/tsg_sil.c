@@ -907,36 +907,27 @@ static void instance_dist(const tsg_sil_batch_t *b, const double ds[2], size_t i
     }
 }
 
-/** @brief Measurement, controller step, fault path, metrics and outputs of instance i at step k.
+/** What instance_post() needs of the step's measurement (instance_measure()). */
+typedef struct {
+    tsg_real_t y[2]; /**< measurement fed to the step */
+    double xs[4];    /**< plant state at t_k */
+    double xh[4];    /**< estimate before the step */
+    double lh[2];    /**< disturbance estimate before the step */
+} tsg_sil_meas_t;
+
+/** @brief Measurement of instance i at step k (sensor noise drawn, fault, quantization), and the states
+ *         before the step.
  *  @param[in]     cfg   configuration
- *  @param[in,out] b     batch
+ *  @param[in,out] b     batch (the instance's sensor stream advanced)
  *  @param[in]     i     instance
- *  @param[in]     rd    reference (double)
- *  @param[in]     vd    reference rate (double)
- *  @param[in]     rc    reference in the core's precision
- *  @param[in]     vc    rate in the core's precision
- *  @param[in]     ds    shared disturbance at t_k
  *  @param[in]     fault 1: the measurement is NaN
- *  @param[in]     timed 1: the step is timed
- *  @param[in]     row   output row (NULL outputs: none)
- *  @param[out]    tr    outputs (NULL: none) */
-static void instance_step(const tsg_sil_config_t *cfg, tsg_sil_batch_t *b, size_t i, const double rd[4],
-                          const double vd[4], const tsg_real_t rc[4], const tsg_real_t vc[4], const double ds[2],
-                          int fault, int timed, size_t row, const tsg_sil_trace_t *tr)
+ *  @param[out]    me    measurement and states */
+static void instance_measure(const tsg_sil_config_t *cfg, tsg_sil_batch_t *b, size_t i, int fault,
+                             tsg_sil_meas_t *me)
 {
     const size_t p = b->stride;
-    tsg_instance_t *inst = b->inst[i];
-    tsg_real_t y[2];
-    tsg_real_t u[4] = {(tsg_real_t)0, (tsg_real_t)0, (tsg_real_t)0, (tsg_real_t)0};
-    double xs[4];
-    double xh[4];
-    double lh[2];
-    double dd[2];
-    double ud[4];
-    double ua[4];
+    const tsg_instance_t *inst = b->inst[i];
     double noise[2] = {0.0, 0.0};
-    uint32_t status;
-    int64_t ns = -1;
     size_t j;
     if (b->sens_rms[i] != 0.0 || b->sens_rms[p + i] != 0.0) {
         /* two calls, not tsg_rng_normal2(): its pair, stored as two doubles and read back as one vector,
@@ -952,43 +943,68 @@ static void instance_step(const tsg_sil_config_t *cfg, tsg_sil_batch_t *b, size_
     }
     TSG_SIL_UNROLL
     for (j = 0u; j < 4u; ++j) {
-        xs[j] = b->X[j * p + i];
-        xh[j] = (double)inst->xhat[j];
+        me->xs[j] = b->X[j * p + i];
+        me->xh[j] = (double)inst->xhat[j];
     }
-    lh[0] = (double)inst->lhat[0];
-    lh[1] = (double)inst->lhat[1];
+    me->lh[0] = (double)inst->lhat[0];
+    me->lh[1] = (double)inst->lhat[1];
     TSG_SIL_UNROLL
     for (j = 0u; j < 2u; ++j) {
-        double m = xs[j] + noise[j];
+        double m = me->xs[j] + noise[j];
         if (cfg->quant > 0.0) {
             m = cfg->quant * round(m / cfg->quant);
         }
-        y[j] = (tsg_real_t)m;
+        me->y[j] = (tsg_real_t)m;
     }
-    if (timed) {
-        const int64_t t0 = tsg_clock_ns();
-        status = cfg->step != NULL ? cfg->step(cfg->step_ctx, inst, y, rc, vc, u) : tsg_step(inst, y, rc, vc, u);
-        ns = tsg_clock_ns() - t0;
-        b->step_ns_sum += ns;
-    } else {
-        status = cfg->step != NULL ? cfg->step(cfg->step_ctx, inst, y, rc, vc, u) : tsg_step(inst, y, rc, vc, u);
+}
+
+/** @brief Fault path, plant input, metrics and outputs of instance i at step k, after its controller step.
+ *  @param[in]     cfg    configuration
+ *  @param[in,out] b      batch
+ *  @param[in]     i      instance
+ *  @param[in]     me     its measurement and states before the step (instance_measure())
+ *  @param[in]     u      command the step wrote
+ *  @param[in]     status step status
+ *  @param[in]     ns     step time (timed steps), else -1
+ *  @param[in]     rd     reference (double)
+ *  @param[in]     vd     reference rate (double)
+ *  @param[in]     ds     shared disturbance at t_k
+ *  @param[in]     row    output row (NULL outputs: none)
+ *  @param[out]    tr     outputs (NULL: none) */
+static void instance_post(const tsg_sil_config_t *cfg, tsg_sil_batch_t *b, size_t i, const tsg_sil_meas_t *me,
+                          const tsg_real_t u[4], uint32_t status, int64_t ns, const double rd[4],
+                          const double vd[4], const double ds[2], size_t row, const tsg_sil_trace_t *tr)
+{
+    const size_t p = b->stride;
+    const int timed = ns >= 0;
+    const tsg_real_t *y = me->y;
+    const double *xs = me->xs;
+    const double *xh = me->xh;
+    const double *lh = me->lh;
+    double dd[2];
+    double ud[4];
+    double ua[4];
+    tsg_real_t uv[4];
+    size_t j;
+    for (j = 0u; j < 4u; ++j) {
+        uv[j] = u[j];
     }
     if ((status & TSG_STATUS_ERR_MASK) != 0u && cfg->hold_on_error) {
         TSG_SIL_UNROLL
         for (j = 0u; j < 4u; ++j) {
-            u[j] = (tsg_real_t)b->u_valid[j * p + i];
+            uv[j] = (tsg_real_t)b->u_valid[j * p + i];
         }
     } else if ((status & TSG_STATUS_ERR_MASK) == 0u) {
         TSG_SIL_UNROLL
         for (j = 0u; j < 4u; ++j) {
-            b->u_valid[j * p + i] = (double)u[j];
+            b->u_valid[j * p + i] = (double)uv[j];
         }
     } else {
         /* u = 0 as the core wrote it */
     }
     TSG_SIL_UNROLL
     for (j = 0u; j < 4u; ++j) {
-        const double uc = (double)u[j];
+        const double uc = (double)uv[j];
         double a = cfg->delay ? b->u_prev[j * p + i] : uc;
         if (cfg->act_max[j] > 0.0) {
             if (a > cfg->act_max[j]) {
@@ -1089,6 +1105,78 @@ static void instance_step(const tsg_sil_config_t *cfg, tsg_sil_batch_t *b, size_
     }
 }
 
+/** @brief Measurement, controller step, fault path, metrics and outputs of instance i at step k.
+ *  @param[in]     cfg   configuration
+ *  @param[in,out] b     batch
+ *  @param[in]     i     instance
+ *  @param[in]     rd    reference (double)
+ *  @param[in]     vd    reference rate (double)
+ *  @param[in]     rc    reference in the core's precision
+ *  @param[in]     vc    rate in the core's precision
+ *  @param[in]     ds    shared disturbance at t_k
+ *  @param[in]     fault 1: the measurement is NaN
+ *  @param[in]     timed 1: the step is timed
+ *  @param[in]     row   output row (NULL outputs: none)
+ *  @param[out]    tr    outputs (NULL: none) */
+static void instance_step(const tsg_sil_config_t *cfg, tsg_sil_batch_t *b, size_t i, const double rd[4],
+                          const double vd[4], const tsg_real_t rc[4], const tsg_real_t vc[4], const double ds[2],
+                          int fault, int timed, size_t row, const tsg_sil_trace_t *tr)
+{
+    tsg_instance_t *inst = b->inst[i];
+    tsg_sil_meas_t me;
+    tsg_real_t u[4] = {(tsg_real_t)0, (tsg_real_t)0, (tsg_real_t)0, (tsg_real_t)0};
+    uint32_t status;
+    int64_t ns = -1;
+    instance_measure(cfg, b, i, fault, &me);
+    if (timed) {
+        const int64_t t0 = tsg_clock_ns();
+        status = cfg->step != NULL ? cfg->step(cfg->step_ctx, inst, me.y, rc, vc, u) : tsg_step(inst, me.y, rc, vc, u);
+        ns = tsg_clock_ns() - t0;
+        b->step_ns_sum += ns;
+    } else {
+        status = cfg->step != NULL ? cfg->step(cfg->step_ctx, inst, me.y, rc, vc, u) : tsg_step(inst, me.y, rc, vc, u);
+    }
+    instance_post(cfg, b, i, &me, u, status, ns, rd, vd, ds, row, tr);
+}
+
+/** @brief The controller steps of the TSG_SIL_LANES instances base.. at step k, by cfg->step_lanes at once
+ *         (the same bits as instance_step() of each, one by one: the instances share nothing but the
+ *         reference, and each one's measurement, step and rest keep their order).
+ *  @param[in]     cfg   configuration (step_lanes set)
+ *  @param[in,out] b     batch
+ *  @param[in]     base  first instance of the block
+ *  @param[in]     rd    reference (double)
+ *  @param[in]     vd    reference rate (double)
+ *  @param[in]     rc    reference in the core's precision
+ *  @param[in]     vc    rate in the core's precision
+ *  @param[in]     ds    shared disturbance at t_k
+ *  @param[in]     fault 1: the measurement is NaN
+ *  @param[in]     row0  output row of instance base (NULL outputs: none)
+ *  @param[out]    tr    outputs (NULL: none) */
+static void block_step(const tsg_sil_config_t *cfg, tsg_sil_batch_t *b, size_t base, const double rd[4],
+                       const double vd[4], const tsg_real_t rc[4], const tsg_real_t vc[4], const double ds[2],
+                       int fault, size_t row0, const tsg_sil_trace_t *tr)
+{
+    tsg_sil_meas_t me[TSG_SIL_LANES];
+    tsg_real_t y[TSG_SIL_LANES][2];
+    tsg_real_t u[TSG_SIL_LANES][4];
+    uint32_t st[TSG_SIL_LANES];
+    size_t l;
+    for (l = 0u; l < TSG_SIL_LANES; ++l) {
+        instance_measure(cfg, b, base + l, fault, &me[l]);
+        y[l][0] = me[l].y[0];
+        y[l][1] = me[l].y[1];
+        u[l][0] = (tsg_real_t)0;
+        u[l][1] = (tsg_real_t)0;
+        u[l][2] = (tsg_real_t)0;
+        u[l][3] = (tsg_real_t)0;
+    }
+    cfg->step_lanes(&b->inst[base], (const tsg_real_t(*)[2])y, rc, vc, u, st);
+    for (l = 0u; l < TSG_SIL_LANES; ++l) {
+        instance_post(cfg, b, base + l, &me[l], u[l], st[l], -1, rd, vd, ds, row0 + l, tr);
+    }
+}
+
 /** @brief Draws the first value of every noise process (stationary start: z_0 standard normal).
  *  @param[in,out] b batch */
 static void noise_start(tsg_sil_batch_t *b)
@@ -1164,7 +1252,13 @@ int tsg_sil_batch_run(const tsg_sil_config_t *cfg, const tsg_sil_signals_t *sig,
         }
         ds[0] = b->d_next[0];
         ds[1] = b->d_next[1];
-        for (i = 0u; i < b->n_inst; ++i) {
+        i = 0u;
+        if (cfg->step_lanes != NULL && cfg->step == NULL && !timed) {
+            for (; i + TSG_SIL_LANES <= b->n_inst; i += TSG_SIL_LANES) {
+                block_step(cfg, b, i, rd, vd, rc, vc, ds, fault, (size_t)s * b->n_inst + i, tr);
+            }
+        }
+        for (; i < b->n_inst; ++i) {
             instance_step(cfg, b, i, rd, vd, rc, vc, ds, fault, timed, (size_t)s * b->n_inst + i, tr);
         }
         {

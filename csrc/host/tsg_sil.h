@@ -39,6 +39,33 @@ typedef struct {
 typedef uint32_t (*tsg_sil_step_fn)(void *ctx, tsg_instance_t *inst, const tsg_real_t y[2],
                                     const tsg_real_t r[4], const tsg_real_t v[4], tsg_real_t u[4]);
 
+/**
+ * @brief A controller step over TSG_SIL_LANES instances of one design at once, the same bits as
+ *        TSG_SIL_LANES calls of tsg_step() (the batched loop's fast path: tsg_step_lanes()).
+ * @param[in,out] inst TSG_SIL_LANES instances
+ * @param[in]     y    measured positions of each
+ * @param[in]     r    reference state (shared)
+ * @param[in]     v    reference rate (shared)
+ * @param[out]    u    command of each (4 entries; a force design writes u[0], u[1])
+ * @param[out]    st   step status of each
+ */
+typedef void (*tsg_sil_lanes_fn)(tsg_instance_t *const inst[], const tsg_real_t y[][2], const tsg_real_t r[4],
+                                 const tsg_real_t v[4], tsg_real_t u[][4], uint32_t st[]);
+
+/**
+ * @brief The design-specialized step over TSG_SIL_LANES instances (a tsg_sil_lanes_fn), written by the
+ *        package's code generator beside a specialized step (python/tsgyro_rt/codegen.py, lanes_source())
+ *        for the batched loop of a host build: not part of the core, and absent from builds without it.
+ * @param[in,out] inst TSG_SIL_LANES instances, bound to the specialized step's parameters
+ * @param[in]     y    measured positions of each
+ * @param[in]     r    reference state (shared)
+ * @param[in]     v    reference rate (shared)
+ * @param[out]    u    command of each
+ * @param[out]    st   step status of each, as tsg_step() returns it
+ */
+void tsg_step_lanes(tsg_instance_t *const inst[], const tsg_real_t y[][2], const tsg_real_t r[4],
+                    const tsg_real_t v[4], tsg_real_t u[][4], uint32_t st[]);
+
 /** Constant configuration of a SIL run. */
 typedef struct {
     tsg_plant_coef_t coef; /**< the plant's own coefficients */
@@ -55,6 +82,9 @@ typedef struct {
                                 3, 4 and u1, u2 dropped */
     tsg_sil_step_fn step; /**< controller step; NULL = tsg_step(inst, y, r, v, u) */
     void *step_ctx;       /**< passed to step as ctx */
+    tsg_sil_lanes_fn step_lanes; /**< the step over TSG_SIL_LANES instances (tsg_step_lanes()), used by
+                                      tsg_sil_batch_run() for the full blocks of lanes in the steps it does not
+                                      time when step is NULL; NULL = instance by instance */
 } tsg_sil_config_t;
 
 #define TSG_SIL_PLANT_PAPER 0    /**< tsg_sil_config_t.plant_input: B = I4 */

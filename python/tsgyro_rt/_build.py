@@ -30,8 +30,9 @@ CORE_SOURCES = ("tsg_ctrl.c", "tsg_fastmath.c", "host/tsg_host.c", "host/tsg_sil
                 "host/tsg_fastmath_host.c", "host/tsg_rng.c")
 CORE_HEADERS = ("tsg_ctrl.h", "tsg_checks.h", "tsg_math.h", "tsg_fastmath.h", "host/tsg_host.h", "host/tsg_sil.h",
                 "host/tsg_bench.h", "host/tsg_clock.h", "host/tsg_fastmath_host.h", "host/tsg_rng.h")
-#: Compile flags: ISO C99 and no FMA contraction (bit-exact against the reference).
-CFLAGS = ["-std=c99", "-O2", "-ffp-contract=off"]
+#: Compile flags: ISO C99 and no FMA contraction (bit-exact against the reference); sqrt without errno
+#: (its arguments are never negative; the loops of ``tsg_step_lanes`` vectorize only then).
+CFLAGS = ["-std=c99", "-O2", "-ffp-contract=off", "-fno-math-errno"]
 PRECISIONS = ("double", "float")
 
 _CDEF = """
@@ -90,6 +91,8 @@ typedef struct {{
 }} tsg_plant_coef_t;
 typedef uint32_t (*tsg_sil_step_fn)(void *ctx, tsg_instance_t *inst, const tsg_real_t y[2],
                                     const tsg_real_t r[4], const tsg_real_t v[4], tsg_real_t u[4]);
+typedef void (*tsg_sil_lanes_fn)(tsg_instance_t *const inst[], const tsg_real_t y[][2], const tsg_real_t r[4],
+                                 const tsg_real_t v[4], tsg_real_t u[][4], uint32_t st[]);
 typedef struct {{
     tsg_plant_coef_t coef;
     double h;
@@ -101,6 +104,7 @@ typedef struct {{
     int plant_input;
     tsg_sil_step_fn step;
     void *step_ctx;
+    tsg_sil_lanes_fn step_lanes;
 }} tsg_sil_config_t;
 typedef struct {{
     double X[4];
@@ -246,6 +250,9 @@ int64_t tsg_bench_loop(tsg_instance_t *inst, const tsg_real_t xhat0[4], size_t n
 """
 
 _HEADER_CDEF = "const tsg_params_t *tsg_header_params(void);"
+_LANES_CDEF = """
+void tsg_step_lanes(tsg_instance_t *const inst[], const tsg_real_t y[][2], const tsg_real_t r[4],
+                    const tsg_real_t v[4], tsg_real_t u[][4], uint32_t st[]);"""
 
 
 #: File name of the copy of a gains header in a run-time build folder: the generated
@@ -256,7 +263,7 @@ _INCLUDE_NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.+-]*$")
 
 def make_ffi(precision: str, module_name: str, header: Path | None = None,
              relative_to: Path | None = None, fast_pow: bool = False, step: Path | None = None,
-             csrc: Path | None = None, header_copy: Path | None = None) -> FFI:
+             csrc: Path | None = None, header_copy: Path | None = None, lanes: Path | None = None) -> FFI:
     """An FFI builder for the core in one precision, optionally with a gains header.
 
     Parameters
@@ -280,6 +287,10 @@ def make_ffi(precision: str, module_name: str, header: Path | None = None,
         :data:`HEADER_COPY` in the build folder: the generated source includes the copy,
         so ``header`` itself may have any name. Default: ``header``, whose name must then
         be plain.
+    lanes : Path, optional
+        The step over the lanes of the batched loop (:func:`tsgyro_rt.codegen.lanes_source`
+        of the step's constants; with ``step``): compiled in, the module then exports
+        ``tsg_step_lanes()``.
 
     Returns
     -------
@@ -301,7 +312,9 @@ def make_ffi(precision: str, module_name: str, header: Path | None = None,
 
         csrc = csrc_dir()
     ffi = FFI()
-    ffi.cdef(_CDEF.format(real=precision, extra=_HEADER_CDEF if header else ""))
+    if lanes is not None and step is None:
+        raise ValueError(f"{lanes}: the step over lanes goes with the specialized step it is made of")
+    ffi.cdef(_CDEF.format(real=precision, extra=(_HEADER_CDEF if header else "") + (_LANES_CDEF if lanes else "")))
     src = ('#include "tsg_ctrl.h"\n#include "tsg_fastmath.h"\n#include "host/tsg_host.h"\n'
            '#include "host/tsg_sil.h"\n#include "host/tsg_bench.h"\n#include "host/tsg_fastmath_host.h"\n')
     base = csrc if relative_to is None else Path(os.path.relpath(csrc, relative_to))
@@ -324,7 +337,8 @@ def make_ffi(precision: str, module_name: str, header: Path | None = None,
         include_dirs.append(str(included.resolve().parent))
     ffi.set_source(
         module_name, src,
-        sources=[str(base / s) for s in CORE_SOURCES] + ([str(step.resolve())] if step is not None else []),
+        sources=[str(base / s) for s in CORE_SOURCES] + ([str(step.resolve())] if step is not None else [])
+        + ([str(lanes.resolve())] if lanes is not None else []),
         include_dirs=include_dirs,
         define_macros=([("TSG_USE_FLOAT", "1")] if precision == "float" else [])
         + ([("TSG_FAST_POW", "1")] if fast_pow else [])
@@ -364,8 +378,10 @@ def module_name(precision: str, fast_pow: bool = False) -> str:
     return f"tsgyro_rt._tsg_{precision}{'_fastpow' if fast_pow else ''}"
 
 
-def _build_key(precision: str, header: bytes, fast_pow: bool, step: bytes | None, csrc: Path) -> str:
-    """Content hash of a run-time build: options, interpreter, every core source, the header and the step."""
+def _build_key(precision: str, header: bytes, fast_pow: bool, step: bytes | None, csrc: Path,
+               lanes: bytes | None = None) -> str:
+    """Content hash of a run-time build: options, interpreter, every core source, the header, the step and
+    what writes the step over lanes (:func:`_lanes_generator`)."""
     h = hashlib.sha256()
     for part in (precision, "fast_pow" if fast_pow else "libm", " ".join(CFLAGS), sys.version, sys.platform):
         h.update(part.encode())
@@ -375,6 +391,9 @@ def _build_key(precision: str, header: bytes, fast_pow: bool, step: bytes | None
     if step is not None:
         h.update(b"step")
         h.update(step)
+    if lanes is not None:
+        h.update(b"lanes")
+        h.update(lanes)
     return h.hexdigest()[:20]
 
 
@@ -383,6 +402,31 @@ def _module_file(entry: Path, name: str) -> Path | None:
     suffixes = tuple(importlib.machinery.EXTENSION_SUFFIXES)
     found = sorted(p for p in entry.iterdir() if p.name.startswith(name + ".") and p.name.endswith(suffixes))
     return found[0] if found else None
+
+
+#: File name of the step over lanes in a run-time build folder (written there, compiled in).
+LANES_FILE = "tsg_step_lanes.c"
+
+
+def _lanes_generator() -> bytes:
+    """What the step over lanes is made by, for the build key: the sources of the modules that write it
+    (its text is a function of them and of the header, which the key holds too; writing it takes
+    longer than hashing them, and a chunk of a campaign asks for its build)."""
+    from . import codegen, export, params, reference
+
+    return b"".join(Path(m.__file__).read_bytes() for m in (codegen, export, params, reference))
+
+
+def _lanes_text(header: Path) -> str:
+    """The source of ``tsg_step_lanes()`` for the constants of a header (BuildError for a bad header)."""
+    from .codegen import lanes_source
+    from .errors import BuildError, TsgError
+    from .export import read_header
+
+    try:
+        return lanes_source(read_header(header).params)
+    except TsgError as exc:
+        raise BuildError(str(exc)) from None
 
 
 def compile_with_header(header: str | Path, precision: str = "double", fast_pow: bool = False,
@@ -404,13 +448,16 @@ def compile_with_header(header: str | Path, precision: str = "double", fast_pow:
         Build with ``-DTSG_FAST_POW``.
     step : str or Path, optional
         Design-specialized step file of the same design (``tsgyro-rt synth --step``),
-        compiled in place of the generic ``tsg_step``.
+        compiled in place of the generic ``tsg_step``, and with it ``tsg_step_lanes()``
+        (:func:`tsgyro_rt.codegen.lanes_source` of the header's constants), the step over
+        the lanes of the batched loop.
 
     Returns
     -------
     module
         The cffi extension module (attributes ``ffi`` and ``lib``); ``lib`` has
-        ``tsg_header_params()`` besides the core functions.
+        ``tsg_header_params()`` besides the core functions (and ``tsg_step_lanes()`` with
+        ``step``).
 
     Raises
     ------
@@ -429,7 +476,8 @@ def compile_with_header(header: str | Path, precision: str = "double", fast_pow:
         raise BuildError(f"{step}: step file not found")
     csrc = csrc_dir()
     header_bytes = header.read_bytes()
-    key = _build_key(precision, header_bytes, fast_pow, step.read_bytes() if step is not None else None, csrc)
+    key = _build_key(precision, header_bytes, fast_pow, step.read_bytes() if step is not None else None, csrc,
+                     _lanes_generator() if step is not None else None)
     name = f"_tsg_hdr_{precision}{'_fastpow' if fast_pow else ''}{'_step' if step else ''}_{key}"
     if name in sys.modules:
         return sys.modules[name]
@@ -437,9 +485,13 @@ def compile_with_header(header: str | Path, precision: str = "double", fast_pow:
     def build(folder: Path) -> None:
         copy = folder / HEADER_COPY
         copy.write_bytes(header_bytes)
+        lanes_file = None
+        if step is not None:
+            lanes_file = folder / LANES_FILE
+            lanes_file.write_text(_lanes_text(header), encoding="utf-8")
         try:
             ffi = make_ffi(precision, name, header=header, fast_pow=fast_pow, step=step, csrc=csrc,
-                           header_copy=copy)
+                           header_copy=copy, lanes=lanes_file)
         except ValueError as exc:
             raise BuildError(str(exc)) from None
         what = f"{header}" + (f" and {step}" if step is not None else "")

@@ -70,7 +70,7 @@ def check_shared(scenarios: Sequence[Scenario], duration: float | None = None) -
 
 def run_batch(scenarios: Sequence[Scenario], duration: float | None = None, after: float = 0.0,
               timing_every: int = TIMING_EVERY, designs: dict[Path, Design] | None = None,
-              lean: bool = False) -> list[dict[str, Any]]:
+              lean: bool = False, lanes: bool = True) -> list[dict[str, Any]]:
     """Run K scenarios of one controller in the batched C loop.
 
     Parameters
@@ -92,6 +92,10 @@ def run_batch(scenarios: Sequence[Scenario], duration: float | None = None, afte
         ``settling_time`` only, ``dob_error_rms``, ``control`` with ``rms`` only, ``step_ns``
         with ``median`` and ``max``, ``budget_ns``, ``deadline_misses``, ``status_counts``),
         with the same values as the full metrics, plus ``true_error_after_max`` and ``error``.
+    lanes : bool
+        Step blocks of 8 instances at once with the specialized step's ``tsg_step_lanes()``
+        (scenarios with a ``step``; the steps that are not timed): the same bits as one
+        instance at a time, which False forces.
 
     Returns
     -------
@@ -144,7 +148,7 @@ def run_batch(scenarios: Sequence[Scenario], duration: float | None = None, afte
                 raise TsgError(f"{members[i][0].source}: the controller refuses xhat0 (status 0x{st:04x})")
             ptrs.append(p)
         loop = BatchLoop(core, [members[i] for i in idx], ptrs, h, time_scale, steps, ctl.nu, lam,
-                     timing_every=timing_every, after=after, lean=lean)
+                     timing_every=timing_every, after=after, lean=lean, lanes=lanes)
         for k0 in range(0, steps, CHUNK):
             loop.run(min(CHUNK, steps - k0))
         for j, i in enumerate(idx):

@@ -46,6 +46,7 @@ else is ``TSG_STATUS_ERR_ARG``). The file needs ``tsg_ctrl.h``, ``tsg_checks.h``
 
 from __future__ import annotations
 
+import re
 import string
 from pathlib import Path
 
@@ -398,6 +399,293 @@ def step_source(params: StepParams, name: str, header: str = "", source: str = "
         else "DOB filter (exact ZOH)")
 
 
+# --------------------------------------------------------------------------------------
+# The step over the lanes of the batched loop (host builds only)
+# --------------------------------------------------------------------------------------
+
+#: Locals of the scalar step that become one value per lane (arrays indexed by the lane l).
+_LANE_VARS = [(re.compile(r"\bxh([0-3])\b"), r"XH\1[l]"), (re.compile(r"\blh([01])\b"), r"LH\1[l]"),
+              (re.compile(r"\bg([0-3])\b"), r"G\1[l]")]
+
+
+def _lane(text: str) -> str:
+    """A statement of the scalar step with its per-lane inputs indexed by the lane (``xh0`` -> ``XH0[l]``)."""
+    for rx, rep in _LANE_VARS:
+        text = rx.sub(rep, text)
+    return text
+
+
+def _switching_lanes(j: int, p: StepParams, alpha_plan: float, beta_plan: float) -> list[str]:
+    """``G<j>[l]`` of every lane: the statements of :func:`_switching_block` as loops over the lanes.
+
+    ``if (s != 0)`` becomes a select (the roots and products of s = 0 are 0, the select
+    gives +0 as the scalar step does), so that the loop vectorizes; ``exp2``/``log2`` (or
+    ``tsg_fast_pow2f``) stay calls, in a loop of their own, for the lanes with s != 0.
+    """
+    alpha, beta = float(p.alpha[j]), float(p.beta[j])
+    ia, ib = power_plan(alpha_plan), power_plan(beta_plan)
+    pa, pb = _power(ia), _power(ib)
+    used = {i for plan in (ia, ib) if plan is not None for i in plan}
+    roots = max(used) - 1 if used and max(used) >= 2 else 0
+    label, sexpr = _sliding(j, p)
+    out = [f"    /* {label}: |s|^{alpha!r} {'by exp2/log2' if pa is None else '= ' + pa}, "
+           f"|s|^{beta!r} {'by exp2/log2' if pb is None else '= ' + pb} */"]
+    root_lines = []
+    prev = "a"
+    for name in ("q2", "q4", "q8")[:roots]:
+        root_lines.append(f"        const tsg_real_t {name} = TSG_SQRT({prev});")
+        prev = name
+    if pa is None or pb is None:
+        out += ["    for (l = 0u; l < TSG_SIL_LANES; ++l) {",
+                f"        S[l] = {_lane(sexpr)};",
+                "        AS[l] = TSG_FABS(S[l]);",
+                "    }",
+                "    for (l = 0u; l < TSG_SIL_LANES; ++l) {",
+                *(["        PA[l] = TSG_ZERO;"] if pa is None else []),
+                *(["        PB[l] = TSG_ZERO;"] if pb is None else []),
+                "        if (S[l] != TSG_ZERO) {",
+                "#ifdef TSG_FAST_POW",
+                "            float fa;",
+                "            float fb;",
+                f"            tsg_fast_pow2f((float)AS[l], (float){c_number(alpha)}, (float){c_number(beta)}, &fa, &fb);",
+                "            PA[l] = (tsg_real_t)fa;" if pa is None else "            (void)fa;",
+                "            PB[l] = (tsg_real_t)fb;" if pb is None else "            (void)fb;",
+                "#else",
+                "            const tsg_real_t lg = TSG_LOG2(AS[l]);",
+                *([f"            PA[l] = TSG_EXP2({c_number(alpha)} * lg);"] if pa is None else []),
+                *([f"            PB[l] = TSG_EXP2({c_number(beta)} * lg);"] if pb is None else []),
+                "#endif",
+                "        }",
+                "    }",
+                "    for (l = 0u; l < TSG_SIL_LANES; ++l) {",
+                "        const tsg_real_t s = S[l];",
+                "        const tsg_real_t a = AS[l];",
+                "        (void)a;",
+                *root_lines,
+                f"        const tsg_real_t pa = {'PA[l]' if pa is None else pa};",
+                f"        const tsg_real_t pb = {'PB[l]' if pb is None else pb};"]
+    else:
+        out += ["    for (l = 0u; l < TSG_SIL_LANES; ++l) {",
+                f"        const tsg_real_t s = {_lane(sexpr)};",
+                "        const tsg_real_t a = TSG_FABS(s);",
+                *root_lines,
+                f"        const tsg_real_t pa = {pa};",
+                f"        const tsg_real_t pb = {pb};"]
+    out += [f"        const tsg_real_t t = ({c_number(p.eta[j])} * pa) + ({c_number(p.chi[j])} * pb);",
+            f"        G{j}[l] = (s != TSG_ZERO) ? ((s > TSG_ZERO) ? t : -t) : TSG_ZERO;",
+            "    }"]
+    return out
+
+
+def _lanes_switching(j: int, p: StepParams) -> list[str]:
+    """:func:`_switching_lanes` with the ``#ifdef TSG_USE_FLOAT`` branches of :func:`_switching`."""
+    alpha, beta = float(p.alpha[j]), float(p.beta[j])
+    af, bf = float(_f32(alpha)), float(_f32(beta))
+    double = _switching_lanes(j, p, alpha, beta)
+    if (power_plan(alpha), power_plan(beta)) == (power_plan(af), power_plan(bf)):
+        return double
+    return ["#ifdef TSG_USE_FLOAT"] + _switching_lanes(j, p, af, bf) + ["#else"] + double + ["#endif"]
+
+
+def _calls(p: StepParams, single: bool, exponents: str = "ab") -> bool:
+    """Whether a switching term calls exp2/log2 (or tsg_fast_pow2f) for one of its ``exponents`` ("a":
+    alpha, "b": beta) in the plan of the double build or (``single``) of the float build."""
+    return any(power_plan(float(_f32(float(e))) if single else float(e)) is None
+               for j in range(input_count(p))
+               for e in ([p.alpha[j]] if "a" in exponents else []) + ([p.beta[j]] if "b" in exponents else []))
+
+
+def _declare(names: list[str], double: bool, single: bool) -> list[str]:
+    """Declarations of lane arrays used by the double build, the float build or both (``#if`` around)."""
+    decl = [f"    tsg_real_t {a}[TSG_SIL_LANES];" for a in names]
+    if not decl or not (double or single):
+        return []
+    if double and single:
+        return decl
+    return ["#ifndef TSG_USE_FLOAT" if double else "#ifdef TSG_USE_FLOAT", *decl, "#endif"]
+
+
+def _limited(p: StepParams) -> list[tuple[int, str, bool]]:
+    """The limited inputs: (j, the limit's C literal, limited in the double build only)."""
+    return [(j, c_number(float(p.u_max[j])), not _f32(float(p.u_max[j])) > 0.0)
+            for j in range(input_count(p)) if float(p.u_max[j]) > 0.0]
+
+
+def lanes_source(params: StepParams) -> str:
+    """The C source of ``tsg_step_lanes()``: the design-specialized step over the ``TSG_SIL_LANES``
+    instances of a block of the batched SIL loop at once (csrc/host/tsg_sil.h).
+
+    A host-only companion of :func:`step_source`, written at build time into a run-time
+    build that has the specialized step (not a file of gains/, not firmware). The same
+    statements as the specialized step (:func:`_rows`, :func:`_dhat`, the switching terms,
+    the limits), each lane's in the same order, as loops over the lanes that the compiler
+    vectorizes: branches become selects (a clamp's and a limit's status bits are set
+    after the loop), ``exp2``/``log2`` stay calls in loops of their own. Lanes whose
+    pointers or inputs the checks refuse make the whole block take ``tsg_step()`` one
+    lane at a time; a lane whose results are not finite gets the scalar step's
+    ``TSG_STATUS_ERR_NUMERIC``, its u = 0 and its state untouched. The results are the
+    scalar step's to the bit (tests/test_lanes.py).
+
+    Parameters
+    ----------
+    params : StepParams
+        The constants of the specialized step (its header's).
+
+    Returns
+    -------
+    str
+    """
+    p = params
+    nu = input_count(p)
+    force = int(p.actuation) == ACTUATION_FORCE
+    decls, rows = _rows(p)
+    hh = c_number(p.h)
+    limited = _limited(p)
+    if force:
+        control = [f"        u{j} = ((v[{j + 2}] - f{j + 2}) + ({c_number(float(p.lam[j]))} * (v[{j}] - f{j}))) + g{j};"
+                   for j in range(2)]
+    else:
+        control = [f"        u{j} = (v[{j}] - f{j}) + g{j};" for j in range(4)]
+    for j, c, only_double in limited:
+        control += (["#ifndef TSG_USE_FLOAT"] if only_double else []) + [
+            f"        UR{j}[l] = u{j};",
+            f"        u{j} = (u{j} > {c}) ? {c} : ((u{j} < -{c}) ? -{c} : u{j});"] + (["#endif"] if only_double else [])
+    if force:
+        control += [f"        xn{j} = xh{j} + ({hh} * f{j});" for j in range(2)]
+        control += [f"        xn{j} = xh{j} + ({hh} * (f{j} + u{j - 2}));" for j in range(2, 4)]
+        probe = ("        z = (((((((u0 - u0) + (u1 - u1)) + (xn0 - xn0)) + (xn1 - xn1)) + (xn2 - xn2)) + (xn3 - xn3)) +\n"
+                 "             (ln0 - ln0)) + (ln1 - ln1);")
+        check_inputs = "tsg_check_step_inputs_n(y[l], r, v, scratch, 2)"
+        zero_u = "tsg_zero_u_n(u[l], 2)"
+    else:
+        control += [f"        xn{j} = xh{j} + ({hh} * (f{j} + u{j}));" for j in range(4)]
+        probe = ("        z = (((((((((u0 - u0) + (u1 - u1)) + (u2 - u2)) + (u3 - u3)) + (xn0 - xn0)) + (xn1 - xn1)) +\n"
+                 "                (xn2 - xn2)) + (xn3 - xn3)) + (ln0 - ln0)) + (ln1 - ln1);")
+        check_inputs = "tsg_check_step_inputs(y[l], r, v, scratch)"
+        zero_u = "tsg_zero_u(u[l])"
+    mdecls: list[str] = []
+    if int(p.dob_method) == DOB_AUGMENTED:
+        mdecls, dhat = _dhat(p)
+        control += ["    " + line for line in dhat]
+    else:
+        control += [f"        ln{m} = ({c_number(p.ad)} * lh{m}) + ({c_number(p.bd)} * ey{m});" for m in range(2)]
+    body_vars = ["sx", "sy", "sxy", "ey0", "ey1", *[f"f{i}" for i in range(4)], *[f"u{i}" for i in range(nu)],
+                 *[f"xn{i}" for i in range(4)], "ln0", "ln1", "z", *decls, *mdecls]
+    arrays = ([f"XH{k}" for k in range(4)] + ["LH0", "LH1", "Y0", "Y1"] + [f"G{k}" for k in range(nu)]
+              + [f"U{k}" for k in range(nu)] + [f"XN{k}" for k in range(4)] + ["LN0", "LN1", "Z", "SXR", "SYR"])
+    declarations = ([f"    tsg_real_t {a}[TSG_SIL_LANES];" for a in arrays]
+                    + _declare([f"UR{j}" for j, _, only in limited if not only], True, True)
+                    + _declare([f"UR{j}" for j, _, only in limited if only], True, False)
+                    + _declare(["S", "AS"], _calls(p, False), _calls(p, True))
+                    + _declare(["PA"], _calls(p, False, "a"), _calls(p, True, "a"))
+                    + _declare(["PB"], _calls(p, False, "b"), _calls(p, True, "b")))
+    sat = []
+    for j, c, only_double in limited:
+        sat += (["#ifndef TSG_USE_FLOAT"] if only_double else []) + [
+            f"            if ((UR{j}[l] > {c}) || (UR{j}[l] < -{c})) {{",
+            "                s0 |= TSG_STATUS_SATURATED;",
+            "            }"] + (["#endif"] if only_double else [])
+    lines = [
+        f"/* Autogenerated by tsgyro-rt {__version__}: tsg_step_lanes() of a run-time host build (the batched",
+        " * SIL loop's step over a block of instances; python/tsgyro_rt/codegen.py, lanes_source()). */",
+        "#if defined(__GNUC__) && !defined(__clang__)",
+        "/* the selects of the loops may be evaluated for every lane: no trap is raised anyway, the values are",
+        " * IEEE's (round to nearest, no contraction) */",
+        "#pragma GCC optimize(\"no-trapping-math\")",
+        "#endif",
+        "#include \"tsg_ctrl.h\"",
+        "#include \"tsg_checks.h\"",
+        "#include \"tsg_math.h\"",
+        "#include \"host/tsg_sil.h\"",
+        "#ifdef TSG_FAST_POW",
+        "#include \"tsg_fastmath.h\"",
+        "#endif",
+        "",
+        "#include <stddef.h>",
+        "",
+        "#if defined(__x86_64__) && defined(__linux__) && defined(__has_attribute)",
+        "#if __has_attribute(target_clones)",
+        "#define TSG_LANES_CLONES __attribute__((target_clones(\"avx512f\", \"avx2\", \"default\")))",
+        "#endif",
+        "#endif",
+        "#ifndef TSG_LANES_CLONES",
+        "#define TSG_LANES_CLONES",
+        "#endif",
+        "",
+        "TSG_LANES_CLONES void tsg_step_lanes(tsg_instance_t *const inst[], const tsg_real_t y[][2], const tsg_real_t r[4],",
+        "                                     const tsg_real_t v[4], tsg_real_t u[][4], uint32_t st[])",
+        "{",
+        *declarations,
+        "    size_t l;",
+        "    int ok = 1;",
+        "    for (l = 0u; l < TSG_SIL_LANES; ++l) {",
+        "        tsg_real_t scratch[TSG_NU_MAX];",
+        "        ok = ok && (tsg_check_step_args(inst[l], y[l], r, v, u[l]) == TSG_STATUS_OK) &&",
+        f"             ({check_inputs} == TSG_STATUS_OK);",
+        "    }",
+        "    if (!ok) { /* a lane the checks refuse: the block by the scalar step, which reports it */",
+        "        for (l = 0u; l < TSG_SIL_LANES; ++l) {",
+        "            st[l] = tsg_step(inst[l], y[l], r, v, u[l]);",
+        "        }",
+        "        return;",
+        "    }",
+        "    for (l = 0u; l < TSG_SIL_LANES; ++l) {",
+        *[f"        XH{k}[l] = inst[l]->xhat[{k}];" for k in range(4)],
+        *[f"        LH{k}[l] = inst[l]->lhat[{k}];" for k in range(2)],
+        "        Y0[l] = y[l][0];",
+        "        Y1[l] = y[l][1];",
+        "    }",
+        "",
+        "    /* switching terms: sign(s) (eta |s|^alpha + chi |s|^beta), s = r - xhat, 0 for s = 0 */",
+        *[line for j in range(nu) for line in _lanes_switching(j, p)],
+        "",
+        "    /* premises, blended observer, u, observer and DOB updates: lane by lane, the scalar step's order */",
+        "    for (l = 0u; l < TSG_SIL_LANES; ++l) {",
+        *[f"        tsg_real_t {d};" for d in body_vars],
+        f"        sx = Y0[l] * Y0[l] * {c_number(p.inv_xmax2)};",
+        f"        sy = Y1[l] * Y1[l] * {c_number(p.inv_ymax2)};",
+        "        SXR[l] = sx;",
+        "        SYR[l] = sy;",
+        "        sx = (sx > TSG_ONE) ? TSG_ONE : sx;",
+        "        sy = (sy > TSG_ONE) ? TSG_ONE : sy;",
+        "        sxy = sx * sy;",
+        "        ey0 = Y0[l] - XH0[l];",
+        "        ey1 = Y1[l] - XH1[l];",
+        *["    " + _lane(line) for line in rows],
+        *[_lane(line) for line in control],
+        probe,
+        "        (void)sxy;",
+        *[f"        U{k}[l] = u{k};" for k in range(nu)],
+        *[f"        XN{k}[l] = xn{k};" for k in range(4)],
+        *[f"        LN{k}[l] = ln{k};" for k in range(2)],
+        "        Z[l] = z;",
+        "    }",
+        "",
+        "    /* finite results: write back, with the status bits of the clamps and limits */",
+        "    for (l = 0u; l < TSG_SIL_LANES; ++l) {",
+        "        if (!(Z[l] == Z[l])) {",
+        f"            {zero_u};",
+        "            st[l] = TSG_STATUS_ERR_NUMERIC;",
+        "        } else {",
+        "            tsg_status_t s0 = TSG_STATUS_OK;",
+        "            if (SXR[l] > TSG_ONE) {",
+        "                s0 |= TSG_STATUS_CLAMP_X;",
+        "            }",
+        "            if (SYR[l] > TSG_ONE) {",
+        "                s0 |= TSG_STATUS_CLAMP_Y;",
+        "            }",
+        *sat,
+        *[f"            inst[l]->xhat[{k}] = XN{k}[l];" for k in range(4)],
+        *[f"            inst[l]->lhat[{k}] = LN{k}[l];" for k in range(2)],
+        *[f"            u[l][{k}] = U{k}[l];" for k in range(nu)],
+        "            st[l] = s0;",
+        "        }",
+        "    }",
+        "}",
+    ]
+    return "\n".join(lines) + "\n"
+
+
 def _template(name: str) -> string.Template:
     """A C skeleton of ``tsgyro_rt/templates/`` (``${name}`` placeholders, filled by ``substitute``)."""
     return string.Template((Path(__file__).parent / "templates" / name).read_text(encoding="utf-8"))
@@ -408,4 +696,4 @@ def step_file_name(header: str | Path) -> str:
     return f"{Path(header).stem}_step.c"
 
 
-__all__ = ["STEP_FORMAT", "step_text", "step_source", "step_file_name"]
+__all__ = ["STEP_FORMAT", "step_text", "step_source", "step_file_name", "lanes_source"]

@@ -443,18 +443,24 @@ class BatchLoop:
     lean : bool
         Accumulate only the metrics of a campaign's columns (``tsg_sil_batch_t.lean``):
         :meth:`online` then gives :meth:`OnlineMetrics.campaign_result`.
+    lanes : bool
+        Step the full blocks of ``TSG_SIL_LANES`` instances with the core's
+        ``tsg_step_lanes()`` where it has one (a build with a specialized step) and no
+        ``step_hook`` is given, in the steps that are not timed: the same bits as one
+        instance at a time (False).
     """
 
     def __init__(self, core: Any, members: list[tuple[Scenario, Coefficients]], instances: list[Any], h: float,
                  time_scale: float, steps: int, nu: int, lam: np.ndarray | None, timing_every: int = 1,
-                 after: float = 0.0, step_hook: tuple[Any, Any] | None = None, lean: bool = False) -> None:
+                 after: float = 0.0, step_hook: tuple[Any, Any] | None = None, lean: bool = False,
+                 lanes: bool = True) -> None:
         from .metrics import OnlineMetrics
 
         ffi, lib = core.ffi, core.lib
         self.ffi, self.lib = ffi, lib
         K = len(members)
-        lanes = int(lib.TSG_SIL_LANES)
-        P = -(-K // lanes) * lanes
+        nlanes = int(lib.TSG_SIL_LANES)
+        P = -(-K // nlanes) * nlanes
         self.K, self.P, self.steps = K, P, steps
         sc0 = members[0][0]
         S = sc0.substeps
@@ -481,6 +487,8 @@ class BatchLoop:
             cfg.act_max[j] = float(sc0.act_max[j])
         cfg.plant_input = plant_input_mode(nu, sc0.plant_actuation)
         cfg.step, cfg.step_ctx = (ffi.NULL, ffi.NULL) if step_hook is None else step_hook
+        self.lanes = lanes and step_hook is None and hasattr(lib, "tsg_step_lanes")
+        cfg.step_lanes = ffi.addressof(lib, "tsg_step_lanes") if self.lanes else ffi.NULL
         self.cfg = cfg
 
         sig = ffi.new("tsg_sil_signals_t *")
