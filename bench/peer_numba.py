@@ -367,6 +367,7 @@ def measure(runs: int, duration: float, rounds: int, threads: list[int]) -> dict
     times: dict[str, list[float]] = {f"peer_{v}_{n}t": [] for v in variants for n in threads}
     times["run_batch"] = []
     times["run_batch_c_loop"] = []
+    times["run_batch_lean"] = []  # a campaign's loop: the metrics of its columns only
     # CPU seconds of the process (all its threads): instance-steps per CPU-second is the
     # per-core figure even when the machine is shared and a thread waits for a core
     cpu: dict[str, list[float]] = {k: [] for k in times if k != "run_batch_c_loop"}
@@ -398,6 +399,10 @@ def measure(runs: int, duration: float, rounds: int, threads: list[int]) -> dict
         finally:
             sil.BatchLoop.run = orig  # type: ignore[method-assign]
         times["run_batch_c_loop"].append(c_s[0])
+        t0, c0 = time.perf_counter(), time.process_time()
+        batch.run_batch(scs, duration=duration, lean=True)
+        times["run_batch_lean"].append(time.perf_counter() - t0)
+        cpu["run_batch_lean"].append(time.process_time() - c0)
     res: dict[str, Any] = {"runs": runs, "duration": duration, "instance_steps": inst_steps, "rounds": rounds,
                            "numba": numba.__version__, "numpy": np.__version__, "cpus": os.cpu_count(),
                            "threading_layer": numba.threading_layer(),

@@ -42,6 +42,11 @@ compiled with ``-DTSG_SPECIALIZED_STEP``, ``csrc/tsg_ctrl.c`` leaves out its gen
 ``tsg_step`` and its ``tsg_init`` accepts only parameters equal to these (anything
 else is ``TSG_STATUS_ERR_ARG``). The file needs ``tsg_ctrl.h``, ``tsg_checks.h`` and
 ``tsg_math.h`` (and ``tsg_fastmath.h`` with ``TSG_FAST_POW``), not the design's header.
+
+:func:`lanes_source` writes the same step over the 8 instances of a block of the
+batched SIL loop (``tsg_step_lanes``, declared in ``csrc/host/tsg_sil.h``): host code,
+written into each run-time build that has a specialized step (``_build``), not a file
+of ``gains/`` and not firmware.
 """
 
 from __future__ import annotations
