@@ -660,12 +660,22 @@ def _core_modules() -> list[str]:
     return sorted(m for m in sys.modules if m.startswith("_tsg_hdr_"))
 
 
+def _pid_and_cores() -> tuple[int, list[str]]:
+    import time
+
+    time.sleep(0.05)  # the processes take turns
+    return os.getpid(), _core_modules()
+
+
 def test_the_own_pool_loads_the_campaigns_controller_as_it_starts(tmp_path):
-    """Loading the core is start-up (as a process's own is), not the first chunk's time."""
+    """Loading the core is start-up (as a process's own is), not the first chunk's time: every process
+    has loaded it when the pool is returned (the first process up must not answer for the others)."""
     camp = campaign.load_campaign(_write(tmp_path))
-    pool = campaign._own_pool(1, camp)
+    pool = campaign._own_pool(2, camp)
     try:
-        assert pool.submit(_core_modules).result() != []
+        assert len(pool._processes) == 2
+        answers = dict(f.result() for f in [pool.submit(_pid_and_cores) for _ in range(8)])
+        assert set(answers) == set(pool._processes) and all(answers.values())
     finally:
         pool.shutdown()
     bare = campaign._own_pool(1)

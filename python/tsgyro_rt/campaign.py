@@ -62,6 +62,10 @@ MAX_RUNS = 2 ** 31
 #: Default chunk: about this many chunks per worker, at most :data:`MAX_CHUNK` runs each.
 CHUNKS_PER_WORKER = 4
 MAX_CHUNK = 256
+#: The own pool's start-up waits for an answer of each process (each has run _warm) this long at most, with
+#: start-up tasks of this length.
+WARM_TIMEOUT_S = 120.0
+WARM_TASK_S = 0.02
 #: Number of worst runs written as scenario files.
 WORST = 5
 #: Quantiles of summary.json (percent).
@@ -1104,12 +1108,21 @@ def _own_pool(workers: int, camp: Campaign | None = None) -> Any:
     methods = multiprocessing.get_all_start_methods()
     ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else None)
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_warm, initargs=(camp,))
-    try:
-        for f in [pool.submit(os.getpid) for _ in range(workers)]:
-            f.result()
+    try:  # until every process has answered (has run its initializer): the first one up takes every task
+        seen: set[int] = set()
+        deadline = time.monotonic() + WARM_TIMEOUT_S
+        while len(seen) < workers and time.monotonic() < deadline:
+            seen.update(f.result() for f in [pool.submit(_pid_after, WARM_TASK_S) for _ in range(workers)])
     except BrokenProcessPool:
         pass
     return pool
+
+
+def _pid_after(seconds: float) -> int:
+    """The process id, after a pause (a task of the own pool's start-up: the processes that are up take
+    turns, so that each one answers once it is warm)."""
+    time.sleep(seconds)
+    return os.getpid()
 
 
 def _warm_dask(client: Any, camp: Campaign) -> None:
