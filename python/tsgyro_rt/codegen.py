@@ -54,6 +54,7 @@ from __future__ import annotations
 import re
 import string
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -167,16 +168,26 @@ def _sliding(j: int, p: StepParams) -> tuple[str, str]:
     return f"state {j + 1}", f"r[{j}] - xh{j}"
 
 
-def _switching_block(j: int, p: StepParams, alpha_plan: float, beta_plan: float) -> list[str]:
-    """Statements of g{j} with |s|^alpha, |s|^beta planned for the exponents as a build holds them."""
+def _plan(j: int, p: StepParams, alpha_plan: float, beta_plan: float
+          ) -> tuple[float, float, str | None, str | None, int, str, str]:
+    """What the switching term of input j is made of, for the exponents as a build holds them:
+    alpha, beta, the products for |s|^alpha and |s|^beta (None: exp2/log2), the number of square
+    roots they need, the C expression of s, and the comment line that says so."""
     alpha, beta = float(p.alpha[j]), float(p.beta[j])
     ia, ib = power_plan(alpha_plan), power_plan(beta_plan)
     pa, pb = _power(ia), _power(ib)
     used = {i for plan in (ia, ib) if plan is not None for i in plan}
     roots = max(used) - 1 if used and max(used) >= 2 else 0
     label, sexpr = _sliding(j, p)
-    out = [f"    /* {label}: |s|^{alpha!r} {'by exp2/log2' if pa is None else '= ' + pa}, "
-           f"|s|^{beta!r} {'by exp2/log2' if pb is None else '= ' + pb} */",
+    comment = (f"    /* {label}: |s|^{alpha!r} {'by exp2/log2' if pa is None else '= ' + pa}, "
+               f"|s|^{beta!r} {'by exp2/log2' if pb is None else '= ' + pb} */")
+    return alpha, beta, pa, pb, roots, sexpr, comment
+
+
+def _switching_block(j: int, p: StepParams, alpha_plan: float, beta_plan: float) -> list[str]:
+    """Statements of g{j} with |s|^alpha, |s|^beta planned for the exponents as a build holds them."""
+    alpha, beta, pa, pb, roots, sexpr, comment = _plan(j, p, alpha_plan, beta_plan)
+    out = [comment,
            f"    s = {sexpr};",
            f"    g{j} = TSG_ZERO;",
            "    if (s != TSG_ZERO) {",
@@ -206,19 +217,22 @@ def _switching_block(j: int, p: StepParams, alpha_plan: float, beta_plan: float)
     return out
 
 
-def _switching(j: int, p: StepParams) -> list[str]:
-    """C statements of state j's switching term g{j} (as tsg_switching in csrc/tsg_ctrl.c).
+def _switching(j: int, p: StepParams, block: Callable[[int, StepParams, float, float], list[str]] | None = None
+               ) -> list[str]:
+    """C statements of state j's switching term g{j} (as tsg_switching in csrc/tsg_ctrl.c), written by
+    ``block`` (default :func:`_switching_block`; :func:`_switching_lanes` for the lanes).
 
     The generic step plans each exponent as its build holds it; where the float-rounded
     exponents plan differently from the doubles (e.g. 0.5 + 2^-40 is 0.5 in float), the
     two plans go into ``#ifdef TSG_USE_FLOAT`` branches.
     """
+    write = _switching_block if block is None else block
     alpha, beta = float(p.alpha[j]), float(p.beta[j])
     af, bf = float(_f32(alpha)), float(_f32(beta))
-    double = _switching_block(j, p, alpha, beta)
+    double = write(j, p, alpha, beta)
     if (power_plan(alpha), power_plan(beta)) == (power_plan(af), power_plan(bf)):
         return double
-    return ["#ifdef TSG_USE_FLOAT"] + _switching_block(j, p, af, bf) + ["#else"] + double + ["#endif"]
+    return ["#ifdef TSG_USE_FLOAT"] + write(j, p, af, bf) + ["#else"] + double + ["#endif"]
 
 
 def _rows(p: StepParams) -> tuple[list[str], list[str]]:
@@ -427,14 +441,8 @@ def _switching_lanes(j: int, p: StepParams, alpha_plan: float, beta_plan: float)
     gives +0 as the scalar step does), so that the loop vectorizes; ``exp2``/``log2`` (or
     ``tsg_fast_pow2f``) stay calls, in a loop of their own, for the lanes with s != 0.
     """
-    alpha, beta = float(p.alpha[j]), float(p.beta[j])
-    ia, ib = power_plan(alpha_plan), power_plan(beta_plan)
-    pa, pb = _power(ia), _power(ib)
-    used = {i for plan in (ia, ib) if plan is not None for i in plan}
-    roots = max(used) - 1 if used and max(used) >= 2 else 0
-    label, sexpr = _sliding(j, p)
-    out = [f"    /* {label}: |s|^{alpha!r} {'by exp2/log2' if pa is None else '= ' + pa}, "
-           f"|s|^{beta!r} {'by exp2/log2' if pb is None else '= ' + pb} */"]
+    alpha, beta, pa, pb, roots, sexpr, comment = _plan(j, p, alpha_plan, beta_plan)
+    out = [comment]
     root_lines = []
     prev = "a"
     for name in ("q2", "q4", "q8")[:roots]:
@@ -480,16 +488,6 @@ def _switching_lanes(j: int, p: StepParams, alpha_plan: float, beta_plan: float)
             f"        G{j}[l] = (s != TSG_ZERO) ? ((s > TSG_ZERO) ? t : -t) : TSG_ZERO;",
             "    }"]
     return out
-
-
-def _lanes_switching(j: int, p: StepParams) -> list[str]:
-    """:func:`_switching_lanes` with the ``#ifdef TSG_USE_FLOAT`` branches of :func:`_switching`."""
-    alpha, beta = float(p.alpha[j]), float(p.beta[j])
-    af, bf = float(_f32(alpha)), float(_f32(beta))
-    double = _switching_lanes(j, p, alpha, beta)
-    if (power_plan(alpha), power_plan(beta)) == (power_plan(af), power_plan(bf)):
-        return double
-    return ["#ifdef TSG_USE_FLOAT"] + _switching_lanes(j, p, af, bf) + ["#else"] + double + ["#endif"]
 
 
 def _calls(p: StepParams, single: bool, exponents: str = "ab") -> bool:
@@ -642,7 +640,7 @@ def lanes_source(params: StepParams) -> str:
         "    }",
         "",
         "    /* switching terms: sign(s) (eta |s|^alpha + chi |s|^beta), s = r - xhat, 0 for s = 0 */",
-        *[line for j in range(nu) for line in _lanes_switching(j, p)],
+        *[line for j in range(nu) for line in _switching(j, p, _switching_lanes)],
         "",
         "    /* premises, blended observer, u, observer and DOB updates: lane by lane, the scalar step's order */",
         "    for (l = 0u; l < TSG_SIL_LANES; ++l) {",
