@@ -728,3 +728,16 @@ def test_a_runs_document_leaves_the_campaigns_and_other_runs_documents_as_they_w
         assert a["disturbance"][0]["seed"] != b["disturbance"][0]["seed"]
         assert a["plant_uncertainty"]["c1"] != b["plant_uncertainty"]["c1"] and a["x0"] != b["x0"]
         assert a["xhat0"] == a["x0"] and a["disturbance"][0]["rms"] != b["disturbance"][0]["rms"]
+
+
+def test_a_worker_start_up_that_fails_is_left_to_the_chunks(tmp_path, monkeypatch):
+    """An initializer that raises would break the pool and hide the cause behind BrokenProcessPool."""
+    from tsgyro_rt import batch
+
+    camp = campaign.load_campaign(_write(tmp_path))
+
+    def fail(*args, **kwargs):  # type: ignore[no-untyped-def]
+        raise OSError(24, "Too many open files")
+
+    monkeypatch.setattr(batch, "build_controller", fail)
+    campaign._warm(camp)  # no exception

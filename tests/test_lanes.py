@@ -180,3 +180,18 @@ def test_no_step_over_lanes_without_a_specialized_step_or_with_a_step_hook(monke
     batch.run_batch([dataclasses.replace(base, step=None)] * 8, duration=0.001)
     assert seen and not any(seen)
     assert Path(base.step).name == "paper_case1_step.c"
+
+
+def test_a_step_file_the_generator_did_not_write_gets_no_step_over_lanes(tmp_path):
+    """The lanes are written from the header's constants: a step edited by hand (still accepted by
+    tsg_init) would not match them, so its build has none and the loop steps one instance at a time."""
+    header = tmp_path / "paper_case1.h"
+    header.write_bytes((GAINS / "paper_case1.h").read_bytes())
+    text = (GAINS / "paper_case1_step.c").read_text()
+    assert "    u0 = (v[0] - f0) + g0;" in text
+    renamed = tmp_path / "renamed_step.c"  # only the banner differs from the generator's: lanes
+    renamed.write_text(text.replace("paper_case1_step.c", "renamed_step.c"))
+    edited = tmp_path / "edited_step.c"
+    edited.write_text(text.replace("    u0 = (v[0] - f0) + g0;", "    u0 = v[0] - (f0 - g0);"))
+    assert hasattr(Controller.from_header(header, step=renamed).binding.lib, "tsg_step_lanes")
+    assert not hasattr(Controller.from_header(header, step=edited).binding.lib, "tsg_step_lanes")

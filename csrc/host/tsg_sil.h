@@ -42,7 +42,7 @@ typedef uint32_t (*tsg_sil_step_fn)(void *ctx, tsg_instance_t *inst, const tsg_r
 /**
  * @brief A controller step over TSG_SIL_LANES instances of one design at once, the same bits as
  *        TSG_SIL_LANES calls of tsg_step() (the batched loop's fast path: tsg_step_lanes()).
- * @param[in,out] inst TSG_SIL_LANES instances
+ * @param[in,out] inst TSG_SIL_LANES distinct instances (one twice is not two steps of it)
  * @param[in]     y    measured positions of each
  * @param[in]     r    reference state (shared)
  * @param[in]     v    reference rate (shared)
@@ -56,7 +56,7 @@ typedef void (*tsg_sil_lanes_fn)(tsg_instance_t *const inst[], const tsg_real_t 
  * @brief The design-specialized step over TSG_SIL_LANES instances (a tsg_sil_lanes_fn), written by the
  *        package's code generator beside a specialized step (python/tsgyro_rt/codegen.py, lanes_source())
  *        for the batched loop of a host build: not part of the core, and absent from builds without it.
- * @param[in,out] inst TSG_SIL_LANES instances, bound to the specialized step's parameters
+ * @param[in,out] inst TSG_SIL_LANES distinct instances, bound to the specialized step's parameters
  * @param[in]     y    measured positions of each
  * @param[in]     r    reference state (shared)
  * @param[in]     v    reference rate (shared)

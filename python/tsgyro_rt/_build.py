@@ -417,16 +417,32 @@ def _lanes_generator() -> bytes:
     return b"".join(Path(m.__file__).read_bytes() for m in (codegen, export, params, reference))
 
 
-def _lanes_text(header: Path) -> str:
-    """The source of ``tsg_step_lanes()`` for the constants of a header (BuildError for a bad header)."""
-    from .codegen import lanes_source
-    from .errors import BuildError, TsgError
+def _lanes_text(header: Path, step: Path) -> str | None:
+    """The source of ``tsg_step_lanes()`` for a step file that is what the current generator writes for the
+    header's constants (its banner aside), else None.
+
+    The step over lanes is written from the header's constants by the same generator, so it has the
+    bits of that generator's step: a step file edited by hand, or written by another version of the
+    generator, gets none (the batched loop then steps one instance at a time), and so does a header
+    that ``read_header`` cannot read (the C build may still accept it).
+    """
+    from .codegen import lanes_source, step_source
+    from .errors import TsgError
     from .export import read_header
 
     try:
-        return lanes_source(read_header(header).params)
-    except TsgError as exc:
-        raise BuildError(str(exc)) from None
+        params = read_header(header).params
+        code = step.read_text(encoding="utf-8")
+    except (TsgError, OSError, UnicodeDecodeError):
+        return None
+    if _code_of(code) != _code_of(step_source(params, "lanes_check")):
+        return None
+    return lanes_source(params)
+
+
+def _code_of(step_text: str) -> str:
+    """A generated step file without its banner (the first comment, which names files and versions)."""
+    return step_text.split("*/", 1)[-1]
 
 
 def compile_with_header(header: str | Path, precision: str = "double", fast_pow: bool = False,
@@ -450,14 +466,15 @@ def compile_with_header(header: str | Path, precision: str = "double", fast_pow:
         Design-specialized step file of the same design (``tsgyro-rt synth --step``),
         compiled in place of the generic ``tsg_step``, and with it ``tsg_step_lanes()``
         (:func:`tsgyro_rt.codegen.lanes_source` of the header's constants), the step over
-        the lanes of the batched loop.
+        the lanes of the batched loop, when the step file is what the generator writes
+        for those constants (:func:`_lanes_text`).
 
     Returns
     -------
     module
         The cffi extension module (attributes ``ffi`` and ``lib``); ``lib`` has
         ``tsg_header_params()`` besides the core functions (and ``tsg_step_lanes()`` with
-        ``step``).
+        a generated ``step``).
 
     Raises
     ------
@@ -486,9 +503,10 @@ def compile_with_header(header: str | Path, precision: str = "double", fast_pow:
         copy = folder / HEADER_COPY
         copy.write_bytes(header_bytes)
         lanes_file = None
-        if step is not None:
+        lanes = _lanes_text(header, step) if step is not None else None
+        if lanes is not None:
             lanes_file = folder / LANES_FILE
-            lanes_file.write_text(_lanes_text(header), encoding="utf-8")
+            lanes_file.write_text(lanes, encoding="utf-8")
         try:
             ffi = make_ffi(precision, name, header=header, fast_pow=fast_pow, step=step, csrc=csrc,
                            header_copy=copy, lanes=lanes_file)

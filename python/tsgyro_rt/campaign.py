@@ -62,8 +62,8 @@ MAX_RUNS = 2 ** 31
 #: Default chunk: about this many chunks per worker, at most :data:`MAX_CHUNK` runs each.
 CHUNKS_PER_WORKER = 4
 MAX_CHUNK = 256
-#: The own pool's start-up waits for an answer of each process (each has run _warm) this long at most, with
-#: start-up tasks of this length.
+#: The own pool's start-up waits this long at most for an answer of each process (each has run _warm),
+#: with start-up tasks of this length; then the campaign starts, and a slow process's chunks wait for it.
 WARM_TIMEOUT_S = 120.0
 WARM_TASK_S = 0.02
 #: Number of worst runs written as scenario files.
@@ -1091,7 +1091,7 @@ def _warm(camp: Campaign | None = None) -> None:
     if camp is not None:
         try:
             batch.build_controller(scenario_from_data(camp.document, camp.scenario, camp.base))
-        except TsgError:
+        except Exception:  # noqa: BLE001 - an initializer that raises breaks the pool: the chunk reports it
             pass
 
 
@@ -1112,8 +1112,9 @@ def _own_pool(workers: int, camp: Campaign | None = None) -> Any:
         seen: set[int] = set()
         deadline = time.monotonic() + WARM_TIMEOUT_S
         while len(seen) < workers and time.monotonic() < deadline:
-            seen.update(f.result() for f in [pool.submit(_pid_after, WARM_TASK_S) for _ in range(workers)])
-    except BrokenProcessPool:
+            seen.update(f.result(timeout=max(0.0, deadline - time.monotonic()))
+                        for f in [pool.submit(_pid_after, WARM_TASK_S) for _ in range(workers)])
+    except (BrokenProcessPool, TimeoutError):  # broken: rebuilt by the fault handling; slow: the chunks wait
         pass
     return pool
 
