@@ -878,7 +878,7 @@ static int batch_ok(const tsg_sil_config_t *cfg, const tsg_sil_signals_t *sig, c
         return 0;
     }
     if (b->inst == NULL || b->coef == NULL || b->X == NULL || b->u_prev == NULL || b->u_valid == NULL
-        || b->pin == NULL || b->dgrid == NULL || b->sens_rms == NULL || b->sens_rng == NULL || b->metrics == NULL
+        || b->pin == NULL || b->sens_rms == NULL || b->sens_rng == NULL || b->metrics == NULL
         || (b->hist == NULL && b->hist_bins > 0u) || b->after_max == NULL || b->after_nan == NULL) {
         return 0;
     }

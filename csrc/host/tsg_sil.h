@@ -244,8 +244,6 @@ typedef struct {
     double *u_prev;                 /**< last command (delay = 1), 4 x P */
     double *u_valid;                /**< last command of a step without error status, 4 x P */
     double *pin;                    /**< scratch: plant input of the period, 4 x P */
-    double *dgrid;                  /**< scratch, 6 x P (not used any more: each block of the plant keeps
-                                         its disturbance locally; still required, for the interface) */
     const double *sens_rms;         /**< sensor noise rms, 2 x P (0, 0: no draws) */
     tsg_rng_t *sens_rng;            /**< sensor-noise stream of each instance, K */
     const double *ou_rms;           /**< rms of each noise term on dx, dy, (n_noise * 2) x P */

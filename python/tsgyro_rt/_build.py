@@ -193,7 +193,6 @@ typedef struct {{
     double *u_prev;
     double *u_valid;
     double *pin;
-    double *dgrid;
     const double *sens_rms;
     tsg_rng_t *sens_rng;
     const double *ou_rms;

@@ -541,7 +541,7 @@ class BatchLoop:
                 lib.tsg_rng_seed(self._ou_rng + (t * K + i), term.seed & SEED_MASK,
                                  lib.TSG_RNG_DISTURBANCE)
         b.coef, b.X, b.sens_rms, b.sens_rng = ptr(coef), ptr(X), ptr(sens), self._sens_rng
-        b.u_prev, b.u_valid, b.pin, b.dgrid = ptr(arr(4, P)), ptr(arr(4, P)), ptr(arr(4, P)), ptr(arr(6, P))
+        b.u_prev, b.u_valid, b.pin = ptr(arr(4, P)), ptr(arr(4, P)), ptr(arr(4, P))
         b.n_noise = nn
         b.ou_rms, b.ou_a, b.ou_b, b.ou_z, b.ou_rng = ptr(ou_rms), ptr(ou_a), ptr(ou_b), ptr(ou_z), self._ou_rng
         self.X = X
