@@ -235,6 +235,21 @@ int tsg_metrics_init(tsg_metrics_t *m, uint64_t final_start, const double band[T
     return 0;
 }
 
+/** @brief Counts the set bits of a step's status (tsg_metrics_t.status_bits).
+ *  @param[in,out] m      accumulator
+ *  @param[in]     status step status */
+static TSG_SIL_INLINE void count_status(tsg_metrics_t *m, uint32_t status)
+{
+    uint32_t s = status;
+    size_t j;
+    for (j = 0u; s != 0u; ++j) {
+        if ((s & 1u) != 0u) {
+            m->status_bits[j] += 1u;
+        }
+        s >>= 1u;
+    }
+}
+
 /** @brief Adds one value of tracking error c at step k (settling, extremes, final band).
  *  @param[in,out] m accumulator
  *  @param[in]     c error index
@@ -300,7 +315,6 @@ static void metrics_row_any(tsg_metrics_t *m, const double *r, const double *x, 
     const uint64_t k = m->steps;
     double est[4];
     int ok = 1;
-    uint32_t s = status;
     size_t j;
     for (j = 0u; j < 4u; ++j) {
         const double rj = r[j];
@@ -335,12 +349,7 @@ static void metrics_row_any(tsg_metrics_t *m, const double *r, const double *x, 
         m->u_prev[j] = uj;
         absmax(uj, &m->u_max[j], &m->u_nan[j]);
     }
-    for (j = 0u; s != 0u; ++j) {
-        if ((s & 1u) != 0u) {
-            m->status_bits[j] += 1u;
-        }
-        s >>= 1u;
-    }
+    count_status(m, status);
     m->steps = k + 1u;
 }
 
@@ -357,7 +366,6 @@ static TSG_SIL_INLINE void metrics_row_finite(tsg_metrics_t *restrict m, const d
                                uint32_t status)
 {
     const uint64_t k = m->steps;
-    uint32_t s = status;
     size_t c;
     size_t j;
     if (k == 0u) {
@@ -410,12 +418,7 @@ static TSG_SIL_INLINE void metrics_row_finite(tsg_metrics_t *restrict m, const d
         }
         m->u_prev[j] = uj;
     }
-    for (j = 0u; s != 0u; ++j) {
-        if ((s & 1u) != 0u) {
-            m->status_bits[j] += 1u;
-        }
-        s >>= 1u;
-    }
+    count_status(m, status);
     m->steps = k + 1u;
 }
 
@@ -469,7 +472,6 @@ static void metrics_lean(tsg_metrics_t *restrict m, const double *r, const doubl
                          const double *lhat, const double *u, uint32_t status)
 {
     const uint64_t k = m->steps;
-    uint32_t s = status;
     size_t j;
     TSG_SIL_UNROLL
     for (j = 0u; j < 4u; ++j) {
@@ -485,12 +487,7 @@ static void metrics_lean(tsg_metrics_t *restrict m, const double *r, const doubl
     for (j = 0u; j < 4u; ++j) {
         m->u_sq[j] += u[j] * u[j];
     }
-    for (j = 0u; s != 0u; ++j) {
-        if ((s & 1u) != 0u) {
-            m->status_bits[j] += 1u;
-        }
-        s >>= 1u;
-    }
+    count_status(m, status);
     m->steps = k + 1u;
 }
 
