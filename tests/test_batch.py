@@ -348,13 +348,3 @@ def test_lean_metrics_equal_the_full_metrics_of_a_campaigns_columns(case1_sc):
         if not force:  # the NaN faults and the blow-up are counted
             assert lean[2]["status_counts"]["ERR_INPUT"] == 3 and lean[4]["status_counts"]["ERR_INPUT"] > 3
 
-
-def test_online_metrics_take_a_given_histogram_of_the_right_shape_only():
-    from tsgyro_rt.metrics import STEP_NS_CAP, OnlineMetrics
-
-    rows = np.zeros((2, STEP_NS_CAP), dtype=np.uint64)
-    m = OnlineMetrics(10, 1e-5, np.ones(4), np.ones(4), 1e4, hist=rows[1])
-    assert m.histogram is not None and np.shares_memory(m.histogram, rows)
-    for bad in (np.zeros(STEP_NS_CAP - 1, np.uint64), np.zeros(STEP_NS_CAP), rows[:, 0]):
-        with pytest.raises(ValueError, match="hist must be"):
-            OnlineMetrics(10, 1e-5, np.ones(4), np.ones(4), 1e4, hist=bad)

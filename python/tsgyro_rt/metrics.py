@@ -153,13 +153,10 @@ class OnlineMetrics:
         Anything with the ``ffi`` and ``lib`` of a compiled core: a core module (any
         precision) or a :attr:`Controller.binding <tsgyro_rt.controller.Controller.binding>`;
         default the install-time double module.
-    hist : ndarray, optional
-        The histogram to add to: ``cap_ns`` zeros of uint64, e.g. a row of one array
-        for the K runs of a batch (one allocation, not K). Default: its own.
     """
 
     def __init__(self, steps: int, h: float, s_bands: Any, true_bands: Any, budget_ns: float,
-                 cap_ns: int = STEP_NS_CAP, module: Any = None, hist: np.ndarray | None = None) -> None:
+                 cap_ns: int = STEP_NS_CAP, module: Any = None) -> None:
         if steps < 1:
             raise ValueError(f"steps must be >= 1, got {steps}")
         if module is None:
@@ -173,11 +170,7 @@ class OnlineMetrics:
         self.true_bands = np.asarray(true_bands, dtype=float).reshape(4)
         self.budget_ns = float(budget_ns)
         self.cap_ns = int(cap_ns)
-        if hist is None:
-            hist = np.zeros(self.cap_ns, dtype=np.uint64)
-        elif not (hist.shape == (self.cap_ns,) and hist.dtype == np.uint64 and hist.flags.c_contiguous):
-            raise ValueError(f"hist must be {self.cap_ns} contiguous uint64 counters, got {hist.shape} {hist.dtype}")
-        self.hist = hist
+        self.hist = np.zeros(self.cap_ns, dtype=np.uint64)
         self._acc = self._ffi.new("tsg_metrics_t *")
         bands = self._ffi.new("double[8]", [*self.s_bands.tolist(), *self.true_bands.tolist()])
         self._lib.tsg_metrics_init(self._acc, int(self.steps * (1 - FINAL_FRACTION)), bands, self.budget_ns)

@@ -454,7 +454,7 @@ class BatchLoop:
                  time_scale: float, steps: int, nu: int, lam: np.ndarray | None, timing_every: int = 1,
                  after: float = 0.0, step_hook: tuple[Any, Any] | None = None, lean: bool = False,
                  lanes: bool = True) -> None:
-        from .metrics import STEP_NS_CAP, OnlineMetrics
+        from .metrics import OnlineMetrics
 
         ffi, lib = core.ffi, core.lib
         self.ffi, self.lib = ffi, lib
@@ -547,10 +547,10 @@ class BatchLoop:
         self.X = X
 
         budget = h * time_scale * 1e9
-        hist = np.zeros((K, STEP_NS_CAP), dtype=np.uint64)  # one allocation for the K histograms (zeros:
-        keep.append(hist)                                    # pages the loop never touches stay unmapped)
+        # one histogram per run: a single (K, bins) array is large enough for numpy to ask for huge pages,
+        # whose first allocation in a process cost 0.5 s for K = 256 here
         self.metrics = [OnlineMetrics(steps, h, np.full(4, sc.s_band), sc.true_band_rel * sc.reference_amplitudes(),
-                                      budget, module=core, hist=hist[i]) for i, (sc, _) in enumerate(members)]
+                                      budget, module=core) for sc, _ in members]
         self._acc = ffi.new("tsg_metrics_t *[]", [m.accumulator for m in self.metrics])
         self._hist = ffi.new("uint64_t *[]", [ptr(m.histogram, "uint64_t *") for m in self.metrics])
         b.metrics, b.hist, b.hist_bins = self._acc, self._hist, self.metrics[0].cap_ns
