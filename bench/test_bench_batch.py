@@ -8,6 +8,8 @@ against ``sil.run`` of one of the runs (the K = 1 loop, every step timed), and t
 same batch with the clock around every step (timing_every = 1) to show what the
 sampled timing saves, and the same batch on the generic step (the built-in runs the
 header's design-specialized step, scenario key ``step``), rounds interleaved.
+``test_campaign_loop`` measures what a campaign's chunk runs: the lean metrics and the
+step over lanes, each on and off (medians of 7 interleaved rounds).
 """
 
 from __future__ import annotations
@@ -34,8 +36,9 @@ def campaign_like(runs: int = RUNS, seed: int = 1) -> list:
                                 noise_rms=np.array([1e-6, 1e-6]), sensor_seed=i) for i in range(runs)]
 
 
-def _c_loop_seconds(scs: list, timing_every: int) -> tuple[float, float]:
-    """Wall seconds of run_batch and seconds inside the C loop (summed over its calls)."""
+def _c_loop_seconds(scs: list, timing_every: int, **kw: Any) -> tuple[float, float]:
+    """Wall seconds of run_batch (with keyword arguments ``kw``) and seconds inside the C loop (summed over
+    its calls)."""
     c_s = [0.0]
     orig = sil.BatchLoop.run
 
@@ -47,7 +50,7 @@ def _c_loop_seconds(scs: list, timing_every: int) -> tuple[float, float]:
     sil.BatchLoop.run = timed_run  # type: ignore[method-assign]
     try:
         t0 = time.perf_counter()
-        batch.run_batch(scs, duration=DURATION, timing_every=timing_every)
+        batch.run_batch(scs, duration=DURATION, timing_every=timing_every, **kw)
         wall = time.perf_counter() - t0
     finally:
         sil.BatchLoop.run = orig  # type: ignore[method-assign]
@@ -79,3 +82,24 @@ def test_batch_throughput(benchmark):
         "sil_single_run_steps_per_s": single.time_split["steps_per_s"],
         "sil_single_run_c_loop_steps_per_s": single.time_split["c_loop_steps_per_s"],
     })
+
+
+def test_campaign_loop(benchmark):
+    """A campaign's chunk against the full loop: lean metrics (only a campaign's columns) and the step over
+    lanes (blocks of 8 instances), the four combinations in interleaved rounds, medians in extra_info."""
+    import statistics
+
+    scs = campaign_like()
+    batch.run_batch(scs[:8], duration=0.001)
+    steps = sil.steps_of(DURATION, 1e-5) * RUNS
+    combos = {f"lean_{lean}_lanes_{lanes}": {"lean": lean, "lanes": lanes}
+              for lean in (False, True) for lanes in (False, True)}
+    times: dict[str, list[tuple[float, float]]] = {k: [] for k in combos}
+    for _ in range(7):
+        for key, kw in combos.items():
+            times[key].append(_c_loop_seconds(scs, batch.TIMING_EVERY, **kw))
+    benchmark.pedantic(batch.run_batch, args=(scs,), kwargs={"duration": DURATION, "lean": True}, rounds=3,
+                       iterations=1)
+    for key, ts in times.items():
+        benchmark.extra_info[f"{key}_instance_steps_per_s"] = steps / statistics.median(t[0] for t in ts)
+        benchmark.extra_info[f"{key}_c_loop_instance_steps_per_s"] = steps / statistics.median(t[1] for t in ts)
