@@ -24,7 +24,7 @@ from tsgyro_rt.equivalence import random_cases, random_walk
 from tsgyro_rt.errors import DesignError, TsgError, VerificationError
 from tsgyro_rt.export import header_for_params, read_header, report_dict
 from tsgyro_rt.model import C, E, weights_from_fractions
-from tsgyro_rt.params import DOB_AUGMENTED, DOB_PAPER, check_params
+from tsgyro_rt.params import DOB_AUGMENTED, DOB_PAPER, check_params, from_synthesis
 from tsgyro_rt.reference import ReferenceController
 from tsgyro_rt.synth import synthesize
 
@@ -356,7 +356,9 @@ def test_fmu_lhat_outputs_are_dhat(tmp_path, specialized):
     slave.start()
     out, _ = slave.run(rows)
     slave.close()
-    ctl = Controller.from_header(GAINS / "paper_case1_aug.h")
+    # the FMU synthesizes the TOML: compare with the same synthesis (another machine's solver may
+    # give the committed header other last digits; test_export checks those to 1e-9)
+    ctl = Controller(from_synthesis(synthesize(load_design(AUG))))
     res = ctl.run(rows[:, :2], rows[:, 2:6], rows[:, 6:])
     assert _same_bits(np.ascontiguousarray(out[:, 8:10]), np.ascontiguousarray(res.lhat))
     assert np.all(res.lhat != 0.0)

@@ -191,7 +191,11 @@ def test_synth_writes_the_step_with_the_header(tmp_path, capsys):
     def code(text: str) -> list[str]:  # all but the banner's regenerate line, which quotes the command line
         return [line for line in text.splitlines() if " * regenerate:" not in line]
 
-    assert code(s.read_text()) == code((GAINS / "paper_case1_step.c").read_text())
+    # the step of the constants of the header it wrote (the committed step is checked against its
+    # header by test_committed_steps_are_current; another machine's solver may give other last digits)
+    fresh = step_source(Controller.from_header(h).params, "paper_case1", "paper_case1.h", "paper_case1.toml",
+                        "paper_case1_step.c", "")
+    assert code(s.read_text()) == code(fresh)
     # absolute paths on the command line: the banner names the files only (same bytes in any folder)
     assert " * regenerate:  tsgyro-rt synth paper_case1.toml --header paper_case1.h --step paper_case1_step.c\n" \
         in s.read_text()

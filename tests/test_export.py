@@ -20,6 +20,8 @@ from conftest import CSRC, GAINS, make_gains_command
 STRICT = ["-std=c99", "-pedantic", "-Wall", "-Wextra", "-Wconversion", "-Wdouble-promotion", "-Wshadow",
           "-Wstrict-prototypes", "-Werror"]
 NUM_RE = re.compile(r"TSG_R\(([^)]*)\)")
+#: How far a synthesis on another machine may land from the committed gains (see test_committed_gains_are_current).
+SOLVER_RTOL = 1e-7
 COMPILERS = [c for c in ("gcc", "clang") if shutil.which(c)]
 
 USE_C = """\
@@ -84,16 +86,23 @@ def test_json_report_has_the_documented_keys(case1):
 
 
 def _numbers_and_skeleton(text: str):
+    """The header's numbers and its text with each number as N and every run of whitespace as one space.
+
+    The column padding after a number follows its digit count, so the layout is compared
+    without it: another machine's solver may give other last digits, and so other widths.
+    """
     body = text[text.index("#ifndef"):]
-    return np.array([float(s) for s in NUM_RE.findall(body)]), NUM_RE.sub("N", body)
+    return np.array([float(s) for s in NUM_RE.findall(body)]), re.sub(r"\s+", " ", NUM_RE.sub("N", body))
 
 
 @pytest.mark.parametrize("stem", ["paper_case1", "paper_case2", "paper_printed"])
 def test_committed_gains_are_current(stem):
     """gains/*.h and *.json were generated from the current TOML by the current code.
 
-    Same machine and solver give the same bytes; on another machine the solver's
-    last digits may differ, so numbers are compared to 1e-9 relative there.
+    Same machine and solver give the same bytes; on another machine (or another BLAS or
+    solver release) the interior-point solution's last digits differ: small off-diagonal
+    gains were seen 2.6e-9 relative apart. Numbers are compared to 1e-7 relative there,
+    far below what any change of a design or of the synthesis moves them.
     """
     design = load_design(GAINS / f"{stem}.toml")
     result = synthesize(design)
@@ -104,12 +113,12 @@ def test_committed_gains_are_current(stem):
         n1, s1 = _numbers_and_skeleton(committed)
         n2, s2 = _numbers_and_skeleton(fresh)
         assert s1 == s2, "header layout changed: run `make gains`"
-        np.testing.assert_allclose(n1, n2, rtol=1e-9, atol=1e-12, err_msg="gains changed: run `make gains`")
+        np.testing.assert_allclose(n1, n2, rtol=SOLVER_RTOL, atol=1e-12, err_msg="gains changed: run `make gains`")
     cj = json.loads((GAINS / f"{stem}.json").read_text())
     fj = report_dict(result)
     assert cj["design_sha256"] == design.sha256
     assert set(cj) == set(fj), "the JSON report's keys changed: run `make gains`"
-    np.testing.assert_allclose(cj["L"], fj["L"], rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(cj["L"], fj["L"], rtol=SOLVER_RTOL, atol=1e-12)
 
 
 @pytest.mark.parametrize("stem", ["paper_case1", "paper_case2", "paper_printed"])
