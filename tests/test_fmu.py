@@ -26,10 +26,11 @@ except ImportError:  # a missing importer is a failure, not a skip: `make test` 
 from fmpy import extract, read_model_description, simulate_fmu  # noqa: E402
 from fmpy.fmi1 import FMICallException  # noqa: E402
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,  # noqa: E402
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2LastSuccessfulTime)
 from fmpy.validation import validate_fmu  # noqa: E402
 
 from tsgyro_rt.cli import main  # noqa: E402
+from tsgyro_rt.errors import InputError  # noqa: E402
 from tsgyro_rt.fmu import INPUTS, fmu_members, model_description, variables  # noqa: E402
 
 DESIGN = GAINS / "paper_case1.toml"
@@ -109,8 +110,8 @@ class Slave:
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
         self.fmu.instantiate(callbacks=self._cb)
 
-    def start(self, xhat0: list[float] | None = None) -> None:
-        self.fmu.setupExperiment(startTime=0.0)
+    def start(self, xhat0: list[float] | None = None, t0: float = 0.0) -> None:
+        self.fmu.setupExperiment(startTime=t0)
         self.fmu.enterInitializationMode()
         if xhat0 is not None:
             self.fmu.setReal([self.vr[f"xhat0_{j + 1}"] for j in range(4)], xhat0)
@@ -119,15 +120,20 @@ class Slave:
     def outputs(self) -> tuple[list[float], int]:
         return self.fmu.getReal(self.real_outputs), self.fmu.getInteger([self.vr["status"]])[0]
 
-    def step(self, k: int, row: np.ndarray) -> tuple[list[float], int]:
+    def step(self, k: int, row: np.ndarray, t0: float = 0.0) -> tuple[list[float], int]:
+        """doStep(t_k, h) from t0 = 0; from another t0, fmpy's t_k = t0 + k h and size t_{k+1} - t_k."""
         self.fmu.setReal([self.vr[n] for n in INPUTS], [float(x) for x in row])
-        self.fmu.doStep(currentCommunicationPoint=k * self.h, communicationStepSize=self.h)
+        if t0 == 0.0:
+            self.fmu.doStep(currentCommunicationPoint=k * self.h, communicationStepSize=self.h)
+        else:
+            t, t1 = t0 + k * self.h, t0 + (k + 1) * self.h
+            self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=t1 - t)
         return self.outputs()
 
-    def run(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def run(self, rows: np.ndarray, t0: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         out, st = [], []
         for k, row in enumerate(rows):
-            o, s = self.step(k, row)
+            o, s = self.step(k, row, t0)
             out.append(o)
             st.append(s)
         return np.array(out), np.array(st, dtype=np.int64)
@@ -273,6 +279,141 @@ def test_a_wrong_step_size_is_fmi2error_with_a_logged_message(fmus, sil_inputs):
     s.start()
     s.fmu.doStep(0.0, s.h)
     s.close()
+
+
+@pytest.mark.parametrize("t0", [64.0, 1e4])
+def test_simulate_fmu_from_a_late_start_time_equals_replay(work, fmus, sil_inputs, t0):
+    """From t0 = 64 on, fmpy's t_{k+1} - t_k carries more rounding than 1e-9 h: the FMU still takes every step.
+
+    The inputs are constant (start values): fmpy matches an input signal's samples to its time with
+    math.isclose (rel_tol 1e-9), which at t = 1e4 is h, and its end test too (one step more or less)."""
+    row = _inputs(sil_inputs)[5]
+    h, n = 1e-5, 300
+    res = simulate_fmu(str(fmus[("double", False)]), start_time=t0, stop_time=t0 + n * h, step_size=h,
+                       output_interval=h, start_values=dict(zip(INPUTS, map(float, row))), output=list(OUTPUTS))
+    csv = work / "constant.csv"
+    from tsgyro_rt.replay import write_inputs
+
+    rows = np.tile(row, (n + 1, 1))
+    write_inputs(csv, rows[:, :2], rows[:, 2:6], rows[:, 6:])
+    want, _ = _replay(work, csv, "double")
+    got = np.column_stack([res[name] for name in OUTPUTS])
+    assert len(got) - 1 in (n - 1, n, n + 1) and np.isclose(res["time"][-1], t0 + n * h, rtol=0, atol=1.5 * h)
+    assert np.array_equal(_bits(got[1:]), _bits(want[:len(got) - 1]))
+    assert np.all(res["time"][1:] == t0 + np.arange(1, len(got)) * h)
+
+
+@pytest.mark.parametrize("t0", [64.0, 1e4, 1e6, -5.0])
+def test_fmu2slave_from_a_late_start_time_equals_replay(work, fmus, sil_inputs, t0):
+    """fmpy's points t_k = t0 + k h and sizes t_{k+1} - t_k over the SIL inputs: every row of replay, bit for bit."""
+    rows = _inputs(sil_inputs)
+    want, want_status = _replay(work, sil_inputs, "double")
+    s = Slave(fmus[("double", False)])
+    s.start(t0=t0)
+    got, status = s.run(rows, t0)
+    assert s.fmu.getRealStatus(fmi2LastSuccessfulTime) == t0 + len(rows) * s.h
+    s.close()
+    assert np.array_equal(_bits(got), _bits(want)) and np.array_equal(status, want_status)
+    assert s.messages == []
+
+
+@pytest.mark.parametrize("t,size,why", [
+    (math.nan, 1e-5, "must be finite numbers"), (math.inf, 1e-5, "must be finite numbers"),
+    (0.0, math.nan, "must be finite numbers"), (0.0, -math.inf, "must be finite numbers"),
+    (0.0, -1e-5, "must be > 0"), (0.0, 0.0, "must be > 0"), (0.0, 1e300, "differs from the fixed step size"),
+    (1e300, 1e-5, "is not within h/2 of this instance's time t0 + k h = 3.0000000000000004e-05 (t0 = 0, k = 3"),
+    (-1.0, 1e-5, "is not within h/2"), (2e-5, 1e-5, "is not within h/2"), (4e-5, 1e-5, "is not within h/2"),
+    (3.6e-5, 1e-5, "is not within h/2"),
+])
+def test_a_bad_communication_point_or_size_is_fmi2error_with_nothing_stepped(fmus, sil_inputs, t, size, why):
+    """Non-finite, negative, huge or mismatched points and sizes: fmi2Error, logged, no step, the error state."""
+    rows = _inputs(sil_inputs)[:4]
+    s = Slave(fmus[("double", False)])
+    s.start()
+    for k in range(3):
+        s.step(k, rows[k])  # the instance is at t_3 = 3 h
+    before = s.outputs()
+    s.fmu.setReal([s.vr[n] for n in INPUTS], [float(x) for x in rows[3]])
+    with pytest.raises(FMICallException, match="status 3"):
+        s.fmu.doStep(t, size)
+    (status, category, message), = s.messages
+    assert status == 3 and category == "logStatusError" and why in message and "no step taken" in message, message
+    assert "%" not in message
+    assert s.outputs() == before  # no step taken
+    assert s.fmu.getRealStatus(fmi2LastSuccessfulTime) == 3 * s.h
+    with pytest.raises(FMICallException):
+        s.fmu.doStep(3 * s.h, s.h)  # the error state, until a reset
+    s.fmu.reset()
+    s.start()
+    s.fmu.doStep(0.0, s.h)
+    s.close()
+
+
+def test_setup_experiment_refuses_times_it_cannot_step_and_steps_past_the_stop_time(fmus):
+    s = Slave(fmus[("double", False)])
+    for start, stop, why in [(math.nan, None, "startTime nan must be a finite time"),
+                             (math.inf, None, "startTime inf must be a finite time"),
+                             (1e300, None, "|startTime| <= 2^40 h"), (-1e8, None, "|startTime| <= 2^40 h"),
+                             (1.0, 0.5, "stopTime 0.5 must be a time >= startTime 1"),
+                             (0.0, math.nan, "stopTime nan must be a time")]:
+        with pytest.raises(FMICallException):
+            s.fmu.setupExperiment(startTime=start, stopTime=stop)
+        assert why in s.messages[-1][2], s.messages[-1]
+    # a refused call changes nothing (still instantiated); 1e7 is within 2^40 h (about 1.1e7)
+    s.fmu.setupExperiment(startTime=1e7, stopTime=1e7 + 2e-5)
+    s.fmu.enterInitializationMode()
+    s.fmu.exitInitializationMode()
+    s.fmu.doStep(1e7, s.h)
+    s.fmu.doStep(1e7 + s.h, s.h)
+    assert s.fmu.getRealStatus(fmi2LastSuccessfulTime) == 1e7 + 2 * s.h
+    with pytest.raises(FMICallException):
+        s.fmu.doStep(1e7 + 2 * s.h, s.h)
+    assert "would end at t = 10000000.00003, past the stopTime 10000000.0000" in s.messages[-1][2]
+    s.close()
+
+
+@pytest.fixture(scope="module")
+def driver(work, fmus) -> tuple[Path, str]:
+    """tests/c/tsg_fmu_driver.c linked with the double FMU's sources/ (a master without fmpy's overhead)."""
+    unzip = work / "driver"
+    with zipfile.ZipFile(fmus[("double", False)]) as zf:
+        zf.extractall(unzip)
+    exe = unzip / "driver"
+    cmd = ["gcc", "-std=c99", "-pedantic", "-Wall", "-Wextra", "-Werror", "-O2", "-ffp-contract=off",
+           f"-I{unzip / 'sources'}", str(Path(__file__).parent / "c" / "tsg_fmu_driver.c"),
+           str(unzip / "sources" / "paper_case1_fmu.c"), "-o", str(exe), "-lm"]
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    return exe, read_model_description(str(fmus[("double", False)])).guid
+
+
+@pytest.mark.parametrize("master", ["fmpy", "sum"])
+def test_a_run_of_6_5e6_steps_from_0_is_taken_whole(driver, master):
+    """6.5e6 doSteps (before, step 6,400,003 at t = 64 was refused) with fmpy's points, t_k = t0 + k h and
+    t_{k+1} - t_k, and with those of a master that sums t += h (which drifts by a fraction of h)."""
+    exe, guid = driver
+    p = subprocess.run([str(exe), guid, "long", "6500000", "0", "1e-5", master], capture_output=True, text=True)
+    assert p.returncode == 0 and p.stdout.split()[:2] == ["ok", "6500000"], p.stdout + p.stderr
+    assert float(p.stdout.split()[2]) == 6500000 * 1e-5  # LastSuccessfulTime: t0 + k h, counted
+
+
+def test_the_fmu_keeps_no_pointer_into_the_masters_memory(work, fmus, driver):
+    """Instance name and callback struct freed by the master right after fmi2Instantiate, one of two
+    instances freed, then calls that log: clean under AddressSanitizer and UBSan (params in static data)."""
+    cc = shutil.which("clang")
+    if cc is None:
+        pytest.fail("clang is not installed; `make test` installs it with apt-get (make sysdeps)")
+    src = work / "driver" / "sources"
+    exe = work / "driver" / "driver-asan"
+    p = subprocess.run([cc, "-std=c99", "-g", "-O1", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
+                        f"-I{src}", str(Path(__file__).parent / "c" / "tsg_fmu_driver.c"),
+                        str(src / "paper_case1_fmu.c"), "-o", str(exe), "-lm"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    for args in (["lifetime"], ["long", "3000", "64", "1e-5", "fmpy"]):
+        p = subprocess.run([str(exe), driver[1], *args], capture_output=True, text=True,
+                           env={"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0"})
+        assert p.returncode == 0 and p.stdout.startswith("ok"), p.stdout + p.stderr[-3000:]
+        assert "Sanitizer" not in p.stderr, p.stderr[-3000:]
 
 
 def test_calls_out_of_order_are_errors(fmus):
@@ -432,3 +573,29 @@ def test_an_fmu_of_a_two_input_header_has_u1_u2_only(work, sil_inputs, case1, mo
         s.fmu.getReal([12])  # u3 is not a variable of this FMU
     s.close()
     assert np.array_equal(_bits(np.array(u)), _bits(_replay(work, sil_inputs, "double")[0][:50, :2]))
+
+
+@pytest.mark.parametrize("name", ["fmi2Functions", "FMI2FunctionTypes", "fmi2typesplatform"])
+def test_a_design_named_like_a_file_of_the_fmu_is_refused(tmp_path, capsys, monkeypatch, name):
+    """<name>.h would replace an FMI header in sources/ (on a case-insensitive file system too): exit 2 before
+    the synthesis, naming the design, the file and what to do; nothing written."""
+    import tsgyro_rt.synth
+    from tsgyro_rt.fmu import source_files
+
+    design = tmp_path / f"{name}.toml"
+    design.write_text(DESIGN.read_text(encoding="utf-8").replace('name = "paper_case1"', f'name = "{name}"'),
+                      encoding="utf-8")
+
+    def no_synthesis(*args, **kwargs):  # noqa: ANN002, ANN003
+        raise AssertionError("the name is checked before the synthesis")
+
+    monkeypatch.setattr(tsgyro_rt.synth, "synthesize", no_synthesis)
+    err = _cli_error(["fmu", str(design), "--out", str(tmp_path / "x.fmu")], capsys)
+    assert str(design) in err and f"design name {name!r}" in err and f"sources/{name}.h would replace" in err
+    assert "rename the design" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == [design.name]
+    with pytest.raises(InputError, match="would replace sources/fmi2"):
+        source_files(name, True)
+    # every other file name of an FMU is distinct from the others, case aside
+    files = source_files("paper_case1", True)
+    assert len({f.lower() for f in files}) == len(files) == 11

@@ -20,7 +20,9 @@ An FMU is a zip archive of:
 Semantics: the inputs are the step inputs at t_k; ``fmi2DoStep(t_k, h)`` runs one
 ``tsg_step()``; after it the outputs are that step's u and the state after the step
 (the rows of ``tsgyro-rt replay``). The number of outputs u is the header's
-``TSG_<NAME>_NU`` (:attr:`tsgyro_rt.export.HeaderInfo.nu`).
+``TSG_<NAME>_NU`` (:attr:`tsgyro_rt.export.HeaderInfo.nu`). The instance counts its
+steps (its time is t0 + k h) and refuses a doStep whose point or size does not fit it
+(docs/fmu.md).
 """
 
 from __future__ import annotations
@@ -49,11 +51,12 @@ if TYPE_CHECKING:
     from .synth import SynthesisResult
 
 __all__ = ["FMU_FORMAT", "INPUTS", "VR_U", "VR_XHAT", "VR_LHAT", "VR_XHAT0", "VR_STATUS", "FMU_CFLAGS",
-           "CORE_FILES", "FmuVariable", "variables", "fmu_guid", "model_description", "build_description",
-           "wrapper_source", "FmuBuild", "fmu_members", "fmu_archive", "binary_platform", "FmuInfo", "write_fmu"]
+           "CORE_FILES", "FmuVariable", "variables", "fmu_guid", "source_files", "model_description",
+           "build_description", "wrapper_source", "FmuBuild", "fmu_members", "fmu_archive", "binary_platform", "FmuInfo", "write_fmu"]
 
-#: Version of the FMU layout written here (in the wrapper's banner and the guid).
-FMU_FORMAT = 1
+#: Version of the FMU layout and semantics written here (in the wrapper's banner and the guid); 2: the
+#: instance counts its steps and checks the communication points against t0 + k h.
+FMU_FORMAT = 2
 #: The input variables, value references 0..9 in this order.
 INPUTS = ("y1", "y2", "r1", "r2", "r3", "r4", "v1", "v2", "v3", "v4")
 #: Value references: u1.. (up to 4), xhat1..4, lhat1..2, xhat0_1..4 (Real); status (Integer).
@@ -309,6 +312,40 @@ def _compile(sources: Path, wrapper: str, out: Path) -> None:
         raise BuildError(f"compiling the FMU failed ({' '.join(cmd)}):\n{(p.stderr or p.stdout)[-3000:]}")
 
 
+def source_files(name: str, specialized: bool) -> tuple[str, ...]:
+    """The files of the FMU's ``sources/`` for design ``name``, checked not to collide.
+
+    Parameters
+    ----------
+    name : str
+        Design name: the gains header is ``<name>.h``, the wrapper ``<name>_fmu.c``, the
+        specialized step ``<name>_step.c``.
+    specialized : bool
+
+    Returns
+    -------
+    tuple of str
+
+    Raises
+    ------
+    InputError
+        If a design file's name equals that of another file of sources/ (the FMI 2.0
+        headers, the core, buildDescription.xml), case aside: importers unpack FMUs on
+        case-insensitive file systems too (Windows, macOS), where ``FMI2Functions.h``
+        replaces ``fmi2Functions.h`` as well.
+    """
+    fixed = (*CORE_FILES, *FMI2_HEADERS, "buildDescription.xml")
+    mine = (f"{name}.h", *((f"{name}_step.c",) if specialized else ()), f"{name}_fmu.c")
+    seen: dict[str, str] = {}
+    for f in fixed + mine:
+        clash = seen.get(f.lower())
+        seen[f.lower()] = f
+        if clash is not None:
+            raise InputError(f"design name {name!r}: its FMU file sources/{f} would replace sources/{clash} (one of the "
+                             "FMI 2.0 headers or the core's files); rename the design (the name key of the design file)")
+    return fixed + mine
+
+
 @dataclass(frozen=True)
 class FmuBuild:
     """The files of an FMU and what they declare (:func:`fmu_members`).
@@ -357,6 +394,8 @@ def fmu_members(result: SynthesisResult, precision: str = "double", specialized:
 
     Raises
     ------
+    InputError
+        If a file of the design would replace another one in the FMU (:func:`source_files`).
     BuildError
         If the C compiler is missing or the build fails.
     """
@@ -366,6 +405,7 @@ def fmu_members(result: SynthesisResult, precision: str = "double", specialized:
     if precision not in ("double", "float"):
         raise InputError(f"--precision must be double or float, got {precision!r}")
     name = result.design.name
+    source_files(name, specialized)  # no design file replaces another one
     hname, wname = f"{name}.h", f"{name}_fmu.c"
     htext = header_text(result)
     sname = f"{name}_step.c" if specialized else None
@@ -469,8 +509,9 @@ def write_fmu(design: str | Path, out: str | Path, precision: str = "double", sp
     Raises
     ------
     InputError
-        If ``out`` does not end in ``.fmu``, cannot be written, or is the design file
-        (checked before the synthesis; nothing is written).
+        If ``out`` does not end in ``.fmu``, cannot be written, or is the design file, or
+        the design's name would make a file of the FMU replace another one
+        (:func:`source_files`) (checked before the synthesis; nothing is written).
     BuildError
         If the C build fails (nothing is written).
     """
@@ -481,7 +522,12 @@ def write_fmu(design: str | Path, out: str | Path, precision: str = "double", sp
     if out_p.suffix.lower() != ".fmu":
         raise InputError(f"--out {out_p}: an FMU file name must end in .fmu (importers look for that)")
     check_outputs({"--out": out_p}, {"design": design_p})
-    result = synthesize(load_design(design_p))
+    design_obj = load_design(design_p)
+    try:
+        source_files(design_obj.name, specialized)
+    except InputError as exc:
+        raise InputError(f"{design_p}: {exc}") from None
+    result = synthesize(design_obj)
     opts = (["--precision", precision] if precision != "double" else []) + (["--specialized"] if specialized else [])
     regenerate = " ".join(["tsgyro-rt fmu", _banner_path(design_p), "--out", _banner_path(out_p), *opts])
     b = fmu_members(result, precision, specialized, regenerate)
