@@ -7,12 +7,14 @@
 #   TSG_USE_FLOAT   float core (-DTSG_USE_FLOAT; the right choice on a single-precision FPU)
 #   TSG_FAST_POW    fast float powers of tsg_fastmath.c (-DTSG_FAST_POW)
 #   TSG_STEP        a design-specialized step file (tsgyro-rt synth --step), compiled in with
-#                   -DTSG_SPECIALIZED_STEP in place of the generic tsg_step
+#                   -DTSG_SPECIALIZED_STEP in place of the generic tsg_step (checked by
+#                   cmake/tsg_check_step.cmake: a file that defines tsg_step, not the core's)
 #   TSG_HEADER_DIR  folder of the gains header (tsgyro-rt synth --header), added to the include path
 #   TSG_INSTALL     install rules and package config (default ON when csrc/ is the top-level project)
-# (relative paths are taken from the top-level source folder, CMAKE_SOURCE_DIR)
+# (relative paths are taken from the top-level source folder, CMAKE_SOURCE_DIR; on the command
+# line CMake makes them absolute against the current folder, as for any FILEPATH/PATH entry)
 # Only the firmware core (the .c files at the top of csrc/) goes in; csrc/host is host code.
-# Cross build for a Cortex-M4F: -DCMAKE_TOOLCHAIN_FILE=csrc/cmake/arm-none-eabi.cmake.
+# Cross build for a Cortex-M4F: -DCMAKE_TOOLCHAIN_FILE=<absolute path of csrc/cmake/arm-none-eabi.cmake>.
 cmake_minimum_required(VERSION 3.16...3.31)
 project(tsgyro VERSION 0.1.0 LANGUAGES C)
 
@@ -50,15 +52,15 @@ endif()
 if(TSG_FAST_POW)
   target_compile_definitions(tsgyro_ctrl PRIVATE TSG_FAST_POW)
 endif()
-if(TSG_STEP)
-  get_filename_component(_tsg_step "${TSG_STEP}" ABSOLUTE BASE_DIR "${CMAKE_SOURCE_DIR}")
-  if(NOT EXISTS "${_tsg_step}")
-    message(FATAL_ERROR "TSG_STEP: ${TSG_STEP} does not exist (write it with tsgyro-rt synth DESIGN.toml --step FILE)")
-  endif()
+# Not if(TSG_STEP): a value such as OFF, 0 or find_file's TSG_STEP-NOTFOUND would quietly mean
+# the generic step.
+if(NOT TSG_STEP STREQUAL "")
+  include("${CMAKE_CURRENT_SOURCE_DIR}/cmake/tsg_check_step.cmake")
+  tsg_check_step("${TSG_STEP}" _tsg_step)
   target_sources(tsgyro_ctrl PRIVATE "${_tsg_step}")
   target_compile_definitions(tsgyro_ctrl PRIVATE TSG_SPECIALIZED_STEP)
 endif()
-if(TSG_HEADER_DIR)
+if(NOT TSG_HEADER_DIR STREQUAL "")
   get_filename_component(_tsg_hdir "${TSG_HEADER_DIR}" ABSOLUTE BASE_DIR "${CMAKE_SOURCE_DIR}")
   if(NOT IS_DIRECTORY "${_tsg_hdir}")
     message(FATAL_ERROR "TSG_HEADER_DIR: ${TSG_HEADER_DIR} is not a folder")
@@ -85,7 +87,7 @@ if(TSG_INSTALL)
     ARCHIVE DESTINATION ${CMAKE_INSTALL_LIBDIR}
     INCLUDES DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/tsgyro)
   install(FILES ${_tsg_headers} DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/tsgyro)
-  if(TSG_HEADER_DIR)
+  if(NOT TSG_HEADER_DIR STREQUAL "")
     install(DIRECTORY "${_tsg_hdir}/" DESTINATION ${CMAKE_INSTALL_INCLUDEDIR}/tsgyro FILES_MATCHING PATTERN "*.h")
   endif()
   install(EXPORT tsgyroTargets NAMESPACE tsgyro:: DESTINATION ${CMAKE_INSTALL_LIBDIR}/cmake/tsgyro)

@@ -4,6 +4,8 @@ find_package; the ISR example linked against it with a test board runs bit-ident
 from __future__ import annotations
 
 import json
+import os
+import re
 import shutil
 import subprocess
 from pathlib import Path
@@ -271,6 +273,108 @@ def test_a_missing_step_or_header_dir_is_a_configure_error_naming_the_option(tmp
     p = subprocess.run([need("cmake"), "-S", str(CSRC), "-B", str(tmp_path), f"-D{option}={tmp_path / value}"],
                        capture_output=True, text=True)
     assert p.returncode != 0 and option in p.stderr and value in p.stderr, p.stderr
+
+
+def _bad_steps(tmp: Path) -> dict[str, tuple[str, str]]:
+    """TSG_STEP values that once built a libtsgyro_ctrl.a without tsg_step -> (value, what the error says)."""
+    (tmp / "folder").mkdir()
+    (tmp / "empty_step.c").write_bytes(b"")
+    (tmp / "no_step.c").write_text("#include \"tsg_ctrl.h\"\n/* only a prototype and a call */\n"
+                                   "tsg_status_t tsg_step(tsg_instance_t *inst, const tsg_real_t y[TSG_NY],\n"
+                                   "    const tsg_real_t r[TSG_NX], const tsg_real_t v[TSG_NX], tsg_real_t u[TSG_NU]);\n"
+                                   "const tsg_params_t *tsg_specialized_params(void);\n"
+                                   "int f(void) { return tsg_specialized_params() != 0; }\n")
+    shutil.copyfile(CSRC / "tsg_ctrl.c", tmp / "tsg_ctrl.c")
+    (tmp / "link_step.c").symlink_to(CSRC / "tsg_ctrl.c")
+    (tmp / "header.c").write_text(HEADER.read_text())
+    return {
+        "folder": (str(tmp / "folder"), "is a folder, not a step file"),
+        "tsg_ctrl.c": (str(CSRC / "tsg_ctrl.c"), "is the core's tsg_ctrl.c"),
+        "a copy of tsg_ctrl.c": (str(tmp / "tsg_ctrl.c"), "is the core's tsg_ctrl.c"),
+        "a link to tsg_ctrl.c": (str(tmp / "link_step.c"), "is the core's tsg_ctrl.c"),
+        "tsg_fastmath.c": (str(CSRC / "tsg_fastmath.c"), "is the core's tsg_fastmath.c"),
+        "empty": (str(tmp / "empty_step.c"), "is empty or not a regular file"),
+        "/dev/zero": ("/dev/zero", "is empty or not a regular file"),
+        "prototypes only": (str(tmp / "no_step.c"), "does not define tsg_step() and tsg_specialized_params()"),
+        "the gains header": (str(tmp / "header.c"), "does not define tsg_step() and tsg_specialized_params()"),
+        "OFF": ("OFF", "does not exist"),
+        "a list": (f"{STEP};{STEP}", "is a list; give one step file"),
+    }
+
+
+@pytest.mark.parametrize("case", ["folder", "tsg_ctrl.c", "a copy of tsg_ctrl.c", "a link to tsg_ctrl.c",
+                                  "tsg_fastmath.c", "empty", "/dev/zero", "prototypes only", "the gains header",
+                                  "OFF", "a list"])
+def test_a_step_that_is_no_step_file_is_a_configure_error(tmp_path, case):
+    """Each of these configured, then built a library without tsg_step: the error came only at the firmware's
+    link. Now configuring fails, naming TSG_STEP, the value and what is wrong with it."""
+    value, why = _bad_steps(tmp_path)[case]
+    p = subprocess.run([need("cmake"), "-S", str(CSRC), "-B", str(tmp_path / "build"), f"-DTSG_HEADER_DIR={GAINS}",
+                        f"-DTSG_STEP={value}"], capture_output=True, text=True, timeout=120)
+    err = " ".join(p.stderr.split())  # CMake wraps its messages
+    assert p.returncode != 0 and "TSG_STEP" in err and why in err, p.stdout + p.stderr
+    assert "synth DESIGN.toml --step FILE" in err
+    assert not (tmp_path / "build" / "Makefile").exists()
+
+
+def test_a_step_set_in_the_parent_project_is_checked_too(tmp_path):
+    """set(TSG_STEP ...) before add_subdirectory, relative to the top-level source folder: the same checks."""
+    app = subdirectory_app(tmp_path / "app")
+    text = (app / "CMakeLists.txt").read_text()
+    (app / "empty_step.c").write_bytes(b"")
+    for value, ok in [("empty_step.c", False), (str(STEP), True)]:
+        (app / "CMakeLists.txt").write_text(text.replace("add_subdirectory(", f'set(TSG_STEP "{value}")\n'
+                                                         f'set(TSG_HEADER_DIR "{GAINS.as_posix()}")\nadd_subdirectory(',
+                                                         1))
+        build = tmp_path / f"build-{ok}"
+        p = subprocess.run([need("cmake"), "-S", str(app), "-B", str(build)], capture_output=True, text=True)
+        assert (p.returncode == 0) == ok, p.stderr
+        if not ok:
+            assert "TSG_STEP: empty_step.c is empty" in " ".join(p.stderr.split()), p.stderr
+    cmake("--build", tmp_path / "build-True")
+    assert "tsg_step" in defined_symbols("nm", tmp_path / "build-True" / "tsgyro" / "libtsgyro_ctrl.a")
+
+
+def _documented_cross_build() -> str:
+    """The shell block of docs/firmware.md that cross-builds the core with the toolchain file."""
+    text = (ROOT / "docs" / "firmware.md").read_text()
+    blocks = re.findall(r"```sh\n(.*?)```", text, flags=re.S)
+    (block,) = [b for b in blocks if "CMAKE_TOOLCHAIN_FILE" in b]
+    return block
+
+
+def _cmakes() -> dict[str, str]:
+    """The cmake on PATH and /usr/bin/cmake (the distribution's, often older), each version once."""
+    found: dict[str, str] = {}
+    for c in (shutil.which("cmake"), "/usr/bin/cmake"):
+        if c is not None and Path(c).exists():
+            v = subprocess.run([c, "--version"], capture_output=True, text=True).stdout.split("\n")[0]
+            found.setdefault(v.replace("cmake version ", "cmake-"), c)
+    return found
+
+
+@pytest.mark.parametrize("cm", list(_cmakes().values()) or ["cmake"], ids=list(_cmakes()) or ["cmake"])
+def test_the_documented_cross_build_command_works_as_written(tmp_path, cm):
+    """docs/firmware.md's command, run as written from (a copy of) a checkout: it once gave a relative
+    CMAKE_TOOLCHAIN_FILE, which CMake 3.25 and 4.5 do not find."""
+    need("arm-none-eabi-gcc")
+    cm = shutil.which(cm) or need("cmake")
+    checkout = tmp_path / "checkout"
+    for d in ("csrc", "gains"):
+        shutil.copytree(ROOT / d, checkout / d, ignore=shutil.ignore_patterns("build", "*.o", "*.a"))
+    bindir = tmp_path / "bin"
+    bindir.mkdir()
+    (bindir / "cmake").symlink_to(cm)
+    env = {**os.environ, "PATH": f"{bindir}{os.pathsep}{os.environ['PATH']}"}
+    block = _documented_cross_build()
+    p = subprocess.run(["bash", "-e", "-c", block], cwd=checkout, capture_output=True, text=True, env=env,
+                       timeout=600)
+    assert p.returncode == 0, block + p.stdout[-3000:] + p.stderr[-3000:]
+    lib = checkout / "build" / "m4f" / "libtsgyro_ctrl.a"
+    assert {"tsg_init", "tsg_step"} <= defined_symbols("arm-none-eabi-nm", lib)
+    attrs = subprocess.run(["arm-none-eabi-readelf", "-A", str(lib)], capture_output=True, text=True,
+                           check=True).stdout
+    assert "Tag_CPU_arch: v7E-M" in attrs and "Tag_ABI_VFP_args: VFP registers" in attrs
 
 
 @pytest.mark.parametrize("install", [None, "ON"])

@@ -1,7 +1,9 @@
 # Toolchain file for a Cortex-M4F (arm-none-eabi-gcc, FPv4-SP, hard float ABI), the flags of
 # `make -C csrc PLATFORM=cortex-m4f`:
-#   cmake -S csrc -B build-m4f -DCMAKE_TOOLCHAIN_FILE=csrc/cmake/arm-none-eabi.cmake \
-#         -DTSG_USE_FLOAT=ON -DTSG_FAST_POW=ON -DTSG_HEADER_DIR=gains
+#   cmake -S csrc -B build/m4f -DCMAKE_TOOLCHAIN_FILE="$PWD/csrc/cmake/arm-none-eabi.cmake" \
+#         -DTSG_USE_FLOAT=ON -DTSG_FAST_POW=ON -DTSG_HEADER_DIR="$PWD/gains"
+# (an absolute path: CMake looks a relative one up in the build and the source folder, not in
+# the current one)
 # TSG_CROSS overrides the tool prefix (default arm-none-eabi-).
 set(CMAKE_SYSTEM_NAME Generic)
 set(CMAKE_SYSTEM_PROCESSOR arm)
