@@ -599,3 +599,17 @@ def test_a_design_named_like_a_file_of_the_fmu_is_refused(tmp_path, capsys, monk
     # every other file name of an FMU is distinct from the others, case aside
     files = source_files("paper_case1", True)
     assert len({f.lower() for f in files}) == len(files) == 11
+
+
+def test_cc_may_be_a_command_with_arguments(case1, monkeypatch):
+    """CC="ccache gcc" style: the FMU's binary is built with it; a CC that is not found says which."""
+    from tsgyro_rt.errors import BuildError
+
+    if shutil.which("env") is None or shutil.which("gcc") is None:
+        pytest.skip("env or gcc not installed")
+    monkeypatch.setenv("CC", "env gcc")
+    b = fmu_members(case1, "double", False)
+    assert b.platform is None or b.members[f"binaries/{b.platform}/paper_case1.so"][:4] == b"\x7fELF"
+    monkeypatch.setenv("CC", "no-such-cc --flag")
+    with pytest.raises(BuildError, match=r"\$CC 'no-such-cc --flag': no-such-cc is not found on PATH"):
+        fmu_members(case1, "double", False)

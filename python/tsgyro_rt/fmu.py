@@ -31,6 +31,7 @@ import hashlib
 import io
 import os
 import platform
+import shlex
 import shutil
 import string
 import subprocess
@@ -300,14 +301,24 @@ def binary_platform() -> str | None:
 
 def _compile(sources: Path, wrapper: str, out: Path) -> None:
     """Compile the wrapper's translation unit into a shared library."""
-    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
-    if not cc or shutil.which(cc) is None:
-        raise BuildError("no C compiler found (cc or gcc, or $CC) to build the FMU's linux64 binary; install gcc")
-    cmd = [cc, *FMU_CFLAGS, "-I.", wrapper, "-o", str(out), "-lm"]
+    env_cc = os.environ.get("CC", "").strip()
+    try:
+        words = shlex.split(env_cc)  # CC="ccache gcc" is a command with its arguments
+    except ValueError as exc:
+        raise BuildError(f"$CC {env_cc!r} is not a command line ({exc}); set CC to a C compiler") from None
+    if words and shutil.which(words[0]) is None:
+        raise BuildError(f"$CC {env_cc!r}: {words[0]} is not found on PATH; set CC to a C compiler, or unset it "
+                         "(then cc or gcc)")
+    if not words:
+        found = shutil.which("cc") or shutil.which("gcc")
+        if found is None:
+            raise BuildError("no C compiler found (cc or gcc, or $CC) to build the FMU's linux64 binary; install gcc")
+        words = [found]
+    cmd = [*words, *FMU_CFLAGS, "-I.", wrapper, "-o", str(out), "-lm"]
     try:
         p = subprocess.run(cmd, cwd=sources, capture_output=True, text=True, timeout=300)
     except (OSError, subprocess.TimeoutExpired) as exc:
-        raise BuildError(f"cannot run {cc}: {exc}") from None
+        raise BuildError(f"cannot run {' '.join(words)}: {exc}") from None
     if p.returncode != 0:
         raise BuildError(f"compiling the FMU failed ({' '.join(cmd)}):\n{(p.stderr or p.stdout)[-3000:]}")
 
