@@ -6,7 +6,7 @@
 # be a non-empty regular file, not one of the core's own sources, and define tsg_step() and
 # tsg_specialized_params() (what synth --step writes). Relative paths are taken from
 # CMAKE_SOURCE_DIR.
-set(_tsg_step_hint "write it with tsgyro-rt synth DESIGN.toml --step FILE")
+set(_tsg_step_hint "write it with tsgyro-rt synth DESIGN.toml --step FILE; an empty TSG_STEP is the generic step")
 set(_tsg_step_max 16777216)  # 16 MiB; a step file is tens of kB
 set(_tsg_core_dir "${CMAKE_CURRENT_LIST_DIR}/..")  # csrc/ (CMAKE_CURRENT_FUNCTION_LIST_DIR needs 3.17)
 
