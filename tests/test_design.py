@@ -41,8 +41,8 @@ BAD = [
     (edit('method = "lmi"', 'method = "pole_placement"'), r"\[observer\]\.method: unknown method 'pole_placement'"),
     (edit('objective = "min_gain"', 'objective = "fastest"'), r"\[observer\]\.objective: unknown objective"),
     (edit("kxy = 5.0", "kxy = 5.0\nkyx = 5.0"), r"\[plant\]\.kyx: unknown key"),
-    (edit("p = [3, 4, 3, 7]", "p = [3, 4, 5, 7]"), r"\[smc\]\.p\[2\]: alpha = p/q must be in \(0, 1\)"),
-    (edit("m = [7, 7, 5, 3]", "m = [7, 7, 5, 2]"), r"\[smc\]\.m\[3\]: beta = m/n must be > 1"),
+    (edit("p = [3, 4, 3, 7]", "p = [3, 4, 5, 7]"), r"\[smc\]\.p\[2\], \[smc\]\.q\[2\]: alpha = p/q must be in \(0, 1\)"),
+    (edit("m = [7, 7, 5, 3]", "m = [7, 7, 5, 2]"), r"\[smc\]\.m\[3\], \[smc\]\.n\[3\]: beta = m/n must be > 1"),
     (edit('method = "lmi"', 'method = "given"'), r"\[observer\]\.L: missing key"),
     (edit('name = "paper_case1"', 'name = "paper case 1"'), r"name: must be a C identifier"),
     (edit("[timing]\n", "[timing\n"), r"TOML syntax error: .*line \d+"),
@@ -68,7 +68,7 @@ BAD = [
     (edit("zeta = 1.0", "zeta = 1e300").replace("T = 1e-5", "T = 1e-10"), r"\[dob\]\.zeta, \[dob\]\.T: zeta / T"),
     (edit("zeta = 1.0", "zeta = 0.0").replace("T = 1e-5", "T = 1.0").replace("delta = 100.0", "delta = 1e150")
      .replace("eps = 1000.0", "eps = 1e150").replace("h = 1e-5", "h = 1e10"),
-     r"\[dob\]\.delta, \[dob\]\.eps, \[dob\]\.zeta, \[timing\]\.h: the discrete DOB coefficients ad = 1\.0, "
+     r"\[dob\]\.T, \[dob\]\.delta, \[dob\]\.eps, \[dob\]\.zeta, \[timing\]\.h: the discrete DOB coefficients ad = 1\.0, "
      r"bd = inf"),
 ]
 

@@ -62,7 +62,7 @@ BAD = [
     (fedit("lambda = [50, 50]", "lambda = [50]"), r"\[smc\]\.lambda: wrong shape"),
     (fedit("lambda = [50, 50]", "lambda = [50, inf]"), r"\[smc\]\.lambda\[1\]: must be finite"),
     (fedit('actuation = "force"', 'actuation = "electrostatic"'), r"\[smc\]\.actuation: unknown value"),
-    (fedit("p = [3, 7]", "p = [5, 7]"), r"\[smc\]\.p\[0\]: alpha = p/q must be in \(0, 1\)"),
+    (fedit("p = [3, 7]", "p = [5, 7]"), r"\[smc\]\.p\[0\], \[smc\]\.q\[0\]: alpha = p/q must be in \(0, 1\)"),
     (PAPER.replace("n = [4, 5, 4, 2]", "n = [4, 5, 4, 2]\nlambda = [50, 50]"),
      r"\[smc\]\.lambda: lambda belongs to actuation = \"force\""),
     (PAPER.replace("eta = [10, 3, 20, 30]", "eta = [20, 30]"), r"\[smc\]\.eta: wrong shape: expected a list of 4"),

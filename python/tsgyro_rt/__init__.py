@@ -22,7 +22,7 @@ Layers. A module imports only from its own layer or the ones below it, and the
 imports have no cycle (``tests/test_layers.py`` parses every import, including those
 inside functions; imports under ``if TYPE_CHECKING:`` do not count):
 
-- L0 foundations: errors, resources, _cache, _capture
+- L0 foundations: errors, resources, _cache, _capture, _toml, _files
 - L1 model and numerics: design, model, params, plant, fastmath, reference
 - L2 synthesis and code generation: synth, export, codegen, artifacts
 - L3 compiled core: _build, controller, replay
@@ -39,7 +39,7 @@ __version__ = "0.1.0"
 
 #: The layer of every module (see the module docstring); tests/test_layers.py enforces it.
 LAYERS: tuple[tuple[str, ...], ...] = (
-    ("errors", "resources", "_cache", "_capture"),
+    ("errors", "resources", "_cache", "_capture", "_toml", "_files"),
     ("design", "model", "params", "plant", "fastmath", "reference"),
     ("synth", "export", "codegen", "artifacts"),
     ("_build", "controller", "replay"),

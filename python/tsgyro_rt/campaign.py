@@ -38,7 +38,6 @@ import queue
 import re
 import sys
 import time
-import tomllib
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,7 +45,8 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from .design import TableReader, load_design, read_toml_text
+from ._toml import loads_toml, read_toml_text
+from .design import TableReader, load_design
 from .errors import DesignError, TsgError
 from .batch import CONTROLLER_KEYS, LANES, run_batch
 from .resources import gains_dir
@@ -350,16 +350,13 @@ def _grid_param(r: TableReader, key: str, values: Any, doc: dict[str, Any], nu: 
 def _scenario_document(r: TableReader, name: str, base: Path) -> tuple[dict[str, Any], Path, str, bytes]:
     """The scenario's TOML document, its base folder, its source name and bytes."""
     if name in BUILTIN:
-        return tomllib.loads(BUILTIN[name]), gains_dir(), f"<built-in {name}>", BUILTIN[name].encode()
+        return loads_toml(BUILTIN[name], f"<built-in {name}>"), gains_dir(), f"<built-in {name}>", BUILTIN[name].encode()
     p = Path(name)
     p = p if p.is_absolute() else base / p
     if not p.is_file():
         raise r.fail("scenario", f"neither a built-in scenario ({', '.join(BUILTIN)}) nor a file: {p}")
     raw, text = read_toml_text(p, "scenario file")
-    try:
-        return tomllib.loads(text), p.resolve().parent, str(p), raw
-    except tomllib.TOMLDecodeError as exc:
-        raise DesignError(f"{p}: TOML syntax error: {exc}") from None
+    return loads_toml(text, str(p)), p.resolve().parent, str(p), raw
 
 
 def parse_campaign(text: str, source: str = "<memory>", base: Path | None = None,
@@ -387,10 +384,7 @@ def parse_campaign(text: str, source: str = "<memory>", base: Path | None = None
         key in [vary] or [grid], a bad distribution, a [spec] on an unknown column, or a
         scenario that is not valid itself.
     """
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise DesignError(f"{source}: TOML syntax error: {exc}") from None
+    data = loads_toml(text, source)
     r = TableReader(source, data)
     r.check_keys("", data, ("name", "scenario", "runs", "seed", "duration", "chunk", "vary", "grid", "spec"))
     from .scenario import folder_name

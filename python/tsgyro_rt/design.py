@@ -12,13 +12,13 @@ from __future__ import annotations
 import hashlib
 import math
 import re
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ._toml import MAX_TOML_BYTES, loads_toml, read_toml_text
 from .errors import DesignError
 
 PLANT_KEYS = ("m", "w0", "q0", "omega_z", "dxx", "dyy", "dxy", "kxx", "kyy", "kxy", "kx3", "ky3")
@@ -303,10 +303,7 @@ def parse_design(text: str, source: str = "<memory>") -> Design:
         On a TOML syntax error (with line and column), a missing or unknown
         key, a wrong array shape, a non-numeric or out-of-range value.
     """
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise DesignError(f"{source}: TOML syntax error: {exc}") from None
+    data = loads_toml(text, source)
     r = TableReader(source, data)
     r.check_keys("", data, ("name", "plant", "fuzzy", "observer", "dob", "smc", "timing"))
 
@@ -421,9 +418,9 @@ def parse_design(text: str, source: str = "<memory>") -> Design:
                 raise r.fail(f"[smc].{k}[{j}]", f"must be > 0, got {v:g}")
     for j in range(nu):
         if not arr["p"][j] < arr["q"][j]:
-            raise r.fail(f"[smc].p[{j}]", f"alpha = p/q must be in (0, 1), got {arr['p'][j]:g}/{arr['q'][j]:g}")
+            raise r.fail(f"[smc].p[{j}], [smc].q[{j}]", f"alpha = p/q must be in (0, 1), got {arr['p'][j]:g}/{arr['q'][j]:g}")
         if not arr["m"][j] > arr["n"][j]:
-            raise r.fail(f"[smc].m[{j}]", f"beta = m/n must be > 1, got {arr['m'][j]:g}/{arr['n'][j]:g}")
+            raise r.fail(f"[smc].m[{j}], [smc].n[{j}]", f"beta = m/n must be > 1, got {arr['m'][j]:g}/{arr['n'][j]:g}")
     u_max = None
     if "u_max" in t:
         u_max = r.array(t, "smc", "u_max", (nu,))
@@ -461,48 +458,9 @@ def _check_dob_constants(r: TableReader, dob: DobSpec, h: float) -> None:
             raise r.fail(keys, f"{what} overflows ({val!r}): the DOB filter gain and pole must be finite numbers")
     ad, bd = dob_coefficients(h, dob.T, dob.zeta, dob.delta, dob.eps)
     if not (math.isfinite(ad) and math.isfinite(bd)):
-        raise r.fail("[dob].delta, [dob].eps, [dob].zeta, [timing].h",
+        raise r.fail("[dob].T, [dob].delta, [dob].eps, [dob].zeta, [timing].h",
                      f"the discrete DOB coefficients ad = {ad!r}, bd = {bd!r} (DESIGN.md section 6) are not "
                      "finite numbers")
-
-
-#: Largest TOML file read (design and scenario files are a few kB).
-MAX_TOML_BYTES = 16 * 1024 * 1024
-
-
-def read_toml_text(path: Path, what: str) -> tuple[bytes, str]:
-    """The bytes and the UTF-8 text of a design or scenario file.
-
-    Parameters
-    ----------
-    path : Path
-    what : str
-        ``"design file"`` or ``"scenario file"``, for the messages.
-
-    Returns
-    -------
-    raw : bytes
-    text : str
-
-    Raises
-    ------
-    DesignError
-        If the file cannot be read, is not a regular file, is larger than 16 MiB, or is not UTF-8.
-    """
-    try:
-        if path.exists() and not path.is_file():
-            raise DesignError(f"{path}: cannot read {what}: not a regular file")
-        with path.open("rb") as fh:
-            raw = fh.read(MAX_TOML_BYTES + 1)
-    except OSError as exc:
-        raise DesignError(f"{path}: cannot read {what}: {exc.strerror}") from None
-    if len(raw) > MAX_TOML_BYTES:
-        raise DesignError(f"{path}: {what} larger than {MAX_TOML_BYTES // (1024 * 1024)} MiB; is it the right file?")
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise DesignError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
-    return raw, text
 
 
 def load_design(path: str | Path) -> Design:

@@ -10,22 +10,23 @@ same bytes.
 
 from __future__ import annotations
 
-import json
 import math
-import os
 import re
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 import numpy as np
 
 from . import __version__
+from ._files import (StagedFiles, check_output_dir, check_output_path, check_outputs, check_run_folder, child_path,
+                     json_text, read_regular_file, remove_stale, write_files)
 from .params import (ACTUATION_FORCE, ACTUATION_NAMES, DOB_AUGMENTED, DOB_NAMES, FIELDS, StepParams, from_synthesis,
                      input_count)
 from .synth import SynthesisResult, format_radius
 
+#: Largest gains header read (a header is about 10 kB).
+MAX_HEADER_BYTES = 16 << 20
 #: Version of the header layout; bump when tsg_params_t changes (3: dob_method, M and TSG_<NAME>_DOB).
 HEADER_FORMAT = 3
 
@@ -449,9 +450,7 @@ def read_header(path: str | Path) -> HeaderInfo:
 
     p = Path(path)
     try:
-        text = p.read_bytes().decode("utf-8")
-    except OSError as exc:
-        raise InputError(f"{p}: cannot read header: {exc.strerror}") from None
+        text = read_regular_file(p, "header", MAX_HEADER_BYTES).decode("utf-8")
     except UnicodeDecodeError:
         raise InputError(f"{p}: not UTF-8 text; is it a tsgyro-rt gains header?") from None
     m = _INIT_RE.search(text)
@@ -513,277 +512,13 @@ def read_header(path: str | Path) -> HeaderInfo:
                       nu=int(nu) if nu is not None else 4)
 
 
-def check_output_path(path: Path, what: str = "output file") -> None:
-    """Raise InputError if ``path`` cannot be written as a regular file.
-
-    Refused: a folder, a FIFO, socket or device, a dangling symbolic link, a parent that
-    is a file or not writable. A symbolic link to a regular file is accepted (written
-    through).
-
-    Parameters
-    ----------
-    path : Path
-    what : str
-        Word for the message.
-    """
-    from .errors import InputError
-
-    if path.is_dir():
-        raise InputError(f"{path}: is a folder; give a file name for the {what}")
-    if path.is_symlink() and not path.exists():
-        raise InputError(f"{path}: is a dangling symbolic link; give a regular file for the {what}")
-    if path.exists() and not path.is_file():
-        raise InputError(f"{path}: is not a regular file (a FIFO, socket or device); give a regular file for the "
-                         f"{what}")
-    path = _write_target(path)
-    for parent in path.parents:
-        if parent.exists():
-            if not parent.is_dir():
-                raise InputError(f"{path}: {parent} is a file, not a folder")
-            if not os.access(parent, os.W_OK):
-                raise InputError(f"{path}: folder {parent} is not writable")
-            break
-
-
-def _write_target(path: Path) -> Path:
-    """The file a write to ``path`` replaces: the target of a symbolic link (which stays a link), else ``path``."""
-    return Path(os.path.realpath(path)) if path.is_symlink() else path
-
-
-def _same_file(a: Path, b: Path) -> bool:
-    """Whether two paths name the same file (existing or not): same resolved path, or same inode."""
-    if os.path.realpath(a) == os.path.realpath(b):
-        return True
-    try:
-        return os.path.samefile(a, b)
-    except OSError:
-        return False
-
-
-def check_outputs(outputs: dict[str, str | Path | None], inputs: dict[str, str | Path | None] | None = None) -> None:
-    """Check the output files of a command before anything is computed or written.
-
-    Every output must be writable as a regular file (:func:`check_output_path`), no two
-    outputs may name the same file (``o/x.h`` and ``o/../o/x.h``), and no output may be
-    one of the command's inputs.
-
-    Parameters
-    ----------
-    outputs : dict
-        Option name (e.g. ``"--header"``) -> path; None entries are skipped.
-    inputs : dict, optional
-        Option name -> input path; None entries are skipped.
-
-    Raises
-    ------
-    InputError
-        Naming the option(s) and the path.
-    """
-    from .errors import InputError
-
-    outs = [(k, Path(v)) for k, v in outputs.items() if v is not None]
-    ins = [(k, Path(v)) for k, v in (inputs or {}).items() if v is not None]
-    for name, path in outs:
-        check_output_path(path, f"{name} output")
-    for i, (na, pa) in enumerate(outs):
-        for nb, pb in outs[i + 1:]:
-            if _same_file(pa, pb):
-                raise InputError(f"{na} {pa} and {nb} {pb} are the same file; give each output its own file")
-        for nb, pb in ins:
-            if _same_file(pa, pb):
-                raise InputError(f"{na} {pa} is the input {nb} {pb}; writing it would overwrite the input")
-
-
-def child_path(folder: Path, name: str) -> Path:
-    """``folder / name`` for a name that comes from a file (a scenario or design name), checked to stay inside.
-
-    Parameters
-    ----------
-    folder : Path
-    name : str
-
-    Returns
-    -------
-    Path
-
-    Raises
-    ------
-    InputError
-        If ``name`` is empty, absolute, has a separator or a leading dot, or the path leaves ``folder``.
-    """
-    from .errors import InputError
-
-    inside = Path(os.path.abspath(folder))
-    p = Path(os.path.abspath(folder / name))
-    if (not name or name.startswith(".") or "/" in name or "\\" in name or "\0" in name
-            or p.parent != inside):
-        raise InputError(f"name {name!r} would make a path outside {folder}; use letters, digits, '_', '-', '.'")
-    return folder / name
-
-
-def check_output_dir(path: Path) -> None:
-    """Raise InputError if ``path`` cannot be used as an output folder."""
-    from .errors import InputError
-
-    if path.exists() and not path.is_dir():
-        raise InputError(f"{path}: exists and is not a folder; give a folder for the outputs")
-    check_output_path(path / "x", "output folder")
-
-
-class StagedFiles:
-    """Output files written under temporary names and renamed into place together: all or nothing.
-
-    :meth:`path` hands out a temporary file beside each target (``.NAME.XXXX.part`` in the
-    target's folder, so that the final rename stays on one file system); write it by any
-    means (text, ``np.savez``, ``savefig``, a stream). :meth:`commit` renames them all
-    into place; leaving the ``with`` block without a commit (an exception, a full disk,
-    Ctrl-C) deletes every temporary file and the folders it created, so nothing new is
-    left behind. Files get the usual permissions (0666 less the umask).
-
-    Examples
-    --------
-    >>> with StagedFiles() as st:                                        # doctest: +SKIP
-    ...     st.path(out / "a.txt").write_text("...")
-    ...     st.commit()
-    """
-
-    def __init__(self, inputs: Iterable[str | Path | None] = ()) -> None:
-        self._tmps: list[tuple[Path, Path]] = []
-        self._made: list[Path] = []
-        self._inputs = [Path(p) for p in inputs if p is not None]
-
-    def __enter__(self) -> StagedFiles:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.discard()
-
-    def path(self, target: Path) -> Path:
-        """A new temporary file for ``target`` (checked, its folder created).
-
-        Raises
-        ------
-        InputError
-            If the target cannot be written.
-        """
-        from .errors import InputError
-
-        check_output_path(target)
-        for _, other in self._tmps:
-            if _same_file(other, target):
-                raise InputError(f"{other} and {target} are the same file; give each output its own file")
-        for inp in self._inputs:
-            if _same_file(inp, target):
-                raise InputError(f"{target} is the input {inp}; writing it would overwrite the input")
-        target = _write_target(target)  # a symbolic link is written through and stays a link
-        missing = [p for p in (target.parent, *target.parent.parents) if not p.exists()]
-        try:
-            for folder in reversed(missing):
-                folder.mkdir()
-                self._made.append(folder)
-            fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".part", dir=target.parent)
-        except OSError as exc:
-            raise InputError(f"cannot write {exc.filename or target}: {exc.strerror}") from None
-        os.close(fd)
-        self._tmps.append((Path(tmp), target))
-        return Path(tmp)
-
-    def commit(self) -> list[Path]:
-        """Rename every temporary file into place; returns the targets.
-
-        Raises
-        ------
-        InputError
-            If a rename fails (the files not yet renamed are deleted then).
-        """
-        from .errors import InputError
-
-        umask = os.umask(0)
-        os.umask(umask)
-        done = []
-        try:
-            for tmp, target in self._tmps:
-                os.chmod(tmp, 0o666 & ~umask)
-            for tmp, target in self._tmps:
-                os.replace(tmp, target)
-                done.append(target)
-        except OSError as exc:
-            raise InputError(f"cannot write {exc.filename or 'output'}: {exc.strerror}") from None
-        finally:
-            self._tmps = self._tmps[len(done):]
-        self._made = []
-        return done
-
-    def discard(self) -> None:
-        """Delete the temporary files not committed and the folders created for them (if empty)."""
-        for tmp, _ in self._tmps:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-        self._tmps = []
-        for folder in reversed(self._made):
-            try:
-                folder.rmdir()
-            except OSError:
-                pass
-        self._made = []
-
-
-def write_files(files: dict[Path, str | bytes], inputs: Iterable[str | Path | None] = ()) -> None:
-    """Write several files so that either all appear or none is touched (see :class:`StagedFiles`).
-
-    Every target is checked first (a regular file or a new one, not a folder, FIFO or
-    device, no two the same file, parent creatable); each file then goes to a temporary
-    file in its target folder (a symbolic link to a regular file is written through and
-    stays a link), and only when all are written are they renamed into place. Files get
-    the usual permissions (0666 less the umask).
-
-    Parameters
-    ----------
-    files : dict
-        Target path -> text (written as UTF-8 with ``\\n`` line ends) or bytes.
-    inputs : iterable of Path, optional
-        The command's input files: a target that is one of them (also through a link
-        inside an output folder) is refused.
-
-    Raises
-    ------
-    InputError
-        If a target cannot be written (nothing is written then).
-    """
-    from .errors import InputError
-
-    paths = list(files)
-    ins = [Path(p) for p in inputs if p is not None]
-    for i, path in enumerate(paths):
-        check_output_path(path)
-        for other in paths[:i]:
-            if _same_file(other, path):
-                raise InputError(f"{other} and {path} are the same file; give each output its own file")
-        for inp in ins:
-            if _same_file(inp, path):
-                raise InputError(f"{path} is the input {inp}; writing it would overwrite the input")
-    with StagedFiles(ins) as st:
-        try:
-            for path, data in files.items():
-                tmp = st.path(path)
-                if isinstance(data, bytes):
-                    tmp.write_bytes(data)
-                else:
-                    with tmp.open("w", encoding="utf-8", newline="\n") as fh:
-                        fh.write(data)
-        except OSError as exc:
-            raise InputError(f"cannot write {exc.filename or 'output'}: {exc.strerror}") from None
-        st.commit()
-
-
 def report_json(result: SynthesisResult) -> str:
-    """The JSON report as text (sorted keys, stable)."""
-    return json.dumps(report_dict(result), indent=1, sort_keys=True) + "\n"
+    """The JSON report as text (sorted keys, stable; strict JSON: a non-finite number is null, see
+    :func:`~tsgyro_rt._files.json_text`)."""
+    return json_text(report_dict(result), indent=1, sort_keys=True)
 
 
 __all__ = ["HEADER_FORMAT", "c_number", "synth_command", "header_text", "header_for_params", "params_initializer",
            "HEADER_MACROS", "header_guard", "report_dict", "report_text", "HeaderInfo", "read_header",
            "check_output_path", "check_outputs", "child_path", "check_output_dir", "StagedFiles", "write_files",
-           "report_json"]
+           "check_run_folder", "remove_stale", "json_text", "report_json"]

@@ -11,14 +11,14 @@ from __future__ import annotations
 
 import math
 import re
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .design import TableReader, read_toml_text
+from ._toml import loads_toml, read_toml_text
+from .design import TableReader
 from .errors import DesignError
 from .model import Coefficients
 from .params import StepParams, plant_input
@@ -392,10 +392,7 @@ def parse_scenario(text: str, source: str = "<memory>", base: Path | None = None
     DesignError
         Naming the file and the key.
     """
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise DesignError(f"{source}: TOML syntax error: {exc}") from None
+    data = loads_toml(text, source)
     return scenario_from_data(data, source, base)
 
 
@@ -484,24 +481,26 @@ def folder_name(r: TableReader, data: dict[str, Any], default: str | None) -> st
     return name
 
 
+def _input_file(r: TableReader, data: dict[str, Any], base: Path, key: str) -> Path:
+    """The file that the top-level ``key`` names (resolved against ``base``): an existing regular file."""
+    p = _resolve(base, r.string(data, "", key, None))
+    if not p.is_file():
+        if p.exists():
+            raise r.fail(key, f"{key} file {p} is not a regular file (a folder, FIFO or device)")
+        raise r.fail(key, f"{key} file not found: {p}")
+    return p
+
+
 def _top_level(r: TableReader, data: dict[str, Any], base: Path) -> dict[str, Any]:
     """The top-level keys: name, controller (design, header, precision), run length, initial states."""
     name = folder_name(r, data, "scenario")
-    design = _resolve(base, r.string(data, "", "design", None))
-    if not design.is_file():
-        raise r.fail("design", f"design file not found: {design}")
-    header = None
-    if "header" in data:
-        header = _resolve(base, r.string(data, "", "header", None))
-        if not header.is_file():
-            raise r.fail("header", f"header file not found: {header}")
+    design = _input_file(r, data, base, "design")
+    header = _input_file(r, data, base, "header") if "header" in data else None
     step = None
     if "step" in data:
         if header is None:
             raise r.fail("step", "a specialized step is compiled with its header: give header too")
-        step = _resolve(base, r.string(data, "", "step", None))
-        if not step.is_file():
-            raise r.fail("step", f"step file not found: {step}")
+        step = _input_file(r, data, base, "step")
     x0 = r.array(data, "", "x0", (4,)) if "x0" in data else CASE1_X0.copy()
     return dict(name=name, design=design, header=header, step=step,
                 precision=r.string(data, "", "precision", "double", ("double", "float")),
