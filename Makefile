@@ -27,10 +27,10 @@ $(STAMP): pyproject.toml setup.py python/tsgyro_rt/_build.py $(wildcard csrc/*.c
 
 ## demo: synthesize the paper design (header, JSON, report, specialized step) and run the paper's case 1 in the loop, to $(OUT)/
 demo: $(STAMP)
-	mkdir -p $(OUT)/sil/paper_case1
+	mkdir -p $(OUT)
 	$(VENV)/bin/tsgyro-rt synth gains/paper_case1.toml --header $(OUT)/paper_case1.h --json $(OUT)/paper_case1.json \
 	  --step $(OUT)/paper_case1_step.c | tee $(OUT)/paper_case1_report.txt
-	$(VENV)/bin/tsgyro-rt sil paper_case1 --out $(OUT)/sil/paper_case1 | tee $(OUT)/sil/paper_case1/report.txt
+	$(VENV)/bin/tsgyro-rt sil paper_case1 --out $(OUT)/sil/paper_case1
 
 ## sysdeps: install missing system tools (clang, gcovr, cppcheck, the arm-none-eabi toolchain, ...) with apt-get if we can; the tests need them
 sysdeps:

@@ -71,6 +71,7 @@ def test_full_disk_leaves_nothing_and_keeps_the_previous_outputs(tmp_path, capsy
     out = tmp_path / "o"
     out.mkdir()
     (out / "traces.npz").write_bytes(b"previous run")
+    (out / "metrics.json").write_text("{}")
 
     def full_disk(self, path):  # writes a part, then the disk is full
         path.write(b"PK\x03\x04partial")
@@ -78,9 +79,11 @@ def test_full_disk_leaves_nothing_and_keeps_the_previous_outputs(tmp_path, capsy
 
     monkeypatch.setattr(sil.SilRun, "save_npz", full_disk)
     assert main(["sil", "paper_case1", "--duration", "0.01", "--out", str(out), "--no-plots", "--save-inputs"]) == 2
-    assert "No space left on device" in one_line_error(capsys)
-    assert sorted(p.name for p in out.iterdir()) == ["traces.npz"]
+    err = one_line_error(capsys)
+    assert f"cannot write {out / 'traces.npz'}: No space left on device; nothing written" in err  # the file named
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "traces.npz"]
     assert (out / "traces.npz").read_bytes() == b"previous run"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["o"]  # no staged folder left beside it
 
 
 def test_a_plotting_failure_leaves_nothing(tmp_path, capsys, monkeypatch):
@@ -104,7 +107,9 @@ def test_outputs_appear_together_and_no_temporary_is_left(tmp_path, capsys):
     assert main(["sil", "paper_case1", "--duration", "0.01", "--out", str(out), "--save-inputs"]) == 0
     names = sorted(p.name for p in out.iterdir())
     assert names == sorted(["traces.npz", "metrics.json", "inputs.csv", "states.png", "errors.png",
-                            "errors_log.png", "disturbance.png", "control.png"])
+                            "errors_log.png", "disturbance.png", "control.png", "report.txt"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["o"]  # the staged folder became o/
+    assert (out / "report.txt").read_text() in capsys.readouterr().out  # report.txt is what sil printed
     assert json.loads((out / "metrics.json").read_text())["steps"] == 1000
     assert np.load(out / "traces.npz")["X"].shape == (1000, 4)
 

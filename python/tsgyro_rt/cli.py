@@ -213,7 +213,8 @@ def _cmd_sil(args: argparse.Namespace) -> int:
         return 0
     import math
 
-    from .export import StagedFiles, check_output_dir, child_path
+    from ._files import check_free_space
+    from .export import StagedFiles, check_output_dir, check_run_folder, child_path, remove_stale
 
     sc = load_scenario(args.scenario)
     pil_notes: list[str] = []
@@ -233,49 +234,61 @@ def _cmd_sil(args: argparse.Namespace) -> int:
         raise TsgError(f"--trace-every must be >= 1 and below 2^53, got {args.trace_every}")
     out = Path(args.out) if args.out else child_path(Path("out") / "sil", sc.name)
     check_output_dir(out)
+    scenario_file = None if args.scenario in BUILTIN else Path(args.scenario)
+    inputs = (scenario_file, sc.design, sc.header, sc.step)
+    replace = check_run_folder(out, SIL_FILES, "metrics.json", args.force, inputs)
     setup = sil.prepare(sc, duration=args.duration, trace_every=args.trace_every, plots=not args.no_plots)
+    check_free_space(out, sil.output_bytes(setup.steps, setup.trace_every, args.save_inputs, not args.no_plots),
+                     "the outputs (traces.npz" + (", inputs.csv" if args.save_inputs else "") + ")")
     step = setup.ctl.step_file
-    print(f"sil {sc.name}: design {sc.design.name}" + (f", header {sc.header.name}" if sc.header else "")
-          + (f", specialized step {step.name}" if step is not None else "") + f", {sc.precision}, {setup.steps * setup.h:g} model time ({setup.steps:,} steps"
-          + (f", traces keep every {setup.trace_every}-th" if setup.trace_every > 1 else "") + ")")
+    head = (f"sil {sc.name}: design {sc.design.name}" + (f", header {sc.header.name}" if sc.header else "")
+            + (f", specialized step {step.name}" if step is not None else "")
+            + f", {sc.precision}, {setup.steps * setup.h:g} model time ({setup.steps:,} steps"
+            + (f", traces keep every {setup.trace_every}-th" if setup.trace_every > 1 else "") + ")")
+    print(head)
     for note in pil_notes + setup.notes:
         print(f"tsgyro-rt: warning: {note}", file=sys.stderr)
-    # every output goes to a temporary name and is renamed into place at the end: all or nothing
-    scenario_file = None if args.scenario in BUILTIN else Path(args.scenario)
-    with StagedFiles(inputs=(scenario_file, sc.design, sc.header)) as stage:
+    # every output goes to a temporary name (a folder that replaces out/ as a whole) and into place at the end
+    with StagedFiles(inputs=inputs, replace=out if replace else None) as stage:
         try:
             m, written = _sil_outputs(args, setup, out, stage)
-        except OSError as exc:  # e.g. a full disk: the staged files are deleted
+        except OSError as exc:  # a failure no write named (the staged files are deleted)
             raise TsgError(f"cannot write the outputs in {out}: {exc.strerror or exc}; nothing written") from None
+        report = _sil_report(m, sc.paper, [head])
+        stage.write_text(out / "report.txt", report)
+        written.append("report.txt")
         stage.commit()
-    print(metrics.comparison_table(m, sc.paper))
-    for line in metrics.summary_lines(m):
-        print(line)
-    if "target" in m:
-        t = m["target"]
-        print(f"target {t['target']} ({t['step']} step, emulated): cycles per step median {t['cycles_median']:.0f} "
-              f"max {t['cycles_max']} of {t['budget_cycles']:.0f} at {t['mhz']:g} MHz, deadline misses "
-              f"{t['deadline_misses']}, stack {t['stack_bytes_measured']} bytes measured (the host step times "
-              "above are the emulator's)")
+    if not replace:  # --force into a folder of other files: the earlier run's files that this one did not write
+        remove_stale(out, set(SIL_FILES) - set(written))
+    print(report, end="")
     print(f"wrote {out}/: {', '.join(written)}")
-    stale = sorted(p.name for p in out.glob("*") if p.name not in written and p.name in _SIL_FILES)
-    if stale:
-        print(f"tsgyro-rt: warning: {out}/ still holds {', '.join(stale)} of an earlier run, not of this one",
-              file=sys.stderr)
     return 0
 
 
-#: The files a sil run writes into its folder (a leftover of an earlier run is pointed out).
-_SIL_FILES = ("traces.npz", "metrics.json", "inputs.csv", "states.png", "errors.png", "errors_log.png",
-              "disturbance.png", "control.png")
+#: The files a sil run writes into its folder (a folder of these and metrics.json is replaced as a whole).
+SIL_FILES = ("traces.npz", "metrics.json", "inputs.csv", "states.png", "errors.png", "errors_log.png",
+             "disturbance.png", "control.png", "report.txt")
+
+
+def _sil_report(m: dict[str, Any], paper: Any, head: list[str]) -> str:
+    """report.txt of a sil run: ``head``, the comparison table, the summary and the target's line."""
+    from . import metrics
+
+    lines = [*head, metrics.comparison_table(m, paper), *metrics.summary_lines(m)]
+    if "target" in m:
+        t = m["target"]
+        lines.append(f"target {t['target']} ({t['step']} step, emulated): cycles per step median "
+                     f"{t['cycles_median']:.0f} max {t['cycles_max']} of {t['budget_cycles']:.0f} at {t['mhz']:g} "
+                     f"MHz, deadline misses {t['deadline_misses']}, stack {t['stack_bytes_measured']} bytes "
+                     "measured (the host step times above are the emulator's)")
+    return "\n".join(lines) + "\n"
 
 
 def _sil_outputs(args: argparse.Namespace, setup: SilSetup, out: Path,
                  stage: StagedFiles) -> tuple[dict[str, Any], list[str]]:
     """Run a prepared SIL run and write its outputs to the temporary files of ``stage``."""
-    import json
-
     from . import metrics, sil
+    from .export import json_text
 
     written = ["traces.npz", "metrics.json"]
     target: dict[str, Any] | None = None
@@ -292,7 +305,7 @@ def _sil_outputs(args: argparse.Namespace, setup: SilSetup, out: Path,
         return run
 
     if args.save_inputs:
-        with stage.path(out / "inputs.csv").open("w", encoding="utf-8", newline="\n") as fh:
+        with stage.open(out / "inputs.csv") as fh:
             run = execute(fh)
         written.append("inputs.csv")
     else:
@@ -300,9 +313,9 @@ def _sil_outputs(args: argparse.Namespace, setup: SilSetup, out: Path,
     m = metrics.compute(run)
     if target is not None:
         m["target"] = target
-    with stage.path(out / "traces.npz").open("wb") as fh:
+    with stage.open(out / "traces.npz", "wb") as fh:
         run.save_npz(fh)
-    stage.path(out / "metrics.json").write_text(json.dumps(m, indent=1) + "\n", encoding="utf-8")
+    stage.write_text(out / "metrics.json", json_text(m))
     if not args.no_plots:
         from .plots import write_figures
 
@@ -416,21 +429,22 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
 def _campaign_only(args: argparse.Namespace, camp: Any, out: Path) -> int:
     """``campaign --only RUN``: one run as a sil run (traces, metrics, figures, and its scenario file)."""
     from . import campaign, metrics, sil
-    from .export import StagedFiles, check_output_dir
+    from .export import StagedFiles, check_output_dir, check_run_folder
 
     if not 0 <= args.only < camp.runs:
         raise TsgError(f"--only: run {args.only} is not a run of {camp.name} (0 to {camp.runs - 1})")
     if (out / "manifest.json").exists():  # the run of the campaign in DIR, not of another one
         campaign.check_manifest(out, camp)
     target = out / f"run{args.only}"
-    check_output_dir(target)
+    check_output_dir(target)  # a folder of an earlier --only run is replaced as a whole, any other one refused
+    check_run_folder(target, (*SIL_FILES, "scenario.toml"), "metrics.json", inputs=(Path(args.file),),
+                     force_option=None)
     sc = campaign.run_scenario(camp, args.only)
     setup = sil.prepare(sc, duration=camp.duration, plots=not args.no_plots)
     print(f"campaign {camp.name}, run {args.only}: sil {sc.name} ({setup.steps:,} steps)")
     sil_args = argparse.Namespace(save_inputs=False, no_plots=args.no_plots)
-    with StagedFiles(inputs=(Path(args.file),)) as stage:
-        stage.path(target / "scenario.toml").write_text(campaign.run_scenario_text(camp, args.only),
-                                                        encoding="utf-8")
+    with StagedFiles(inputs=(Path(args.file),), replace=target) as stage:
+        stage.write_text(target / "scenario.toml", campaign.run_scenario_text(camp, args.only))
         m, written = _sil_outputs(sil_args, setup, target, stage)
         stage.commit()
     print(metrics.comparison_table(m, sc.paper))
@@ -595,6 +609,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--duration", type=_real, metavar="T", help="run length in model time (default: the scenario's)")
     p.add_argument("--out", metavar="DIR", help="output folder (default out/sil/NAME)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument("--force", action="store_true",
+                   help="write into an --out folder that holds files other than an earlier sil run's (they are "
+                        "kept; without --force such a folder is refused, and a folder of an earlier run is "
+                        "replaced as a whole)")
     p.add_argument("--show", action="store_true", help="print the built-in scenario file (a template) and exit")
     p.add_argument("--save-inputs", action="store_true",
                    help="also write the step inputs as a replay CSV (inputs.csv: y, r, v), e.g. for "

@@ -26,6 +26,7 @@ from typing import IO, Any, Callable
 
 import numpy as np
 
+from ._files import check_unchanged, file_hashes
 from .controller import Controller
 from .design import Design, load_design, load_design_cached
 from .errors import TsgError
@@ -262,6 +263,18 @@ def memory_needed(steps: int, substeps: int, trace_every: int, plots: bool = Tru
     if plots:
         need += rows * FIGURE_ROW_BYTES + FIGURE_BASE_BYTES
     return need
+
+
+#: Bytes on disk of one row of inputs.csv (ten numbers of 17 digits) and of the five figures at most.
+INPUT_ROW_BYTES = 10 * 24
+FIGURE_FILES_BYTES = 4 << 20
+
+
+def output_bytes(steps: int, trace_every: int, save_inputs: bool = False, plots: bool = True) -> int:
+    """Bytes on disk of a run's outputs at most: traces.npz, inputs.csv (every step) and the figures."""
+    rows = -(-steps // trace_every)
+    return (rows * TRACE_ROW_BYTES + (steps * INPUT_ROW_BYTES if save_inputs else 0)
+            + (FIGURE_FILES_BYTES if plots else 0) + (1 << 20))
 
 
 def chunk_steps(substeps: int, steps: int) -> int:
@@ -692,9 +705,11 @@ def prepare(sc: Scenario, duration: float | None = None, trace_every: int | None
     ------
     TsgError
         A controller that cannot be built, a duration below h or of too many steps,
-        too many substeps, ``trace_every < 1``, or a run that would not fit in memory.
+        too many substeps, ``trace_every < 1``, a run that would not fit in memory, or a
+        design, header or step file that changed while the controller was built from it.
     """
     t_start = time.perf_counter()
+    pinned = file_hashes((sc.design, sc.header, sc.step))  # checked once the controller is built from them
     ctl, coef, time_scale = build_controller(sc)
     h = loop_period(sc)
     steps = steps_of(sc.duration if duration is None else duration, h)
@@ -719,6 +734,7 @@ def prepare(sc: Scenario, duration: float | None = None, trace_every: int | None
         if read_header(sc.header).design_sha256 != dsha:
             notes.append(f"{sc.header.name} was not generated from {sc.design.name} (design sha256 {dsha[:12]}...): "
                          "the controller is the header's, the plant the design's")
+    check_unchanged(pinned)  # the controller, h and the notes all come from the same bytes
     return SilSetup(scenario=sc, ctl=ctl, coef=coef, time_scale=time_scale, h=h, steps=steps, substeps=S,
                     trace_every=int(every), chunk=chunk_steps(S, steps), notes=notes,
                     setup_s=time.perf_counter() - t_start)
@@ -871,7 +887,8 @@ def progress_printer(stream: Any = None, min_seconds: float = 2.0) -> ProgressFn
 
 
 __all__ = ["CHUNK", "DIST_ROWS", "TRACE_ROWS", "TRACE_ROW_BYTES", "CHUNK_STEP_BYTES", "DIST_ROW_BYTES",
-           "FIGURE_ROW_BYTES", "FIGURE_BASE_BYTES", "FIXED_BYTES", "MAX_STEPS", "MAX_SUBSTEPS", "SilRun",
+           "FIGURE_ROW_BYTES", "FIGURE_BASE_BYTES", "FIXED_BYTES", "INPUT_ROW_BYTES", "FIGURE_FILES_BYTES",
+           "output_bytes", "MAX_STEPS", "MAX_SUBSTEPS", "SilRun",
            "default_trace_every", "available_memory", "memory_needed", "chunk_steps", "check_memory", "steps_of",
            "loop_period", "build_controller", "SilSetup", "prepare", "run", "execute", "progress_printer", "MAX_TERMS", "SEED_MASK",
            "after_start", "signals_key", "check_substeps", "check_scenario", "BatchLoop"]
