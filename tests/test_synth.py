@@ -332,3 +332,83 @@ def test_float_check_mirrors_tsg_init_field_by_field(case1_params):
     ok = sp.with_(inv_xmax2=1e-40, ad=1.0, h=2e-45)  # subnormal in float, still > 0
     assert float_build_problems(ok) == ()
     Controller(ok, "float")
+
+
+@pytest.mark.parametrize("lam,pattern", [
+    ("[1e308, 50]", r"^lambda\[0\] = 1e\+308 overflows to inf in float$"),
+    ("[1e-300, 1e-300]", r"^lambda\[0\] = 1e-300 rounds to 0 in float \(tsg_init needs lambda > 0\)$"),
+])
+def test_float_check_covers_a_force_designs_lambda(lam, pattern):
+    """synth's float check and the float tsg_init agree on lambda (it said float_build_ok before)."""
+    from tsgyro_rt.controller import Controller
+    from tsgyro_rt.errors import TsgError
+    from tsgyro_rt.export import report_dict
+    from tsgyro_rt.params import from_synthesis
+
+    text = re.sub(r"^lambda = .*$", f"lambda = {lam}", (GAINS / "force_case1.toml").read_text(), flags=re.M)
+    r = synthesize(parse_design(text, "f.toml"))
+    assert r.float_problems and re.search(pattern, r.float_problems[0]), r.float_problems
+    assert report_dict(r)["float_build_ok"] is False
+    sp = from_synthesis(r)
+    Controller(sp, "double")
+    with pytest.raises(TsgError, match="invalid controller parameters"), np.errstate(over="ignore"):
+        Controller(sp, "float")
+
+
+@pytest.mark.parametrize("mode", ["paper", "force"])
+def test_float_check_agrees_with_the_float_tsg_init_on_every_field(case1_params, mode):
+    """Every entry of every field of tsg_params_t set past float's range or below its smallest number:
+    float_build_problems() reports a problem exactly when the compiled float tsg_init rejects constants that
+    the double build takes (lambda was missed: its overflow and its rounding to 0 in force mode)."""
+    from tsgyro_rt.controller import Controller
+    from tsgyro_rt.errors import TsgError
+    from tsgyro_rt.export import read_header
+    from tsgyro_rt.params import SHAPES
+    from tsgyro_rt.synth import float_build_problems
+
+    sp = case1_params if mode == "paper" else read_header(GAINS / "force_case1.h").params
+    assert float_build_problems(sp) == ()
+    disagree = []
+    for name, shape in SHAPES.items():
+        if name in ("actuation", "dob_method"):
+            continue
+        base = np.asarray(getattr(sp, name), dtype=float)
+        for flat in range(max(1, base.size)):
+            for value in (1e39, -1e39, 1e-300):
+                v = base.copy().reshape(-1) if shape else base.copy()
+                if shape:
+                    v[flat] = value
+                    v = v.reshape(shape)
+                else:
+                    v = np.float64(value)
+                p = sp.with_(**{name: v if shape else float(v)})
+                try:  # only constants the double build takes (the float check is about float alone)
+                    with np.errstate(over="ignore"):
+                        Controller(p, "double")
+                except TsgError:
+                    continue
+                try:
+                    with np.errstate(over="ignore"):
+                        Controller(p, "float")
+                    rejected = False
+                except TsgError:
+                    rejected = True
+                if bool(float_build_problems(p)) != rejected:
+                    disagree.append((name, flat, value, rejected))
+    assert not disagree, disagree
+
+
+@pytest.mark.parametrize("which", ["L", "M"])
+def test_a_huge_given_gain_names_its_own_key(which):
+    """A given augmented design with one huge entry in M names [observer].M (it named [observer].L before)."""
+    import json
+
+    from tsgyro_rt.errors import SynthesisError
+
+    rep = json.loads((GAINS / "paper_case1_aug.json").read_text())
+    gains = {"L": np.array(rep["L"]), "M": np.array(rep["M"])}
+    gains[which][2, 1, 0] = 1e30
+    text = (GAINS / "paper_case1_aug.toml").read_text().replace(
+        'method = "lmi"', f'method = "given"\nL = {gains["L"].tolist()}\nM = {gains["M"].tolist()}', 1)
+    with pytest.raises(SynthesisError, match=rf"a.toml: \[observer\]\.{which} \(rule 3\): after state balancing"):
+        synthesize(parse_design(text, "a.toml"))

@@ -542,9 +542,13 @@ def _check_scaled_problem(design: Design, s: np.ndarray, As: np.ndarray, regions
                              f"{SOLVER_RANGE:g} that the LMI solvers resolve; leave it out for no disk")
     if Ls is not None:
         acl = np.stack([a - l @ (Cm @ np.diag(s)) for a, l in zip(As, Ls)])
-        big = float(np.abs(acl).max()) if np.all(np.isfinite(acl)) else math.inf
+        mag = np.where(np.isfinite(acl), np.abs(acl), math.inf)
+        big = float(mag.max())
         if big > SOLVER_RANGE:
-            raise SynthesisError(f"{src}: [observer].L: after state balancing A_i - L_i C has entries up to "
+            i, row, _ = np.unravel_index(int(np.argmax(mag)), mag.shape)  # rows 4, 5: the augmented DOB's M
+            key, what = ("[observer].M", "the disturbance rows of A_i - [L_i; M_i] C") if row >= 4 else \
+                ("[observer].L", "A_i - L_i C")
+            raise SynthesisError(f"{src}: {key} (rule {i + 1}): after state balancing {what} has entries up to "
                                  f"{big:.3g}, beyond the {SOLVER_RANGE:g} that the LMI solvers resolve")
 
 
@@ -727,8 +731,8 @@ def float_build_problems(sp: "StepParams") -> tuple[str, ...]:
     """Why a float build's tsg_init() would reject these constants (empty: it accepts them).
 
     Rounds every field of the exported step constants to float32 and applies tsg_init()'s
-    checks (csrc/tsg_ctrl.c): every entry finite, h > 0, 0 <= ad <= 1, 1/xmax^2 > 0,
-    1/ymax^2 > 0, alpha in (0, 1), beta > 1, u_max >= 0.
+    checks (csrc/tsg_ctrl.c): every entry finite (lambda and M included), h > 0, 0 <= ad <= 1,
+    1/xmax^2 > 0, 1/ymax^2 > 0, lambda > 0 in force mode, alpha in (0, 1), beta > 1, u_max >= 0.
 
     Parameters
     ----------
@@ -739,18 +743,18 @@ def float_build_problems(sp: "StepParams") -> tuple[str, ...]:
     tuple of str
         One reason per failed check, naming the field and the value.
     """
-    from .params import FIELDS, input_count
+    from .params import ACTUATION_FORCE, FIELDS, input_count
 
     out: list[str] = []
     f32: dict[str, np.ndarray] = {}
     with np.errstate(over="ignore", under="ignore"):
-        for name in (*FIELDS, "M"):  # M: the augmented DOB's gains (0 otherwise)
+        for name in (*FIELDS, "lam", "M"):  # lam: a force design's lambda, M: the augmented DOB's gains (0 otherwise)
             v = np.asarray(getattr(sp, name), dtype=float)
             f32[name] = v.astype(np.float32)
             bad = np.atleast_1d(~np.isfinite(f32[name]) & np.isfinite(v))
             if np.any(bad):
                 idx = tuple(int(i[0]) for i in np.nonzero(bad.reshape(v.shape))) if v.ndim else ()
-                where = name + "".join(f"[{i}]" for i in idx)
+                where = ("lambda" if name == "lam" else name) + "".join(f"[{i}]" for i in idx)
                 out.append(f"{where} = {float(v[idx]):.6g} overflows to inf in float")
     scalar = {k: float(f32[k]) for k in ("h", "ad", "inv_xmax2", "inv_ymax2")}
     if not scalar["h"] > 0:
@@ -760,6 +764,11 @@ def float_build_problems(sp: "StepParams") -> tuple[str, ...]:
     for k, x in (("inv_xmax2", sp.inv_xmax2), ("inv_ymax2", sp.inv_ymax2)):
         if not scalar[k] > 0:
             out.append(f"{k} = 1/{k[4]}max^2 = {x!r} rounds to {scalar[k]:g} in float (tsg_init needs > 0)")
+    if int(sp.actuation) == ACTUATION_FORCE:
+        for j, x in enumerate(f32["lam"]):
+            if not float(x) > 0:
+                out.append(f"lambda[{j}] = {float(sp.lam[j])!r} rounds to {float(x):g} in float (tsg_init needs "
+                           "lambda > 0)")
     nu = input_count(sp)  # force mode: entries 2, 3 are 0 and not used
     for j, (a, b) in enumerate(zip(f32["alpha"][:nu], f32["beta"][:nu])):
         if not 0.0 < float(a) < 1.0:
