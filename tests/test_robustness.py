@@ -211,7 +211,7 @@ def test_the_banner_quotes_the_command_line_without_machine_paths(tmp_path, case
 def test_files_that_are_not_utf8_are_one_line_errors(tmp_path):
     sc = tmp_path / "s.toml"
     sc.write_bytes(b'name = "caf\xe9"\ndesign = "x.toml"\n')
-    one_line_error(cli("sil", str(sc)), r"s\.toml: not UTF-8 text")
+    one_line_error(cli("sil", str(sc)), r"s\.toml: scenario file is not UTF-8 text")
     csv = tmp_path / "in.csv"
     csv.write_bytes(ROW.encode() * 3 + b"0.1,\xff\xfe,0,0,0,0,0,0,0,0\n")
     one_line_error(cli("replay", "--header", str(GAINS / "paper_case1.h"), "--inputs", str(csv), "--out",
@@ -403,6 +403,8 @@ def test_outputs_inside_an_output_folder_cannot_overwrite_an_input(tmp_path):
     (s / "metrics.json").symlink_to(sc)
     before = sc.read_text()
     one_line_error(cli("sil", str(sc), "--duration", "0.001", "--out", str(s), "--no-plots"),
+                   r"holds 'metrics\.json', which is not a file of a run")  # a link is not an earlier run's file
+    one_line_error(cli("sil", str(sc), "--duration", "0.001", "--out", str(s), "--no-plots", "--force"),
                    r"metrics\.json is the input .*sc\.toml")
     assert sc.read_text() == before and design.read_bytes() == DESIGN.read_bytes()
     assert sorted(p.name for p in s.iterdir()) == ["metrics.json"]

@@ -250,3 +250,20 @@ def test_outputs_larger_than_the_free_disk_are_refused_before_the_run(tmp_path, 
     err = one_line_error(capsys)
     assert f"{out}: the outputs (traces.npz, inputs.csv) need about" in err and "MB free" in err
     assert not out.exists()
+
+
+def test_campaign_only_replaces_its_run_folder_as_a_whole(tmp_path, capsys):
+    pytest.importorskip("pyarrow")
+    f = tmp_path / "c.toml"
+    f.write_text('name = "c"\nscenario = "paper_case1"\nruns = 2\nduration = 0.003\n\n[vary]\n'
+                 '"x0" = { uniform = [-0.01, 0.01] }\n')
+    out = tmp_path / "out"
+    assert main(["campaign", str(f), "--out", str(out), "--only", "1"]) == 0
+    assert (out / "run1" / "states.png").is_file()
+    assert main(["campaign", str(f), "--out", str(out), "--only", "1", "--no-plots"]) == 0
+    assert sorted(p.name for p in (out / "run1").iterdir()) == ["metrics.json", "scenario.toml", "traces.npz"]
+    (out / "run1" / "mine.txt").write_text("x")
+    assert main(["campaign", str(f), "--out", str(out), "--only", "1", "--no-plots"]) == 2
+    err = one_line_error(capsys)
+    assert "holds 'mine.txt', which is not a file of a run; give an empty or new folder" in err
+    assert "--force" not in err
