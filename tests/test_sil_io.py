@@ -47,6 +47,12 @@ def test_a_no_plots_run_after_a_plotted_run_leaves_no_stale_figures(tmp_path, ca
     assert sorted(p.name for p in tmp_path.iterdir()) == ["o"]  # neither the staged nor the earlier folder left
     assert (out / "report.txt").read_text() in cap.out and "earlier run" not in cap.err
     assert json.loads((out / "metrics.json").read_text())["steps"] == json.loads(first)["steps"]
+    ino = out.stat().st_ino
+    assert main(["sil", "paper_case1", *SHORT, "--out", str(out), "--no-plots"]) == 0
+    assert out.stat().st_ino != ino  # a new folder in its place
+    ino = out.stat().st_ino
+    assert main(["sil", "paper_case1", *SHORT, "--out", str(out), "--no-plots", "--force"]) == 0
+    assert out.stat().st_ino == ino  # --force writes into the folder itself
 
 
 def test_a_folder_with_a_foreign_file_is_refused_and_accepted_with_force(tmp_path, capsys):

@@ -472,9 +472,10 @@ def check_run_folder(folder: Path, known: Iterable[str], marker: str, force: boo
     A folder that does not exist, is empty, or holds an earlier run (``marker``, e.g.
     ``metrics.json``, and only files named in ``known``) is replaced as a whole
     (:class:`StagedFiles` with ``replace=folder``). A folder that holds anything else is
-    refused unless ``force``: then the run's files are written into it and the other
-    files are kept (:func:`remove_stale` deletes the earlier run's files that this run
-    does not write).
+    refused unless ``force``. With ``force`` the run's files are written into a folder
+    that is not empty, its other files kept (:func:`remove_stale` deletes the earlier
+    run's files that this run does not write); this also serves where the folder's
+    parent is not writable (the replacement is staged there).
 
     Parameters
     ----------
@@ -501,9 +502,9 @@ def check_run_folder(folder: Path, known: Iterable[str], marker: str, force: boo
     names = sorted(p.name for p in folder.iterdir())
     known = set(known)
     foreign = [n for n in names if n not in known or not (folder / n).is_file() or (folder / n).is_symlink()]
+    if names and force:  # asked for: written in place (also where the folder's parent is not writable)
+        return False
     if names and (foreign or marker not in names):
-        if force:
-            return False
         what = (f"{foreign[0]!r}, which is not a file of a run" if foreign else
                 f"files but no {marker}, so it is not the folder of an earlier run")
         raise InputError(f"{folder}: holds {what}; give an empty or new folder{hint}")
