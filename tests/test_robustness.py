@@ -21,6 +21,7 @@ from tsgyro_rt.controller import Controller
 from tsgyro_rt.design import parse_design
 from tsgyro_rt.errors import DesignError, InputError, TsgError
 from tsgyro_rt.export import HEADER_MACROS, header_guard, header_text
+from tsgyro_rt.params import from_synthesis
 from tsgyro_rt.reference import ReferenceController
 from tsgyro_rt.replay import parse_real, read_inputs
 from tsgyro_rt.scenario import BUILTIN, parse_scenario
@@ -296,15 +297,16 @@ def test_design_names_must_be_c_identifiers(name, pattern):
 
 
 @pytest.mark.parametrize("name", ["ctrl", "math", "host", "sil", "status", "NX", "int"])
-def test_design_names_like_the_cores_headers_still_build(tmp_path, name):
+def test_design_names_like_the_cores_headers_still_build(tmp_path, name, case1):
     """The guard of a gains header carries a fixed prefix: a design called ctrl no longer hides tsg_ctrl.h."""
     text = re.sub(r'^name = "[^"]*"', f'name = "{name}"', DESIGN.read_text(), flags=re.M)
     (tmp_path / "d.toml").write_text(text)
     p = cli("synth", str(tmp_path / "d.toml"), "--header", str(tmp_path / "g.h"))
     assert p.returncode == 0, p.stderr
     assert f"#ifndef TSG_GAINS_{name.upper()}_H" in (tmp_path / "g.h").read_text()
+    case1_params = from_synthesis(case1)
     ctl = Controller.from_header(tmp_path / "g.h")
-    ref = Controller.from_header(GAINS / "paper_case1.h")
+    ref = Controller(case1_params)  # the same synthesis (the committed header may hold another machine's digits)
     args = ([0.005, 0.015], [0.0, 0.0, 4.17, 6.132], [4.17, 6.132, 0.0, 0.0])
     assert np.array_equal(ctl.step(*args)[0], ref.step(*args)[0])
 
