@@ -495,7 +495,9 @@ def test_worst_scenario_text_is_a_valid_scenario_file(tmp_path):
     for k in ("x0", "xhat0", "noise_rms"):
         assert np.array_equal(getattr(sc, k), getattr(ref, k))
     assert sc.plant_uncertainty == ref.plant_uncertainty and sc.sensor_seed == ref.sensor_seed
-    assert sc.duration == 0.003 and sc.design == ref.design.resolve() and os.path.isabs(sc.header)
+    # the file names the files the campaign read (absolute); the run itself used private copies of their bytes
+    assert sc.duration == 0.003 and sc.design == (Path(__file__).resolve().parents[1] / "gains" / "paper_case1.toml")
+    assert sc.design.read_bytes() == ref.design.read_bytes() and os.path.isabs(sc.header)
 
 
 def test_a_broken_own_pool_is_rebuilt_and_its_chunks_retried(small_run, tmp_path, monkeypatch):
@@ -580,17 +582,18 @@ def test_a_lost_worker_of_the_own_pool_rebuilds_it(small_run, tmp_path, monkeypa
     _same(_deterministic(_table(res1.out)), _deterministic(_table(res.out)))
 
 
-def test_a_broken_executor_that_is_not_ours_fails_its_chunks_and_the_campaign_finishes(small_run, tmp_path):
+def test_a_broken_executor_that_is_not_ours_fails_every_chunk_and_the_campaign_raises(small_run, tmp_path):
+    """0 of N chunks is not a result: run_campaign raises naming the first cause (it returned with yield None)."""
     from concurrent.futures import ProcessPoolExecutor
 
     f, _ = small_run
     pool = ProcessPoolExecutor(max_workers=1)
     pool.submit(os._exit, 3).exception()  # the pool is broken from now on: submit raises
-    res = campaign.run_campaign(f, tmp_path / "out", executor=pool, plots=False)
-    assert [c["chunk"] for c in res.summary["failed_chunks"]] == [0, 1, 2]
-    assert all("BrokenProcessPool" in c["error"] for c in res.summary["failed_chunks"])
-    assert res.summary["runs"] == 0 and res.summary["yield"] is None
-    assert json.loads((res.out / "summary.json").read_text())["yield_ci95"] is None
+    with pytest.raises(campaign.TsgError, match=r"every chunk of the campaign failed \(3 of 3\); the first: chunk 0 "
+                                                 r"\(runs 0\.\.2\): BrokenProcessPool"):
+        campaign.run_campaign(f, tmp_path / "out", executor=pool, plots=False)
+    assert not (tmp_path / "out" / "summary.json").exists()
+    assert json.loads((tmp_path / "out" / "manifest.json").read_text())["chunks"] == 3  # --resume can finish it
     pool.shutdown()
 
 

@@ -27,7 +27,7 @@ inside functions; imports under ``if TYPE_CHECKING:`` do not count):
 - L2 synthesis and code generation: synth, export, codegen, artifacts
 - L3 compiled core: _build, controller, replay
 - L4 closed loop and verification: scenario, sil, metrics, plots, equivalence, vectors, fastpow_loop, interop_control, batch
-- L5 timing, target, FMU export, PIL and campaigns: bench, target, cm4, cycle_check, fmu, pil, campaign
+- L5 timing, target, FMU export, PIL and campaigns: bench, target, cm4, cycle_check, fmu, pil, campaign_store, campaign_exec, campaign_report, campaign
 - L6 front ends: cli, and this package's lazy re-exports
 """
 
@@ -44,7 +44,8 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("synth", "export", "codegen", "artifacts"),
     ("_build", "controller", "replay"),
     ("scenario", "sil", "metrics", "plots", "equivalence", "vectors", "fastpow_loop", "interop_control", "batch"),
-    ("bench", "target", "cm4", "cycle_check", "fmu", "pil", "campaign"),
+    ("bench", "target", "cm4", "cycle_check", "fmu", "pil", "campaign_store", "campaign_exec", "campaign_report",
+     "campaign"),
     ("cli", "__init__"),
 )
 

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import copy
 import dataclasses
-import hashlib
 import json
 import math
 import os
@@ -39,6 +38,7 @@ import re
 import sys
 import time
 import tomllib
+import unicodedata
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,11 +46,17 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from .design import TableReader, load_design, read_toml_text
+from .design import TableReader, load_design_cached, read_toml_text
 from .errors import DesignError, TsgError
 from .batch import CONTROLLER_KEYS, LANES, run_batch
 from .resources import gains_dir
 from .scenario import BUILTIN, UNCERTAIN, Scenario, scenario_from_data
+from .campaign_exec import (GUARD_ADVICE, check_main_guard, cpu_count, sigint_blocked, stop_pool, stop_signals,
+                            worker_count, worker_signals)
+from .campaign_store import (INPUTS, Pinned, changed_inputs, check_inputs, check_out_path, chunk_meta,
+                             combined_sha256, copy_inputs, is_empty, manifest, out_lock, pin_bytes, pin_file,
+                             private_copies, scan_chunks, write_chunk_file)
+from .campaign_report import QUANTILES, WORST, Z95, report_text, summarize, wilson, worst_runs, write_figures
 
 #: The pip command that installs what campaigns need beyond the package.
 EXTRA_INSTALL = "pip install 'tsgyro-rt[campaign]'"
@@ -62,16 +68,14 @@ MAX_RUNS = 2 ** 31
 #: Default chunk: about this many chunks per worker, at most :data:`MAX_CHUNK` runs each.
 CHUNKS_PER_WORKER = 4
 MAX_CHUNK = 256
+#: Memory a worker holds per run of its chunk (measured: docs/campaigns.md), and the largest chunk, about
+#: 1 GiB of a worker's memory.
+RUN_BYTES = 160 * 1024
+MAX_CHUNK_RUNS = 6144
 #: The own pool's start-up waits this long at most for an answer of each process (each has run _warm),
 #: with start-up tasks of this length; then the campaign starts, and a slow process's chunks wait for it.
 WARM_TIMEOUT_S = 120.0
 WARM_TASK_S = 0.02
-#: Number of worst runs written as scenario files.
-WORST = 5
-#: Quantiles of summary.json (percent).
-QUANTILES = (0, 50, 95, 99, 100)
-#: Two-sided 95 % normal quantile of the Wilson interval.
-Z95 = 1.959963984540054
 #: Keys that would change the controller, shared by every run.
 #: Keys every run shares by construction (the campaign sets duration itself).
 SHARED_KEYS = ("name", "duration", "substeps", "trace_every")
@@ -209,7 +213,10 @@ class Campaign:
     force : bool
         Whether the design is a force design (two inputs, sigma instead of s).
     sha256 : str
-        Of the campaign file and the scenario file (what ``resume`` checks).
+        Of the campaign file, the scenario and its design, header and step files (what
+        ``resume`` checks and every chunk file carries).
+    inputs : tuple of Pinned
+        Those files as read once (:mod:`tsgyro_rt.campaign_store`): what the runs use.
     """
 
     name: str
@@ -227,6 +234,7 @@ class Campaign:
     spec: dict[str, float]
     force: bool
     sha256: str = ""
+    inputs: tuple[Pinned, ...] = field(default=(), repr=False)
 
     @property
     def points(self) -> int:
@@ -281,7 +289,7 @@ def _shape(r: TableReader, where: str, key: str, doc: dict[str, Any], nu: int) -
         raise r.fail(where, "seeds are set by the campaign from each run's seed (see the campaign's seed)")
     if parts[0] == "disturbance":
         terms = doc.get("disturbance")
-        if len(parts) != 3 or not parts[1].isdigit() or parts[2] not in _DIST_SHAPES:
+        if len(parts) != 3 or re.fullmatch("[0-9]+", parts[1]) is None or parts[2] not in _DIST_SHAPES:
             raise r.fail(where, f"a disturbance key is disturbance.I.KEY with KEY one of {', '.join(_DIST_SHAPES)}")
         i = int(parts[1])
         if not isinstance(terms, list) or i >= len(terms):
@@ -396,10 +404,14 @@ def parse_campaign(text: str, source: str = "<memory>", base: Path | None = None
     from .scenario import folder_name
 
     name = folder_name(r, data, None)
-    doc, sbase, ssource, _ = _scenario_document(r, r.string(data, "", "scenario", None),
-                                                Path.cwd() if base is None else base)
-    base_sc = scenario_from_data(doc, ssource, sbase)  # the scenario itself must be valid
-    force = load_design(base_sc.design).smc.actuation == "force"
+    doc, sbase, ssource, sraw = _scenario_document(r, r.string(data, "", "scenario", None),
+                                                   Path.cwd() if base is None else base)
+    pins = (pin_bytes("scenario", ssource if ssource.startswith("<") else str(Path(ssource).resolve()), sraw),
+            *_pin_files(doc, sbase))
+    local = _local_document(doc, pins)
+    designs: dict[Path, Any] = {}
+    base_sc = scenario_from_data(local, ssource, sbase, designs)  # the scenario itself must be valid
+    force = load_design_cached(base_sc.design, designs).smc.actuation == "force"
     samples = r.integer(data, "", "runs", 1, minimum=1) if runs is None else runs
     if samples < 1:
         raise TsgError(f"--runs must be >= 1, got {samples}")
@@ -408,41 +420,99 @@ def parse_campaign(text: str, source: str = "<memory>", base: Path | None = None
         raise r.fail("seed", "must be below 2^64")
     duration = r.number(data, "", "duration", default=base_sc.duration, positive=True)
     chunk = r.integer(data, "", "chunk", 1, minimum=1) if "chunk" in data else None
+    if chunk is not None and chunk > MAX_CHUNK_RUNS:
+        raise r.fail("chunk", f"at most {MAX_CHUNK_RUNS} runs per chunk (a worker holds about "
+                              f"{RUN_BYTES >> 10} KiB per run of its chunk: {MAX_CHUNK_RUNS} runs take about "
+                              f"{(MAX_CHUNK_RUNS * RUN_BYTES) >> 20} MiB), got {chunk}")
     nu = 2 if force else 4
     vary_t = data.get("vary", {})
     grid_t = data.get("grid", {})
     for sect, t in (("vary", vary_t), ("grid", grid_t)):
         if not isinstance(t, dict):
             raise r.fail(f"[{sect}]", "must be a table")
-    vary_t, grid_t = _flat(vary_t, True), _flat(grid_t, False)
-    vary = tuple(_param(r, k, v, doc, nu) for k, v in vary_t.items())
-    grid = tuple(_grid_param(r, k, v, doc, nu) for k, v in grid_t.items())
+    vary_t, grid_t = _flat(r, vary_t, "vary"), _flat(r, grid_t, "grid")
+    vary = tuple(_param(r, k, v, doc, nu) for k, (_, v) in vary_t.items())
+    grid = tuple(_grid_param(r, k, v, doc, nu) for k, (_, v) in grid_t.items())
     for p in grid:
         if p.key in vary_t:
-            raise r.fail(f"[grid].{p.key!r}", "is in [vary] too; a key is either drawn or on the grid")
+            raise r.fail(f"[grid].{grid_t[p.key][0]}", f"is in [vary] too (as {vary_t[p.key][0]}); a key is either "
+                                                       "drawn or on the grid")
     after, spec = _spec(r, data, duration, force)
     camp = Campaign(name=name, source=source, scenario=str(data["scenario"]), base=sbase, document=doc,
                     samples=samples, seed=seed, duration=duration, chunk=chunk, vary=vary, grid=grid, after=after,
-                    spec=spec, force=force)
+                    spec=spec, force=force, inputs=pins)
     if camp.runs > MAX_RUNS:
         raise r.fail("runs", f"{camp.points} grid points x {samples} samples = {camp.runs} runs, more than "
                              f"{MAX_RUNS}")
-    _check_listed_values(r, camp)
+    _check_listed_values(r, camp, local, designs)
     return camp
 
 
-def _flat(t: dict[str, Any], vary: bool, prefix: str = "") -> dict[str, Any]:
-    """[vary] or [grid] with TOML's nested tables of unquoted dotted keys (``sensor.noise_rms = ...``) joined
-    back into dotted keys (``"sensor.noise_rms"``); a [vary] entry is a table of one distribution."""
-    out: dict[str, Any] = {}
-    for k, v in t.items():
-        key = f"{prefix}{k}"
-        leaf = key in _SHAPES or re.fullmatch(r"disturbance\.\d+\.\w+", key) is not None
-        if isinstance(v, dict) and not leaf and not (vary and len(v) == 1 and next(iter(v)) in _DISTRIBUTIONS):
-            out.update(_flat(v, vary, f"{key}."))
-        else:
-            out[key] = v
+def _pin_files(doc: dict[str, Any], base: Path) -> list[Pinned]:
+    """The scenario's design, header and step files, each read once (a missing one is left to the
+    scenario's checks, which name it)."""
+    pins = []
+    for key in ("design", "header", "step"):
+        if isinstance(doc.get(key), str):
+            f = Path(doc[key])
+            f = f if f.is_absolute() else base / f
+            if f.is_file():
+                pins.append(pin_file(key, f))
+    return pins
+
+
+def _local_document(doc: dict[str, Any], pins: Sequence[Pinned]) -> dict[str, Any]:
+    """A scenario document with its design, header and step files replaced by this machine's private
+    copies of the pinned bytes (:func:`tsgyro_rt.campaign_store.private_copies`)."""
+    return {**doc, **{k: str(v) for k, v in private_copies(tuple(pins)).items()}}
+
+
+def localized(camp: Campaign) -> Campaign:
+    """The campaign with its document on this machine's private copies of its inputs: what a worker (and
+    the driver) runs, so that no run reads the user's files, which may change or vanish meanwhile."""
+    return dataclasses.replace(camp, document=_local_document(camp.document, camp.inputs))
+
+
+def _flat(r: TableReader, t: dict[str, Any], sect: str) -> dict[str, tuple[str, Any]]:
+    """[vary] or [grid] as canonical key -> (its spelling, its value).
+
+    TOML's nested tables of unquoted dotted keys (``sensor.noise_rms = ...``) are joined back
+    into dotted keys (``"sensor.noise_rms"``; a [vary] entry is a table of one
+    distribution), and a disturbance term's index is written without leading zeros.
+    Two spellings of one key (quoted and dotted, ``disturbance.01`` and ``disturbance.1``)
+    are an error naming both; so is an index in other digits than ASCII 0-9.
+    """
+    out: dict[str, tuple[str, Any]] = {}
+
+    def walk(table: dict[str, Any], prefix: list[str]) -> None:
+        for k, v in table.items():
+            parts = [*prefix, k]
+            key = ".".join(parts)
+            leaf = key in _SHAPES or re.fullmatch(r"disturbance\.[^.]+\.[^.]+", key) is not None
+            if isinstance(v, dict) and not leaf and not (sect == "vary" and len(v) == 1
+                                                         and next(iter(v)) in _DISTRIBUTIONS):
+                walk(v, parts)
+                continue
+            spelling = ".".join(repr(x) if "." in x or not x.isidentifier() else x for x in parts)
+            canon = _canonical(r, f"[{sect}].{spelling}", key)
+            if canon in out:
+                raise r.fail(f"[{sect}]", f"{out[canon][0]} and {spelling} name one key ({canon}); keep one")
+            out[canon] = (spelling, v)
+
+    walk(t, [])
     return out
+
+
+def _canonical(r: TableReader, where: str, key: str) -> str:
+    """A varied key in its one spelling: a disturbance term's index in ASCII digits, without leading zeros."""
+    parts = key.split(".")
+    if parts[0] == "disturbance" and len(parts) == 3:
+        i = parts[1]
+        if re.fullmatch("[0-9]+", i):
+            parts[1] = str(int(i))
+        elif any(unicodedata.category(c).startswith("N") for c in i):
+            raise r.fail(where, f"the term index {i!r} has digits other than ASCII 0-9; write it as 0, 1, 2, ...")
+    return ".".join(parts)
 
 
 def _spec(r: TableReader, data: dict[str, Any], duration: float, force: bool) -> tuple[float, dict[str, float]]:
@@ -477,7 +547,8 @@ def load_campaign(path: str | Path, runs: int | None = None) -> Campaign:
     -------
     Campaign
         With ``sha256`` of the campaign file, the scenario (file or built-in text) and the
-        scenario's design and header files.
+        scenario's design, header and step files, and those files' bytes (``inputs``),
+        each file read once.
 
     Raises
     ------
@@ -487,14 +558,8 @@ def load_campaign(path: str | Path, runs: int | None = None) -> Campaign:
     p = Path(path)
     raw, text = read_toml_text(p, "campaign file")
     camp = parse_campaign(text, str(p), p.resolve().parent, runs)
-    _, _, _, sraw = _scenario_document(TableReader(str(p), {}), camp.scenario, p.resolve().parent)
-    parts = [raw, sraw]
-    for key in ("design", "header", "step"):  # the controller and plant files (checked to exist by the scenario)
-        if isinstance(camp.document.get(key), str):
-            f = Path(camp.document[key])
-            parts.append((f if f.is_absolute() else camp.base / f).read_bytes())
-    h = hashlib.sha256(b"".join(hashlib.sha256(x).digest() for x in parts)).hexdigest()
-    return dataclasses.replace(camp, sha256=h)
+    pins = (pin_bytes("campaign", str(p.resolve()), raw), *camp.inputs)  # each file read once, here
+    return dataclasses.replace(camp, inputs=pins, sha256=combined_sha256(pins))
 
 
 # --------------------------------------------------------------------------------------
@@ -589,25 +654,35 @@ def _with_values(document: dict[str, Any], values: dict[str, Any]) -> dict[str, 
     return doc
 
 
-def _check_listed_values(r: TableReader, camp: Campaign) -> None:
-    """Each listed value ([grid] lists, ``choice``) must make a valid scenario on its own: one
-    that never can is an error of the file (exit 2 naming it), not a column of error rows."""
+def _check_listed_values(r: TableReader, camp: Campaign, local: dict[str, Any], designs: dict[Path, Any]) -> None:
+    """Each listed value ([grid] lists, ``choice``) must make a valid scenario on its own that the loop
+    accepts (:func:`tsgyro_rt.sil.check_scenario`): one that never can is an error of the file (exit 2
+    naming it), not a column of error rows. ``local``: the document on the private copies; ``designs``:
+    the loaded designs (read once). Equal values are checked once."""
+    from .sil import check_scenario
+
     for sect, params in (("grid", camp.grid), ("vary", camp.vary)):
         for p in params:
             if p.kind not in ("grid", "choice"):
                 continue
             where = f"[{sect}].{p.key!r}" if "." in p.key else f"[{sect}].{p.key}"
+            seen: set[str] = set()
             for i, v in enumerate(p.args):
+                if repr(v) in seen:
+                    continue
+                seen.add(repr(v))
                 try:
-                    scenario_from_data(_with_values(camp.document, {p.key: v}), camp.source, camp.base)
-                except DesignError as exc:
+                    check_scenario(scenario_from_data(_with_values(local, {p.key: v}), camp.source, camp.base,
+                                                      designs), camp.nu)
+                except TsgError as exc:
                     at = f"{where}{'.choice' if p.kind == 'choice' else ''}[{i}]"
                     raise r.fail(at, f"{v!r:.60} makes no valid scenario: {exc}") from None
 
 
 def run_scenario(camp: Campaign, run: int) -> Scenario:
-    """The scenario of one run (DesignError for an invalid sample, naming the key)."""
-    _, _, doc = run_document(camp, run)
+    """The scenario of one run (DesignError for an invalid sample, naming the key), on the private
+    copies of the campaign's inputs (:func:`localized`)."""
+    _, _, doc = run_document(localized(camp), run)
     return scenario_from_data(doc, f"{camp.source}: run {run}", camp.base)
 
 
@@ -641,13 +716,20 @@ def toml_text(doc: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def run_scenario_text(camp: Campaign, run: int) -> str:
-    """A scenario file that reproduces run ``run`` with ``tsgyro-rt sil`` (absolute design and header paths)."""
+def run_scenario_text(camp: Campaign, run: int, paths: dict[str, str] | None = None) -> str:
+    """A scenario file that reproduces run ``run`` with ``tsgyro-rt sil``.
+
+    ``paths``: the design, header and step paths to write (e.g. relative to the file:
+    ``../inputs/NAME``, the copies in a campaign's folder); default: the absolute paths of
+    the files the campaign read.
+    """
     seed, values, doc = run_document(camp, run)
+    read = {p.role: p.path for p in camp.inputs}
     for key in ("design", "header", "step"):
         if key in doc:
             p = Path(doc[key])
-            doc[key] = (p if p.is_absolute() else camp.base / p).resolve().as_posix()
+            doc[key] = (paths or {}).get(key) or Path(read.get(key) or (p if p.is_absolute() else camp.base / p)
+                                                      ).resolve().as_posix()
     head = (f"# campaign {camp.name} ({camp.source}), run {run} of {camp.runs}, seed {seed}\n"
             f"# reproduce: tsgyro-rt sil THIS_FILE.toml\n"
             + "".join(f"# {k} = {_toml_value(v)}\n" for k, v in values.items()))
@@ -722,11 +804,13 @@ def chunk_runs(camp: Campaign, chunk: int, index: int) -> range:
 
 
 def run_chunk(camp: Campaign, chunk: int, index: int) -> list[dict[str, Any]]:
-    """The rows of one chunk (the task a worker runs; it writes nothing).
+    """The rows of one chunk (the task a worker runs; it writes nothing but the private copies of the
+    campaign's inputs, which it runs on).
 
     An invalid sample (the run's scenario does not validate, or the loop refuses it) is a
     row with ``error`` set and ``pass`` false.
     """
+    camp = localized(camp)  # the pinned bytes, never the user's files
     runs = chunk_runs(camp, chunk, index)
     prepared: list[tuple[int, int, dict[str, Any], Scenario | None, str | None]] = []
     designs: dict[Path, Any] = {}  # the runs share a design: loaded once
@@ -795,33 +879,39 @@ def chunk_path(out: Path, index: int) -> Path:
     return out / "runs" / f"chunk-{index:06d}.parquet"
 
 
-def _write_chunk(out: Path, index: int, rows: list[dict[str, Any]], sch: Any) -> None:
-    """Write a chunk's rows to a temporary file beside its target, then rename it into place."""
+def _write_chunk(out: Path, camp: Campaign, chunk: int, index: int, rows: list[dict[str, Any]], sch: Any) -> None:
+    """Write a chunk's rows with the campaign's hash and the chunk's run range in its metadata, to a
+    temporary file renamed into place, then its line of the ledger (:mod:`tsgyro_rt.campaign_store`)."""
     import pyarrow as pa
-    import pyarrow.parquet as pq
 
-    target = chunk_path(out, index)
-    tmp = target.with_name(f".{target.name}.{uuid.uuid4().hex[:8]}.tmp")  # '.' files are not in the dataset
-    try:
-        pq.write_table(pa.Table.from_pylist(rows, schema=sch), tmp)
-        os.replace(tmp, target)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    rr = chunk_runs(camp, chunk, index)
+    write_chunk_file(out, index, pa.Table.from_pylist(rows, schema=sch),
+                     chunk_meta(camp.sha256, camp.runs, chunk, index, rr.start, rr.stop - 1))
 
 
-def read_rows(out: Path, camp: Campaign) -> dict[str, np.ndarray]:
-    """The rows of every chunk written under ``out/runs``, sorted by run, column -> numpy array.
+def read_rows(out: Path, camp: Campaign, chunk: int | None = None) -> dict[str, np.ndarray]:
+    """The rows of every verified chunk under ``out/runs``, sorted by run, column -> numpy array.
 
-    Null floats read as NaN; null strings as None.
+    Null floats read as NaN; null strings as None. ``chunk``: the chunk size (default: the
+    manifest's). A file of ``runs/`` that is not a chunk of this campaign is an error naming
+    it (:func:`tsgyro_rt.campaign_store.scan_chunks`), and so are rows that are not exactly
+    their chunk's runs: a run is never counted twice.
     """
     import pyarrow.compute as pc
     import pyarrow.dataset as ds
 
     sch = schema(camp)
-    files = sorted(str(p) for p in (out / "runs").glob("chunk-*.parquet"))
+    size = chunk if chunk is not None else int(check_manifest(out, camp)["chunk"])
+    good, _ = scan_chunks(out, camp.sha256, camp.runs, size, move_damaged=False)
+    files = [str(good[i]) for i in sorted(good)]
     table = ds.dataset(files, format="parquet", schema=sch).to_table() if files else sch.empty_table()
     table = table.sort_by("run")
+    runs = table.column("run").to_numpy()
+    want = np.concatenate([np.arange(i * size, min(camp.runs, (i + 1) * size)) for i in sorted(good)]) \
+        if good else np.zeros(0, dtype=np.int64)
+    if runs.shape != want.shape or not np.array_equal(runs, want):
+        raise TsgError(f"{out / 'runs'}: the chunk files hold {len(runs)} rows, not the runs of their chunks "
+                       f"({len(want)}); a chunk file was replaced: remove it and run --resume")
     cols: dict[str, np.ndarray] = {}
     for f in sch:
         col = table.column(f.name)
@@ -829,194 +919,6 @@ def read_rows(out: Path, camp: Campaign) -> dict[str, np.ndarray]:
             col = pc.fill_null(col, math.nan)
         cols[f.name] = col.to_numpy(zero_copy_only=False)
     return cols
-
-
-# --------------------------------------------------------------------------------------
-# Report
-# --------------------------------------------------------------------------------------
-
-def wilson(passed: int, n: int, z: float = Z95) -> list[float] | None:
-    """Wilson score interval of a proportion ``passed / n`` (None for n = 0).
-
-    ``(p + z^2/2n -+ z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n)``.
-    """
-    if n <= 0:
-        return None
-    if passed == 0 or passed == n:  # the bound at 0 or 1 is exact (the formula leaves a rounding error)
-        bound = (z * z / n) / (1.0 + z * z / n)
-        return [0.0, bound] if passed == 0 else [1.0 - bound, 1.0]
-    p = passed / n
-    den = 1.0 + z * z / n
-    mid = (p + z * z / (2 * n)) / den
-    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
-    return [max(0.0, mid - half), min(1.0, mid + half)]
-
-
-def _quantiles(cols: dict[str, np.ndarray], camp: Campaign) -> dict[str, dict[str, float] | None]:
-    """Quantiles of each metric over the runs without error that have a (finite or infinite) value."""
-    ok = np.array([e is None for e in cols["error"]], dtype=bool)
-    out: dict[str, dict[str, float] | None] = {}
-    for c in camp.metric_columns:
-        v = np.asarray(cols[c][ok], dtype=float)
-        v = v[~np.isnan(v)]
-        out[c] = {str(q): float(x) for q, x in zip(QUANTILES, np.percentile(v, QUANTILES))} if v.size else None
-    return out
-
-
-def _quantile_runs(cols: dict[str, np.ndarray], camp: Campaign) -> dict[str, int]:
-    """Runs behind each metric's quantiles: the runs without error whose value is not null or NaN
-    (a settling time is null where the run never settles, so fewer runs than completed)."""
-    ok = np.array([e is None for e in cols["error"]], dtype=bool)
-    return {c: int(np.sum(~np.isnan(np.asarray(cols[c][ok], dtype=float)))) for c in camp.metric_columns}
-
-
-def summarize(cols: dict[str, np.ndarray], camp: Campaign, failed: list[dict[str, Any]], wall_s: float,
-              workers: int, instance_steps: int) -> dict[str, Any]:
-    """summary.json: runs, passed, failed_chunks, yield, yield_ci95, instance_steps_per_s, wall_s, workers,
-    quantiles (and the campaign's name, total runs, errors)."""
-    n = int(len(cols["run"]))
-    passed = int(np.sum(cols["pass"])) if n else 0
-    return {
-        "name": camp.name,
-        "runs": n,
-        "runs_total": camp.runs,
-        "passed": passed,
-        "errors": int(sum(e is not None for e in cols["error"])),
-        "failed_chunks": failed,
-        "yield": passed / n if n else None,
-        "yield_ci95": wilson(passed, n),
-        "instance_steps_per_s": instance_steps / wall_s if wall_s > 0 else None,
-        "wall_s": wall_s,
-        "workers": workers,
-        "spec": {"after": camp.after, **camp.spec},
-        "quantiles": _quantiles(cols, camp),
-        "quantile_runs": _quantile_runs(cols, camp),
-    }
-
-
-def _g(x: Any) -> str:
-    return "-" if x is None else f"{x:.4g}"
-
-
-def report_text(summary: dict[str, Any]) -> str:
-    """report.txt: the summary as a table."""
-    ci = summary["yield_ci95"]
-    lines = [f"campaign {summary['name']}",
-             f"  runs completed   {summary['runs']} of {summary['runs_total']}"
-             + (f" ({summary['errors']} invalid samples)" if summary["errors"] else ""),
-             f"  passed           {summary['passed']}",
-             f"  yield            {_g(summary['yield'])}   95 % CI (Wilson) "
-             + ("-" if ci is None else f"[{ci[0]:.4g}, {ci[1]:.4g}]"),
-             f"  failed chunks    {len(summary['failed_chunks'])}"
-             + "".join(f"\n    chunk {f['chunk']} (runs {f['runs'][0]}..{f['runs'][1]}): {f['error']}"
-                       for f in summary["failed_chunks"]),
-             f"  wall time        {summary['wall_s']:.3g} s on {summary['workers']} worker{'' if summary['workers'] == 1 else 's'}, "
-             f"{_g(summary['instance_steps_per_s'])} instance-steps/s",
-             "  spec             " + ", ".join(f"{k} <= {v:g}" if k != "after" else f"after {v:g}"
-                                               for k, v in summary["spec"].items()),
-             "", f"  {'metric':22s}" + "".join(f"{'p' + str(q):>12s}" for q in QUANTILES) + f"{'runs':>8s}"]
-    counts = summary.get("quantile_runs", {})
-    for k, q in summary["quantiles"].items():
-        n = f"{counts[k]:>8d}" if k in counts else ""
-        lines.append(f"  {k:22s}" + ("".join(f"{_g(q[str(p)]):>12s}" for p in QUANTILES) + n if q
-                                      else f"{'(no value)':>12s}"))
-    return "\n".join(lines) + "\n"
-
-
-def _file_name(col: str) -> str:
-    return "".join(c if c.isalnum() or c in "_-" else "_" for c in col).strip("_")
-
-
-def write_figures(cols: dict[str, np.ndarray], camp: Campaign, folder: Path, stage: Any) -> list[str]:
-    """Histograms of the key metrics, ``true_position_max`` against each varied parameter (pass/fail
-    colour) and the yield against each parameter in bins, as PNG files in ``folder``.
-
-    Returns
-    -------
-    list of str
-        The file names.
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    names: list[str] = []
-    ok = np.array([e is None for e in cols["error"]], dtype=bool)
-    passed = np.asarray(cols["pass"], dtype=bool)
-
-    def save(fig: Any, name: str) -> None:
-        fig.tight_layout()
-        fig.savefig(stage.path(folder / name), format="png", dpi=90)
-        plt.close(fig)
-        names.append(name)
-
-    s = "sigma" if camp.force else "s"
-    key = ["true_position_max", f"{s}_settling[0]", f"{s}_settling[1]", "status_errors"]
-    fig, axes = plt.subplots(1, len(key), figsize=(4 * len(key), 3.2))
-    for ax, c in zip(axes, key):
-        v = np.asarray(cols[c][ok], dtype=float)
-        v = v[np.isfinite(v)]
-        ax.hist(v, bins=30 if v.size else 1, color="tab:blue")
-        if c in camp.spec:
-            ax.axvline(camp.spec[c], color="tab:red", ls="--", label="spec")
-            ax.legend()
-        ax.set_title(c)
-        ax.set_ylabel("runs")
-    save(fig, "histograms.png")
-    y = np.asarray(cols["true_position_max"], dtype=float)
-    for c in camp.param_columns:
-        x = cols[c]
-        if x.dtype == object or x.dtype == bool:  # a string or boolean key: one bin per value
-            labels = sorted({str(v) for v in x})
-            xi = np.array([labels.index(str(v)) for v in x], dtype=float)
-        else:
-            labels, xi = [], np.asarray(x, dtype=float)
-        fig, ax = plt.subplots(figsize=(5, 3.5))
-        for mask, colour, lab in ((passed, "tab:green", "pass"), (~passed, "tab:red", "fail")):
-            ax.scatter(xi[mask], np.where(ok[mask], y[mask], np.nan), s=8, c=colour, label=lab)
-        if "true_position_max" in camp.spec:
-            ax.axhline(camp.spec["true_position_max"], color="tab:red", ls="--", lw=1, label="spec")
-        if labels:
-            ax.set_xticks(range(len(labels)), labels)
-        if np.any(y[ok] > 0):
-            ax.set_yscale("log")
-        ax.set_xlabel(c)
-        ax.set_ylabel("true_position_max")
-        ax.legend()
-        save(fig, f"true_position_max_vs_{_file_name(c)}.png")
-        fig, ax = plt.subplots(figsize=(5, 3.5))
-        if labels:
-            centres, edges = np.arange(len(labels), dtype=float), np.arange(len(labels) + 1) - 0.5
-        else:
-            lo, hi = (float(np.min(xi)), float(np.max(xi))) if xi.size else (0.0, 1.0)
-            edges = np.linspace(lo, hi if hi > lo else lo + 1.0, 11)
-            centres = (edges[:-1] + edges[1:]) / 2
-        b = np.clip(np.searchsorted(edges, xi, side="right") - 1, 0, len(centres) - 1)
-        cnt = np.bincount(b, minlength=len(centres))
-        yl = np.bincount(b, weights=passed.astype(float), minlength=len(centres)) / np.maximum(cnt, 1)
-        ax.bar(centres, np.where(cnt > 0, yl, np.nan), width=(edges[1] - edges[0]) * 0.9, color="tab:blue")
-        for xc, yc, n in zip(centres, yl, cnt):
-            if n:
-                ax.text(xc, yc + 0.02, str(int(n)), ha="center", fontsize=7)  # runs in the bin
-        if labels:
-            ax.set_xticks(range(len(labels)), labels)
-        ax.set_ylim(0, 1.1)
-        ax.set_title("yield per bin (runs above the bars)", fontsize=9)
-        ax.set_xlabel(c)
-        ax.set_ylabel("yield")
-        save(fig, f"yield_vs_{_file_name(c)}.png")
-    return names
-
-
-def worst_runs(cols: dict[str, np.ndarray], count: int = WORST) -> list[int]:
-    """The runs with the largest ``true_position_max`` (NaN first: a run that blew up), invalid samples left out."""
-    ok = np.array([e is None for e in cols["error"]], dtype=bool)
-    runs = np.asarray(cols["run"])[ok]
-    y = np.asarray(cols["true_position_max"], dtype=float)[ok]
-    key = np.where(np.isnan(y), np.inf, y)
-    order = np.lexsort((runs, -key))  # largest first, ties by run
-    return [int(runs[i]) for i in order[:count]]
 
 
 # --------------------------------------------------------------------------------------
@@ -1080,7 +982,8 @@ def _workers_of(executor: Any) -> int:
 
 def _warm(camp: Campaign | None = None) -> None:
     """Start-up of a worker process (the own pool's initializer; ``Client.run`` on Dask): the imports a
-    chunk needs and, with ``camp``, its controller, compiled or taken from the build cache and loaded.
+    chunk needs and, with ``camp``, its controller, compiled or taken from the build cache and loaded
+    (from the private copies of the campaign's inputs).
 
     A worker's first chunk then costs what the others cost: loading the campaign's core is
     start-up, as the process's own is, not the campaign's wall time. A failure here is left
@@ -1090,32 +993,52 @@ def _warm(camp: Campaign | None = None) -> None:
 
     if camp is not None:
         try:
-            batch.build_controller(scenario_from_data(camp.document, camp.scenario, camp.base))
+            local = localized(camp)
+            batch.build_controller(scenario_from_data(local.document, camp.scenario, camp.base))
         except Exception:  # noqa: BLE001 - an initializer that raises breaks the pool: the chunk reports it
             pass
+
+
+def _init_worker(camp: Campaign | None = None) -> None:
+    """The own pool's initializer: the worker's signals (:func:`tsgyro_rt.campaign_exec.worker_signals`), then
+    :func:`_warm`."""
+    worker_signals()
+    _warm(camp)
 
 
 def _own_pool(workers: int, camp: Campaign | None = None) -> Any:
     """The package's own process pool, its processes started and warm (:func:`_warm`, with the
     campaign's controller loaded) when it returns: their start-up is not the campaign's wall
     time, as a Dask cluster's is not (a pool spawns a process per submit while none is idle).
-    A pool that breaks while starting is returned as it is: the campaign's fault handling
-    rebuilds it."""
+    The processes start with SIGINT blocked and then ignore it (a Ctrl-C is the driver's).
+
+    A pool that breaks while starting after some of its processes answered is returned as it
+    is (the campaign's fault handling rebuilds it); one whose processes all die before any
+    answers cannot run a chunk: TsgError (with the advice on the ``__main__`` guard, the
+    usual cause when a script starts the campaign).
+    """
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
     from concurrent.futures.process import BrokenProcessPool
 
     methods = multiprocessing.get_all_start_methods()
     ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else None)
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_warm, initargs=(camp,))
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(camp,))
+    seen: set[int] = set()
     try:  # until every process has answered (has run its initializer): the first one up takes every task
-        seen: set[int] = set()
         deadline = time.monotonic() + WARM_TIMEOUT_S
         while len(seen) < workers and time.monotonic() < deadline:
-            seen.update(f.result(timeout=max(0.0, deadline - time.monotonic()))
-                        for f in [pool.submit(_pid_after, WARM_TASK_S) for _ in range(workers)])
-    except (BrokenProcessPool, TimeoutError):  # broken: rebuilt by the fault handling; slow: the chunks wait
+            with sigint_blocked():
+                futs = [pool.submit(_pid_after, WARM_TASK_S) for _ in range(workers)]
+            seen.update(f.result(timeout=max(0.0, deadline - time.monotonic())) for f in futs)
+    except TimeoutError:  # slow: the chunks wait
         pass
+    except BrokenProcessPool as exc:  # broken: rebuilt by the fault handling, unless no process ever answered
+        if not seen:
+            pool.shutdown(wait=False, cancel_futures=True)
+            main = getattr(sys.modules.get("__main__"), "__file__", None)
+            hint = f"; if {main} starts the campaign, {GUARD_ADVICE}" if main else ""
+            raise TsgError(f"the campaign's worker processes died as they started ({exc}){hint}") from None
     return pool
 
 
@@ -1143,25 +1066,20 @@ def default_chunk(runs: int, workers: int) -> int:
     return min(MAX_CHUNK, -(-c // LANES) * LANES) if c > LANES else c
 
 
-def _manifest(camp: Campaign, chunk: int) -> dict[str, Any]:
-    return {"format": 1, "name": camp.name, "campaign": camp.source, "sha256": camp.sha256, "runs": camp.runs,
-            "chunk": chunk, "chunks": -(-camp.runs // chunk)}
-
-
 def _check_out(out: Path, camp: Campaign, resume: bool) -> int | None:
-    """Check the output folder; on resume the chunk size of the manifest (None otherwise)."""
+    """Check the output folder (its lock held); on resume the chunk size of the manifest (None otherwise)."""
     from .export import check_output_dir
 
     check_output_dir(out)
     if not resume:
-        if out.exists() and any(out.iterdir()):
+        if not is_empty(out):
             raise TsgError(f"{out}: exists; give another --out, or --resume to finish the campaign written there")
         return None
     return int(check_manifest(out, camp)["chunk"])
 
 
 def check_manifest(out: Path, camp: Campaign) -> dict[str, Any]:
-    """Check that ``out`` holds this campaign (same sha256 and runs), for ``--resume`` and ``--only``.
+    """Check that ``out`` holds this campaign (same inputs and runs), for ``--resume`` and ``--only``.
 
     Parameters
     ----------
@@ -1177,9 +1095,9 @@ def check_manifest(out: Path, camp: Campaign) -> dict[str, Any]:
     Raises
     ------
     TsgError
-        No readable manifest, or one of another campaign: the campaign file, its scenario,
-        design or header changed (sha256), or another ``--runs`` (which maps run indices
-        to other grid points).
+        No readable manifest, or one of another campaign: an input whose sha256 differs
+        from the manifest's (the campaign file, its scenario, design, header or step: the
+        file is named), or another ``--runs`` (which maps run indices to other grid points).
     """
     mpath = out / "manifest.json"
     try:
@@ -1188,6 +1106,8 @@ def check_manifest(out: Path, camp: Campaign) -> dict[str, Any]:
             raise ValueError(mpath)
     except (OSError, ValueError):
         raise TsgError(f"{mpath}: no readable manifest; --resume continues a campaign started in {out}") from None
+    if isinstance(man.get("inputs"), list):
+        check_inputs(mpath, man, camp.inputs, out)
     if man.get("sha256") != camp.sha256:
         raise TsgError(f"{mpath}: the campaign file, its scenario, design or header changed since the campaign "
                        f"in {out} started (sha256 differs); start it anew in another --out")
@@ -1197,28 +1117,30 @@ def check_manifest(out: Path, camp: Campaign) -> dict[str, Any]:
     return man
 
 
-def run_campaign(path: str | Path, out: str | Path, executor: Any = None, resume: bool = False, *,
+def run_campaign(path: str | Path | Campaign, out: str | Path, executor: Any = None, resume: bool = False, *,
                  runs: int | None = None, workers: int | None = None, plots: bool = True,
                  progress: ProgressFn | None = None) -> CampaignResult:
     """Run a campaign file: chunks on the executor, Parquet files, summary, report, figures, worst runs.
 
     Parameters
     ----------
-    path : str or Path
-        The campaign file.
+    path : str, Path or Campaign
+        The campaign file, or a campaign :func:`load_campaign` gave (its inputs already read).
     out : str or Path
-        Output folder (must not exist or be empty, unless ``resume``).
+        Output folder (must not exist or be empty, unless ``resume``); locked while the
+        campaign writes into it.
     executor : optional
         Any object with ``concurrent.futures``-style ``submit`` whose futures have
         ``result()``, ``done()`` and ``add_done_callback()``: a ProcessPoolExecutor, a
         ``dask.distributed.Client`` as it is, ... Default: the package's own process
         pool of ``workers`` processes (rebuilt when it breaks).
     resume : bool
-        Skip the chunks already written under ``out`` (the file hash must match).
+        Skip the chunks already written and verified under ``out`` (the inputs' hashes must match).
     runs : int, optional
-        Overrides the file's ``runs``.
+        Overrides the file's ``runs`` (with a path).
     workers : int, optional
-        Processes of the own pool (default: the CPU count).
+        Processes of the own pool (default: the CPU count; at most one per chunk and
+        :data:`~tsgyro_rt.campaign_exec.WORKERS_PER_CPU` per CPU).
     plots : bool
         Draw the figures.
     progress : callable, optional
@@ -1232,46 +1154,82 @@ def run_campaign(path: str | Path, out: str | Path, executor: Any = None, resume
     ------
     TsgError
         A bad campaign file (nothing written), an output folder that exists (without
-        ``resume``), or a resume after the file changed.
+        ``resume``) or that another campaign writes into, a resume after an input changed
+        (naming it), an input that changed during the run (naming it; the report is not
+        written), every chunk of the invocation failed (naming the first cause), or a call
+        from a script's top level without the ``__main__`` guard.
+    KeyboardInterrupt
+        Ctrl-C, SIGTERM or SIGHUP (:class:`~tsgyro_rt.campaign_exec.Stopped`): the pool is
+        stopped, only complete chunk files are left.
     """
     from .sil import prepare
 
+    check_main_guard()
     _require_pyarrow()
-    camp = load_campaign(path, runs)
+    if str(out).strip() == "":
+        raise TsgError("--out: empty folder name; give the campaign's output folder")
+    camp = path if isinstance(path, Campaign) else load_campaign(path, runs)
     out = Path(out)
-    setup = prepare(scenario_from_data(camp.document, camp.scenario, camp.base), camp.duration)  # fails early
-    man_chunk = _check_out(out, camp, resume)
-    own = executor is None
+    local = localized(camp)
+    setup = prepare(scenario_from_data(local.document, camp.scenario, camp.base), camp.duration)  # fails early
     if workers is not None and workers < 1:
         raise TsgError(f"--workers must be >= 1, got {workers}")
-    nworkers = (workers or len(os.sched_getaffinity(0))) if own else _workers_of(executor)
-    chunk = man_chunk or camp.chunk or default_chunk(camp.runs, nworkers)
-    sch = schema(camp)
-    (out / "runs").mkdir(parents=True, exist_ok=True)
-    if man_chunk is None:
-        from .export import write_files
+    requested = (workers or cpu_count()) if executor is None else _workers_of(executor)
+    check_out_path(out)
+    with stop_signals(), out_lock(out):
+        man_chunk = _check_out(out, camp, resume)
+        chunk = man_chunk or camp.chunk or default_chunk(camp.runs, requested)
+        nchunks = -(-camp.runs // chunk)
+        nworkers = worker_count(requested, nchunks) if executor is None else requested
+        (out / "runs").mkdir(parents=True, exist_ok=True)
+        paths = copy_inputs(out, camp.inputs)
+        if man_chunk is None:
+            from .export import write_files
 
-        write_files({out / "manifest.json": json.dumps(_manifest(camp, chunk), indent=1) + "\n"})
-    nchunks = -(-camp.runs // chunk)
-    todo = [i for i in range(nchunks) if not chunk_path(out, i).exists()]
+            write_files({out / "manifest.json": json.dumps(manifest(camp.name, camp.source, camp.sha256, camp.runs,
+                                                                    chunk, camp.inputs), indent=1) + "\n"})
+        good, damaged = scan_chunks(out, camp.sha256, camp.runs, chunk, move_damaged=True)
+        todo = [i for i in range(nchunks) if i not in good]
+        failed, evaluated, wall = _run_chunks(camp, chunk, todo, out, executor, nworkers, progress)
+        if todo and len(failed) == len(todo):
+            f = failed[0]
+            raise TsgError(f"every chunk of the campaign failed ({len(failed)} of {len(todo)}); the first: chunk "
+                           f"{f['chunk']} (runs {f['runs'][0]}..{f['runs'][1]}): {f['error']}")
+        changed = changed_inputs(camp.inputs)
+        if changed:
+            raise TsgError(f"{changed[0]}: an input changed during the campaign; its runs used the files as read at "
+                           f"the start (copies in {out / INPUTS}); restore the file and run --resume to write the "
+                           "report, or start anew in another --out" + "".join(f"; also {c}" for c in changed[1:]))
+        cols = read_rows(out, camp, chunk)
+        summary = summarize(cols, camp, failed, wall, nworkers, evaluated * setup.steps)
+        summary["damaged_chunks"] = damaged
+        files = _write_report(out, camp, cols, summary, plots, paths)
+    return CampaignResult(summary=summary, dataset=out / "runs", out=out, files=files)
+
+
+def _run_chunks(camp: Campaign, chunk: int, todo: list[int], out: Path, executor: Any, workers: int,
+                progress: ProgressFn | None) -> tuple[list[dict[str, Any]], int, float]:
+    """Run the chunks ``todo`` on the executor (default: the own pool, stopped at the end; its processes
+    terminated when the run is interrupted). Returns the failed chunks, the runs evaluated, the wall time."""
+    own = executor is None
     total_runs = sum(len(chunk_runs(camp, chunk, i)) for i in todo)
-    pools = [_own_pool(nworkers, camp) if own else executor]  # the own pool, and any rebuilt one
     if _is_dask(executor):
+        if not sum(executor.nthreads().values()):
+            raise TsgError("the Dask cluster has no workers; start some (dask worker SCHEDULER) and try again")
         _warm_dask(executor, camp)
+    pools = [_own_pool(workers, camp) if own and todo else executor]  # the own pool, and any rebuilt one
     t0 = time.perf_counter()
     ok = False
     try:
-        failed, evaluated = _drive(camp, chunk, todo, out, sch, pools, own, nworkers, progress, t0, total_runs)
+        failed, evaluated = _drive(camp, chunk, todo, out, schema(camp), pools, own, workers, progress, t0,
+                                   total_runs)
         ok = True
     finally:
         if own:
             for p in pools:
-                p.shutdown(wait=ok, cancel_futures=True)
-    wall = time.perf_counter() - t0
-    cols = read_rows(out, camp)
-    summary = summarize(cols, camp, failed, wall, nworkers, evaluated * setup.steps)
-    files = _write_report(out, camp, cols, summary, plots)
-    return CampaignResult(summary=summary, dataset=out / "runs", out=out, files=files)
+                if p is not None:
+                    stop_pool(p, wait=ok)
+    return failed, evaluated, time.perf_counter() - t0
 
 
 def _submit(pool: Any, camp: Campaign, chunk: int, index: int, attempt: int) -> Any:
@@ -1357,7 +1315,7 @@ def _drive(camp: Campaign, chunk: int, todo: list[int], out: Path, sch: Any, poo
                     failed.append({"chunk": index, "runs": [rr.start, rr.stop - 1],
                                    "error": f"{type(exc).__name__}: {exc}"[:500]})
                 continue
-            _write_chunk(out, index, rows, sch)
+            _write_chunk(out, camp, chunk, index, rows, sch)
             done_runs += len(rows)
             evaluated += sum(r["error"] is None for r in rows)
             if progress is not None:
@@ -1381,16 +1339,19 @@ def _json_safe(x: Any) -> Any:
 
 
 def _write_report(out: Path, camp: Campaign, cols: dict[str, np.ndarray], summary: dict[str, Any],
-                  plots: bool) -> list[Path]:
-    """summary.json, report.txt, the figures and worst/*.toml, all or nothing."""
+                  plots: bool, paths: dict[str, str]) -> list[Path]:
+    """summary.json, report.txt, the figures and worst/*.toml, all or nothing. ``paths``: the copies of the
+    inputs relative to ``out`` (worst/*.toml name them relative to themselves: the folder can move)."""
     from .export import StagedFiles
+
+    rel = {k: f"../{v}" for k, v in paths.items()}
 
     with StagedFiles() as stage:
         stage.path(out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=1, allow_nan=False)
                                                     + "\n", encoding="utf-8")
         stage.path(out / "report.txt").write_text(report_text(summary), encoding="utf-8")
         for r in worst_runs(cols):
-            stage.path(out / "worst" / f"run{r}.toml").write_text(run_scenario_text(camp, r), encoding="utf-8")
+            stage.path(out / "worst" / f"run{r}.toml").write_text(run_scenario_text(camp, r, rel), encoding="utf-8")
         if plots and len(cols["run"]):
             write_figures(cols, camp, out / "figures", stage)
         files = stage.commit()
@@ -1405,4 +1366,5 @@ __all__ = ["EXTRA_INSTALL", "GAMMA", "MAX_RUNS", "CHUNKS_PER_WORKER", "MAX_CHUNK
            "noise_seed", "Param", "Campaign", "metric_columns", "parse_campaign", "load_campaign", "run_values", "run_document",
            "run_scenario", "toml_text", "run_scenario_text", "chunk_runs", "run_chunk", "schema", "chunk_path",
            "read_rows", "wilson", "summarize", "report_text", "write_figures", "worst_runs", "CampaignResult",
-           "progress_printer", "default_chunk", "check_manifest", "run_campaign"]
+           "progress_printer", "default_chunk", "check_manifest", "run_campaign", "localized", "RUN_BYTES",
+           "MAX_CHUNK_RUNS"]
