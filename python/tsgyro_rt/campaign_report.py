@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -115,7 +116,32 @@ def _file_name(col: str) -> str:
     return "".join(c if c.isalnum() or c in "_-" else "_" for c in col).strip("_")
 
 
+#: Figures clip magnitudes to this range (finite differences, positive on a log axis): they are qualitative.
+PLOT_MAX = 1e150
+PLOT_MIN = 1e-150
+
+
+def _plottable(v: np.ndarray) -> np.ndarray:
+    """Values for a figure: finite ones clipped to +-PLOT_MAX and nonzero magnitudes to >= PLOT_MIN (matplotlib's
+    limits and transforms overflow, warn and may fail with extreme ones); NaN and infinities stay."""
+    v = np.asarray(v, dtype=float).copy()
+    fin = np.isfinite(v)
+    v[fin] = np.clip(v[fin], -PLOT_MAX, PLOT_MAX)
+    tiny = fin & (v != 0) & (np.abs(v) < PLOT_MIN)
+    v[tiny] = np.copysign(PLOT_MIN, v[tiny])
+    return v
+
+
 def write_figures(cols: dict[str, np.ndarray], camp: Campaign, folder: Path, stage: Any) -> list[str]:
+    """The figures (:func:`_write_figures`), with no warning of numpy or matplotlib reaching stderr: their
+    data are clipped (:func:`_plottable`), and a RuntimeWarning or UserWarning left is not shown."""
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.simplefilter("ignore", RuntimeWarning)
+        warnings.simplefilter("ignore", UserWarning)
+        return _write_figures(cols, camp, folder, stage)
+
+
+def _write_figures(cols: dict[str, np.ndarray], camp: Campaign, folder: Path, stage: Any) -> list[str]:
     """Histograms of the key metrics, ``true_position_max`` against each varied parameter (pass/fail
     colour) and the yield against each parameter in bins, as PNG files in ``folder``.
 
@@ -143,7 +169,7 @@ def write_figures(cols: dict[str, np.ndarray], camp: Campaign, folder: Path, sta
     key = ["true_position_max", f"{s}_settling[0]", f"{s}_settling[1]", "status_errors"]
     fig, axes = plt.subplots(1, len(key), figsize=(4 * len(key), 3.2))
     for ax, c in zip(axes, key):
-        v = np.asarray(cols[c][ok], dtype=float)
+        v = _plottable(np.asarray(cols[c][ok], dtype=float))
         v = v[np.isfinite(v)]
         ax.hist(v, bins=30 if v.size else 1, color="tab:blue")
         if c in camp.spec:
@@ -152,14 +178,14 @@ def write_figures(cols: dict[str, np.ndarray], camp: Campaign, folder: Path, sta
         ax.set_title(c)
         ax.set_ylabel("runs")
     save(fig, "histograms.png")
-    y = np.asarray(cols["true_position_max"], dtype=float)
+    y = _plottable(np.asarray(cols["true_position_max"], dtype=float))
     for c in camp.param_columns:
         x = cols[c]
         if x.dtype == object or x.dtype == bool:  # a string or boolean key: one bin per value
             labels = sorted({str(v) for v in x})
             xi = np.array([labels.index(str(v)) for v in x], dtype=float)
         else:
-            labels, xi = [], np.asarray(x, dtype=float)
+            labels, xi = [], _plottable(np.asarray(x, dtype=float))
         fig, ax = plt.subplots(figsize=(5, 3.5))
         for mask, colour, lab in ((passed, "tab:green", "pass"), (~passed, "tab:red", "fail")):
             ax.scatter(xi[mask], np.where(ok[mask], y[mask], np.nan), s=8, c=colour, label=lab)

@@ -368,8 +368,9 @@ def _cmd_fmu(args: argparse.Namespace) -> int:
 
 
 def _cmd_campaign(args: argparse.Namespace) -> int:
-    """``campaign``: run a campaign file (or one of its runs with --only) and print its report."""
-    from . import campaign
+    """``campaign``: run a campaign file (or one of its runs with --only) and print its report (exit 1 when a
+    chunk failed, 128 + N when stopped by signal N)."""
+    from . import campaign, campaign_exec
 
     if args.runs is not None and not 1 <= args.runs <= campaign.MAX_RUNS:
         raise TsgError(f"--runs must be in [1, {campaign.MAX_RUNS}], got {args.runs}")
@@ -382,34 +383,42 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
                            ("--resume", args.resume)):
             if given:
                 raise TsgError(f"{opt} does not apply to --only (one run as a sil run on this host)")
-    camp = campaign.load_campaign(args.file, args.runs)
-    out = Path(args.out) if args.out else Path("out") / "campaign" / camp.name
+    if args.out is not None and not args.out.strip():
+        raise TsgError("--out: empty folder name; give the campaign's output folder")
+    address = campaign_exec.check_scheduler(args.scheduler) if args.scheduler is not None else None
+    camp = campaign.load_campaign(args.file, args.runs)  # every input read once, here
+    out = Path(args.out) if args.out is not None else Path("out") / "campaign" / camp.name
     if args.only is not None:
         return _campaign_only(args, camp, out)
     executor = None
-    if args.scheduler is not None:
+    if address is not None:
         try:
             from distributed import Client
         except ImportError:
             raise TsgError(f"--scheduler needs dask distributed: {campaign.EXTRA_INSTALL}") from None
         try:
-            executor = Client(args.scheduler, timeout=30)
-        except (OSError, TimeoutError) as exc:
-            raise TsgError(f"--scheduler {args.scheduler}: cannot connect ({exc})") from None
+            executor = Client(address, timeout=30)
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise TsgError(f"--scheduler {address}: cannot connect ({exc})") from None
     try:
-        res = campaign.run_campaign(args.file, out, executor, resume=args.resume, runs=args.runs,
-                                    workers=args.workers, plots=not args.no_plots,
-                                    progress=campaign.progress_printer())
+        res = campaign.run_campaign(camp, out, executor, resume=args.resume, workers=args.workers,
+                                    plots=not args.no_plots, progress=campaign.progress_printer())
+    except campaign_exec.Stopped as exc:
+        print(f"tsgyro-rt: campaign {exc}; the chunks written are complete (--resume finishes it)", file=sys.stderr)
+        return 128 + exc.signum
     finally:
         if executor is not None:
             executor.close()
+    for d in res.summary.get("damaged_chunks", []):
+        print(f"tsgyro-rt: warning: {d}", file=sys.stderr)
     print(campaign.report_text(res.summary), end="")
     parents = {p.parent for p in res.files}  # worst/ and figures/ only where something was written
     print(f"wrote {out}/: runs/ (Parquet), summary.json, report.txt"
           + "".join(f", {d}/" for d in ("worst", "figures") if res.out / d in parents))
     if res.summary["failed_chunks"]:
-        print(f"tsgyro-rt: warning: {len(res.summary['failed_chunks'])} chunks failed twice; their runs are "
+        print(f"tsgyro-rt: error: {len(res.summary['failed_chunks'])} chunks failed twice; their runs are "
               "missing (see summary.json failed_chunks; --resume retries them)", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -429,7 +438,9 @@ def _campaign_only(args: argparse.Namespace, camp: Any, out: Path) -> int:
     print(f"campaign {camp.name}, run {args.only}: sil {sc.name} ({setup.steps:,} steps)")
     sil_args = argparse.Namespace(save_inputs=False, no_plots=args.no_plots)
     with StagedFiles(inputs=(Path(args.file),)) as stage:
-        stage.path(target / "scenario.toml").write_text(campaign.run_scenario_text(camp, args.only),
+        inputs = {p.role: out / "inputs" / Path(p.path).name for p in camp.inputs}  # the copies of the campaign's
+        rel = {k: f"../inputs/{v.name}" for k, v in inputs.items() if v.is_file()}   # folder, relative: it can move
+        stage.path(target / "scenario.toml").write_text(campaign.run_scenario_text(camp, args.only, rel),
                                                         encoding="utf-8")
         m, written = _sil_outputs(sil_args, setup, target, stage)
         stage.commit()
