@@ -371,7 +371,7 @@ def _scenario_document(r: TableReader, name: str, base: Path) -> tuple[dict[str,
 
 
 def parse_campaign(text: str, source: str = "<memory>", base: Path | None = None,
-                   runs: int | None = None) -> Campaign:
+                   runs: int | None = None, progress: Callable[[int, int], None] | None = None) -> Campaign:
     """Parse and validate a campaign file (docs/campaigns.md).
 
     Parameters
@@ -383,6 +383,9 @@ def parse_campaign(text: str, source: str = "<memory>", base: Path | None = None
         Folder that a scenario file is resolved against (default: the current folder).
     runs : int, optional
         Overrides the file's ``runs``.
+    progress : callable, optional
+        ``progress(values_checked, values)`` while the listed values are checked (a long
+        [grid] list: about a millisecond per distinct value).
 
     Returns
     -------
@@ -444,7 +447,7 @@ def parse_campaign(text: str, source: str = "<memory>", base: Path | None = None
     if camp.runs > MAX_RUNS:
         raise r.fail("runs", f"{camp.points} grid points x {samples} samples = {camp.runs} runs, more than "
                              f"{MAX_RUNS}")
-    _check_listed_values(r, camp, local, designs)
+    _check_listed_values(r, camp, local, designs, progress)
     return camp
 
 
@@ -534,7 +537,8 @@ def _spec(r: TableReader, data: dict[str, Any], duration: float, force: bool) ->
     return after, spec
 
 
-def load_campaign(path: str | Path, runs: int | None = None) -> Campaign:
+def load_campaign(path: str | Path, runs: int | None = None,
+                  progress: Callable[[int, int], None] | None = None) -> Campaign:
     """Read and validate a campaign file; the scenario file is resolved relative to it.
 
     Parameters
@@ -542,6 +546,8 @@ def load_campaign(path: str | Path, runs: int | None = None) -> Campaign:
     path : str or Path
     runs : int, optional
         Overrides the file's ``runs``.
+    progress : callable, optional
+        See :func:`parse_campaign`.
 
     Returns
     -------
@@ -557,7 +563,7 @@ def load_campaign(path: str | Path, runs: int | None = None) -> Campaign:
     """
     p = Path(path)
     raw, text = read_toml_text(p, "campaign file")
-    camp = parse_campaign(text, str(p), p.resolve().parent, runs)
+    camp = parse_campaign(text, str(p), p.resolve().parent, runs, progress)
     pins = (pin_bytes("campaign", str(p.resolve()), raw), *camp.inputs)  # each file read once, here
     return dataclasses.replace(camp, inputs=pins, sha256=combined_sha256(pins))
 
@@ -654,29 +660,36 @@ def _with_values(document: dict[str, Any], values: dict[str, Any]) -> dict[str, 
     return doc
 
 
-def _check_listed_values(r: TableReader, camp: Campaign, local: dict[str, Any], designs: dict[Path, Any]) -> None:
+def _check_listed_values(r: TableReader, camp: Campaign, local: dict[str, Any], designs: dict[Path, Any],
+                         progress: Callable[[int, int], None] | None = None) -> None:
     """Each listed value ([grid] lists, ``choice``) must make a valid scenario on its own that the loop
     accepts (:func:`tsgyro_rt.sil.check_scenario`): one that never can is an error of the file (exit 2
     naming it), not a column of error rows. ``local``: the document on the private copies; ``designs``:
-    the loaded designs (read once). Equal values are checked once."""
+    the loaded designs (read once). Equal values are checked once; ``progress(done, total)`` every
+    256 values."""
     from .sil import check_scenario
 
-    for sect, params in (("grid", camp.grid), ("vary", camp.vary)):
-        for p in params:
-            if p.kind not in ("grid", "choice"):
+    listed = [(sect, p) for sect, params in (("grid", camp.grid), ("vary", camp.vary)) for p in params
+              if p.kind in ("grid", "choice")]
+    total, done = sum(len(p.args) for _, p in listed), 0
+    if not isinstance(local.get("actuator", {}).get("u_max", None), list):  # the default, without reading the design
+        local = {**local, "actuator": {**local.get("actuator", {}), "u_max": [0.0] * camp.nu}}
+    for sect, p in listed:
+        where = f"[{sect}].{p.key!r}" if "." in p.key else f"[{sect}].{p.key}"
+        seen: set[str] = set()
+        for i, v in enumerate(p.args):
+            done += 1
+            if progress is not None and (done % 256 == 0 or done == total):
+                progress(done, total)
+            if repr(v) in seen:
                 continue
-            where = f"[{sect}].{p.key!r}" if "." in p.key else f"[{sect}].{p.key}"
-            seen: set[str] = set()
-            for i, v in enumerate(p.args):
-                if repr(v) in seen:
-                    continue
-                seen.add(repr(v))
-                try:
-                    check_scenario(scenario_from_data(_with_values(local, {p.key: v}), camp.source, camp.base,
-                                                      designs), camp.nu)
-                except TsgError as exc:
-                    at = f"{where}{'.choice' if p.kind == 'choice' else ''}[{i}]"
-                    raise r.fail(at, f"{v!r:.60} makes no valid scenario: {exc}") from None
+            seen.add(repr(v))
+            try:
+                check_scenario(scenario_from_data(_with_values(local, {p.key: v}), camp.source, camp.base,
+                                                  designs), camp.nu)
+            except TsgError as exc:
+                at = f"{where}{'.choice' if p.kind == 'choice' else ''}[{i}]"
+                raise r.fail(at, f"{v!r:.60} makes no valid scenario: {exc}") from None
 
 
 def run_scenario(camp: Campaign, run: int) -> Scenario:
@@ -965,6 +978,23 @@ def progress_printer(stream: Any = None, min_seconds: float = 1.0) -> ProgressFn
         end = "\n" if done >= total or not tty else "\r"
         out.write(f"  campaign: {done}/{total} runs ({100.0 * done / max(total, 1):5.1f} %), {rate:,.1f} runs/s, "
                   f"eta {eta:,.0f} s{end}")
+        out.flush()
+
+    return cb
+
+
+def check_printer(stream: Any = None, min_seconds: float = 1.0) -> Callable[[int, int], None]:
+    """A progress line ``checking the listed values: done/total`` on stderr for :func:`load_campaign`, once the
+    check has taken ``min_seconds`` (then at most once a second, and at the end)."""
+    out = stream if stream is not None else sys.stderr
+    start, last = time.perf_counter(), [-math.inf]
+
+    def cb(done: int, total: int) -> None:
+        now = time.perf_counter()
+        if now - start < min_seconds or (done < total and now - last[0] < 1.0):
+            return
+        last[0] = now
+        out.write(f"  campaign: checking the listed values: {done}/{total}\n")
         out.flush()
 
     return cb
@@ -1366,5 +1396,5 @@ __all__ = ["EXTRA_INSTALL", "GAMMA", "MAX_RUNS", "CHUNKS_PER_WORKER", "MAX_CHUNK
            "noise_seed", "Param", "Campaign", "metric_columns", "parse_campaign", "load_campaign", "run_values", "run_document",
            "run_scenario", "toml_text", "run_scenario_text", "chunk_runs", "run_chunk", "schema", "chunk_path",
            "read_rows", "wilson", "summarize", "report_text", "write_figures", "worst_runs", "CampaignResult",
-           "progress_printer", "default_chunk", "check_manifest", "run_campaign", "localized", "RUN_BYTES",
+           "progress_printer", "check_printer", "default_chunk", "check_manifest", "run_campaign", "localized", "RUN_BYTES",
            "MAX_CHUNK_RUNS"]

@@ -386,7 +386,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
     if args.out is not None and not args.out.strip():
         raise TsgError("--out: empty folder name; give the campaign's output folder")
     address = campaign_exec.check_scheduler(args.scheduler) if args.scheduler is not None else None
-    camp = campaign.load_campaign(args.file, args.runs)  # every input read once, here
+    camp = campaign.load_campaign(args.file, args.runs, campaign.check_printer())  # every input read once, here
     out = Path(args.out) if args.out is not None else Path("out") / "campaign" / camp.name
     if args.only is not None:
         return _campaign_only(args, camp, out)
