@@ -51,8 +51,8 @@ from .errors import DesignError, TsgError
 from .batch import CONTROLLER_KEYS, LANES, run_batch
 from .resources import gains_dir
 from .scenario import BUILTIN, UNCERTAIN, Scenario, scenario_from_data
-from .campaign_exec import (GUARD_ADVICE, check_main_guard, cpu_count, sigint_blocked, stop_pool, stop_signals,
-                            worker_count, worker_signals)
+from .campaign_exec import (GUARD_ADVICE, check_driver_memory, check_main_guard, cpu_count, sigint_blocked,
+                            stop_pool, stop_signals, worker_count, worker_signals)
 from .campaign_store import (INPUTS, Pinned, changed_inputs, check_inputs, check_out_path, chunk_meta,
                              combined_sha256, copy_inputs, is_empty, manifest, out_lock, pin_bytes, pin_file,
                              private_copies, scan_chunks, write_chunk_file)
@@ -385,7 +385,7 @@ def parse_campaign(text: str, source: str = "<memory>", base: Path | None = None
         Overrides the file's ``runs``.
     progress : callable, optional
         ``progress(values_checked, values)`` while the listed values are checked (a long
-        [grid] list: about a millisecond per distinct value).
+        [grid] list: about 0.2 ms per distinct value).
 
     Returns
     -------
@@ -1198,7 +1198,10 @@ def run_campaign(path: str | Path | Campaign, out: str | Path, executor: Any = N
     _require_pyarrow()
     if str(out).strip() == "":
         raise TsgError("--out: empty folder name; give the campaign's output folder")
+    if isinstance(path, Campaign) and runs is not None:
+        raise TsgError("run_campaign: runs applies to a campaign file; give load_campaign(path, runs) instead")
     camp = path if isinstance(path, Campaign) else load_campaign(path, runs)
+    check_driver_memory(camp.source, camp.runs, len(camp.param_columns) + len(camp.metric_columns) + 4)
     out = Path(out)
     local = localized(camp)
     setup = prepare(scenario_from_data(local.document, camp.scenario, camp.base), camp.duration)  # fails early

@@ -119,6 +119,31 @@ def worker_count(requested: int, chunks: int) -> int:
     return max(1, min(requested, chunks, WORKERS_PER_CPU * cpu_count()))
 
 
+#: Bytes the driver holds per run and column when it reads the rows for the report (a value and its share of
+#: the Arrow and numpy copies), and per run for its error string and bookkeeping.
+ROW_CELL_BYTES = 16
+ROW_BYTES = 128
+
+
+def physical_memory() -> int | None:
+    """This machine's physical memory in bytes (None where unknown)."""
+    try:
+        return int(os.sysconf("SC_PAGE_SIZE")) * int(os.sysconf("SC_PHYS_PAGES"))
+    except (AttributeError, OSError, ValueError):  # pragma: no cover - not POSIX
+        return None
+
+
+def check_driver_memory(source: str, runs: int, columns: int, memory: int | None = None) -> None:
+    """Refuse a campaign whose rows would not fit in half of this machine's memory (the driver reads every
+    row for the report): TsgError naming ``runs``. ``memory``: the machine's (default :func:`physical_memory`)."""
+    total = physical_memory() if memory is None else memory
+    need = runs * (columns * ROW_CELL_BYTES + ROW_BYTES)
+    if total is not None and need > total // 2:
+        raise TsgError(f"{source}: runs: {runs:,} runs of {columns} columns need about {need >> 20:,} MiB in the "
+                       f"driver for the report (it reads every row), more than half of this machine's "
+                       f"{total >> 20:,} MiB; split the campaign (fewer runs or grid points)")
+
+
 def check_scheduler(address: str) -> str:
     """A Dask scheduler address, ``[SCHEME://]HOST[:PORT]`` (TsgError naming what is wrong).
 
@@ -207,4 +232,5 @@ def check_main_guard() -> None:
 
 
 __all__ = ["WORKERS_PER_CPU", "SCHEMES", "Stopped", "stop_signals", "sigint_blocked", "worker_signals", "stop_pool",
-           "cpu_count", "worker_count", "check_scheduler", "check_main_guard"]
+           "cpu_count", "worker_count", "ROW_CELL_BYTES", "ROW_BYTES", "physical_memory", "check_driver_memory",
+           "check_scheduler", "check_main_guard"]
