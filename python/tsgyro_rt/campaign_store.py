@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
 
+from ._cache import _sha256 as _file_sha
 from ._cache import cache_dir, cached_entry
 from .errors import TsgError
 
@@ -271,14 +272,6 @@ def write_chunk_file(out: Path, index: int, table: Any, meta: dict[str, Any]) ->
     with open(out / LEDGER, "a", encoding="utf-8") as fh:
         fh.write(line)
         fh.flush()
-
-
-def _file_sha(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def _ledger(out: Path, sha256: str) -> dict[str, dict[str, Any]]:
