@@ -167,6 +167,23 @@ def test_bad_output_folders_are_exit_2_with_a_clear_message(tmp_path, capsys, mo
     assert "empty folder name" in capsys.readouterr().err and not (tmp_path / "out").exists()
 
 
+def test_an_unwritable_cache_for_the_input_copies_is_a_clear_error(tmp_path, monkeypatch):
+    cache = tmp_path / "cache"
+    cache.write_text("not a folder", encoding="utf-8")
+    monkeypatch.setenv("TSGYRO_RT_CACHE", str(cache))
+    with pytest.raises(TsgError, match="cannot write the private copy .*TSGYRO_RT_CACHE"):
+        campaign.load_campaign(_write(tmp_path, BASE))
+
+
+def test_a_fresh_start_into_a_full_folder_leaves_no_lock_file_there(tmp_path):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("x", encoding="utf-8")
+    with pytest.raises(TsgError, match="exists; give another --out"):
+        campaign.run_campaign(_write(tmp_path, BASE), out, executor=ThreadPoolExecutor(1), plots=False)
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+
+
 def test_a_second_start_into_a_folder_being_written_is_refused(tmp_path):
     """Before: no lock; two fresh starts could both find the folder empty and write into it."""
     out = tmp_path / "out"

@@ -1209,6 +1209,8 @@ def run_campaign(path: str | Path | Campaign, out: str | Path, executor: Any = N
         raise TsgError(f"--workers must be >= 1, got {workers}")
     requested = (workers or cpu_count()) if executor is None else _workers_of(executor)
     check_out_path(out)
+    if not resume and not is_empty(out):  # before the lock, which would leave its file in the user's folder
+        _check_out(out, camp, resume)
     with stop_signals(), out_lock(out):
         man_chunk = _check_out(out, camp, resume)
         chunk = man_chunk or camp.chunk or default_chunk(camp.runs, requested)

@@ -125,7 +125,11 @@ def private_copies(pins: tuple[Pinned, ...]) -> dict[str, Path]:
             (folder / pin.name).write_bytes(pin.data)
 
         key = f"{p.sha256[:40]}-{_sha(p.name.encode())[:8]}"  # the content and the file's name
-        entry = cached_entry(cache_dir() / "campaign-inputs" / key, build)
+        try:
+            entry = cached_entry(cache_dir() / "campaign-inputs" / key, build)
+        except OSError as exc:
+            raise TsgError(f"{cache_dir()}: cannot write the private copy of {p.path} there ({exc.strerror}); set "
+                           "TSGYRO_RT_CACHE to a writable folder") from None
         out[p.role] = entry / p.name
     return out
 
