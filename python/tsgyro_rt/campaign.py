@@ -17,10 +17,14 @@ criterion (``[spec]``). The campaign is a pure function of its file:
 Runs are split into chunks (one chunk is one task of the executor: the package's own
 process pool, any ``concurrent.futures``-style executor, or a ``dask.distributed.Client``);
 the driver, not the workers, writes every file: one Parquet file per finished chunk under
-``DIR/runs/`` (temporary name, then renamed), ``manifest.json`` (the file hash that
-``resume`` checks), and at the end ``summary.json``, ``report.txt``, the figures and
+``DIR/runs/`` (temporary name, then renamed; the campaign's hash and the run range in its
+metadata, its size and sha256 in the ledger ``chunks.jsonl``), ``manifest.json`` (the
+inputs' hashes that ``resume`` checks), ``inputs/`` (copies of the design, header and
+step files), and at the end ``summary.json``, ``report.txt``, the figures and
 ``worst/*.toml`` (scenario files that reproduce the runs with the largest
-``true_position_max`` under ``tsgyro-rt sil``).
+``true_position_max`` under ``tsgyro-rt sil``). Every input is read once and travels as
+bytes to the workers (:mod:`tsgyro_rt.campaign_store`); the driver's signals, worker count
+and checks are in :mod:`tsgyro_rt.campaign_exec`, the report in :mod:`tsgyro_rt.campaign_report`.
 
 The per-run evaluation is behind one function, :func:`_evaluate`; the row columns are
 mapped from its result by :func:`_row`.
