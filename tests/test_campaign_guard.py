@@ -344,3 +344,32 @@ def test_ctrl_c_while_the_pool_starts_prints_no_childs_traceback(tmp_path):
         if p.poll() is None:
             p.kill()
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+
+
+# --------------------------------------------------------------------------------------
+# figures
+# --------------------------------------------------------------------------------------
+
+def test_figures_of_extreme_values_leak_no_warning_and_do_not_fail(tmp_path, capfd):
+    """Before: matplotlib's RuntimeWarnings (overflow) reached stderr, then a LinAlgError killed the report."""
+    import warnings
+
+    import numpy as np
+
+    from tsgyro_rt.export import StagedFiles
+
+    camp = campaign.parse_campaign(BASE + '[vary]\n"plant_uncertainty.c1" = { uniform = [-0.1, 0.1] }\n'
+                                   '"sensor.delay" = { choice = [true, false] }\n[spec]\ntrue_position_max = 1e-3\n',
+                                   "c.toml", tmp_path)
+    n = 4
+    cols = {c: np.full(n, np.nan) for c in camp.metric_columns}
+    cols.update(run=np.arange(n), seed=np.arange(n), error=np.array([None] * n, dtype=object),
+                **{"pass": np.zeros(n, bool), "plant_uncertainty.c1": np.array([-1.7e308, 1.7e308, 0.0, 1.0]),
+                   "sensor.delay": np.array([True, False, True, False], dtype=object),
+                   "true_position_max": np.array([1e-320, 1e300, 0.0, 5e-324])})
+    with warnings.catch_warnings(record=True) as caught, StagedFiles() as st:
+        warnings.simplefilter("always")
+        names = campaign.write_figures(cols, camp, tmp_path / "figures", st)
+        st.commit()
+    assert [str(w.message) for w in caught] == [] and capfd.readouterr().err == ""
+    assert "true_position_max_vs_plant_uncertainty_c1.png" in names and (tmp_path / "figures" / names[0]).is_file()
