@@ -1069,10 +1069,13 @@ def _own_pool(workers: int, camp: Campaign | None = None) -> Any:
         pass
     except BrokenProcessPool as exc:  # broken: rebuilt by the fault handling, unless no process ever answered
         if not seen:
-            pool.shutdown(wait=False, cancel_futures=True)
+            stop_pool(pool, wait=False)
             main = getattr(sys.modules.get("__main__"), "__file__", None)
             hint = f"; if {main} starts the campaign, {GUARD_ADVICE}" if main else ""
             raise TsgError(f"the campaign's worker processes died as they started ({exc}){hint}") from None
+    except BaseException:  # Ctrl-C or SIGTERM while the pool starts: no process is left behind
+        stop_pool(pool, wait=False)
+        raise
     return pool
 
 
