@@ -186,3 +186,151 @@ def test_python_control_is_the_control_extra_and_in_the_test_extra():
     extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
     assert any(r.startswith("control") for r in extras["control"])
     assert any(r.startswith("control") for r in extras["test"])  # make test installs it
+
+
+# --------------------------------------------------------------------------------------
+# lifetimes: the system holds everything the C step points to
+# --------------------------------------------------------------------------------------
+
+def _scribble_over_freed_memory(precision: str, count: int = 3000) -> list:
+    """Collect garbage, then allocate many blocks of a tsg_params_t's size filled with garbage: memory freed
+    by a dropped controller is reused and overwritten (deterministically, not by chance)."""
+    import gc
+
+    from tsgyro_rt.controller import core_module
+
+    gc.collect()
+    ffi = core_module(precision).ffi
+    size = ffi.sizeof("tsg_params_t")
+    noise = np.random.default_rng(7).standard_normal(size // 8 + 1).tobytes()[:size]
+    blocks = []
+    for _ in range(count):
+        b = ffi.new("char[]", size)
+        ffi.memmove(b, noise, size)
+        blocks.append(b)
+    return blocks
+
+
+def _dropped_system(kind: str, precision: str, case1):
+    """A controller system built here, every other reference to its controller dropped on return."""
+    from tsgyro_rt.params import from_synthesis
+
+    source = {"params": lambda: from_synthesis(case1), "design": lambda: case1.design,
+              "file": lambda: GAINS / "paper_case1.toml", "header": lambda: HEADER}[kind]()
+    return controller_system(source, precision=precision)
+
+
+@pytest.mark.parametrize("kind,precision", [("params", "double"), ("design", "double"), ("file", "double"),
+                                            ("header", "double"), ("params", "float")])
+def test_a_dropped_controller_system_still_runs_its_own_c_step(kind, precision, case1, case1_params):
+    """Built in a function, collected, memory reused: u, xhat, lhat still equal replay bit for bit on random
+    inputs (the system used to keep only the instance, whose inst->params then pointed to freed memory)."""
+    from tsgyro_rt.replay import replay
+
+    sysc = _dropped_system(kind, precision, case1)
+    junk = _scribble_over_freed_memory(precision)
+    rng = np.random.default_rng(3)
+    n = 300
+    Y, R = rng.normal(0.0, 0.02, (n, 2)), rng.normal(0.0, 0.02, (n, 4))
+    R[:, 2:] *= 300.0
+    V = rng.normal(0.0, 300.0, (n, 4))
+    x = np.zeros(6)
+    U, XH = [], []
+    for k in range(n):
+        w = np.concatenate([Y[k], R[k], V[k]])
+        U.append(sysc.outfcn(0.0, x, w, {})[:4])
+        x = sysc.updfcn(0.0, x, w, {})
+        XH.append(x[:4])
+    ref = replay(Controller.from_header(HEADER, precision=precision) if kind == "header"
+                 else Controller(case1_params, precision=precision), Y, R, V)
+    assert np.array_equal(np.array(U), ref.u), np.abs(np.array(U) - ref.u).max()
+    assert np.array_equal(np.array(XH), ref.xhat)
+    assert len(junk) == 3000
+
+
+# --------------------------------------------------------------------------------------
+# a force design: outputs u1, u2, wired to the plant's velocity rows
+# --------------------------------------------------------------------------------------
+
+def test_a_force_design_has_outputs_u1_u2_then_the_states_and_status():
+    sysc = controller_system(GAINS / "force_case1.h")
+    assert list(sysc.output_labels) == ["u1", "u2", "xhat1", "xhat2", "xhat3", "xhat4", "lhat1", "lhat2", "status"]
+    ref = Controller.from_header(GAINS / "force_case1.h")
+    w = np.array([0.005, 0.015, 0.0, 0.0, 4.17, 6.132, 4.17, 6.132, 0.0, 0.0])
+    x = np.array([0.004, 0.016, 0.1, -0.1, 0.0, 0.0])
+    ref.reset(x[:4])
+    u, st = ref.step(w[:2], w[2:6], w[6:])
+    assert np.array_equal(sysc.outfcn(0.0, x, w, {}), np.concatenate([u, x, [st]]))
+
+
+def _docs_loop(name: str, rows: list[int] | None = None):
+    """Run the python block of docs/interop.md's loop for a built-in scenario (optionally other plant rows)."""
+    import re
+
+    from conftest import ROOT
+
+    text = (ROOT / "docs" / "interop.md").read_text(encoding="utf-8")
+    code = next(b for b in re.findall(r"```python\n(.*?)```", text, re.S) if "ct.interconnect" in b)
+    code = code.replace('load_scenario("paper_case1")', f'load_scenario("{name}")')
+    if rows is not None:
+        code = code.replace("rows = [1, 2, 3, 4] if nu == 4 else [3, 4]", f"rows = {rows}")
+    env: dict = {}
+    exec(compile(code, "docs/interop.md", "exec"), env)  # noqa: S102 - the documentation's own example
+    return env["resp"], env["setup"]
+
+
+@pytest.mark.filterwarnings("ignore:Unused output")
+@pytest.mark.parametrize("name", ["force_case1", "paper_case1"])
+def test_the_docs_loop_reproduces_tsgyro_rt_sil(name):
+    resp, setup = _docs_loop(name)
+    run = sil.run(setup.scenario, duration=DURATION)
+    X = resp.outputs[:4].T
+    assert X.shape == run.X.shape
+    assert np.abs(X - run.X).max() <= 1e-9 * np.abs(run.X).max()
+    if name == "force_case1":  # the forces on the position rows (the old wiring of u1..u4) is far off
+        wrong, _ = _docs_loop(name, rows=[1, 2])
+        assert np.abs(wrong.outputs[:4].T - run.X).max() > 1e-2 * np.abs(run.X).max()
+
+
+# --------------------------------------------------------------------------------------
+# wrong argument types: a TsgError naming the argument
+# --------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("call,match", [
+    (lambda: controller_system(HEADER, precision=3), "precision must be"),
+    (lambda: controller_system(HEADER, precision="half"), "precision must be"),
+    (lambda: controller_system(HEADER, fast_pow="yes"), "fast_pow must be True or False"),
+    (lambda: controller_system(HEADER, name=5), "name must be a non-empty string"),
+    (lambda: controller_system(b"gains/paper_case1.toml"), "design must be"),
+    (lambda: controller_system(None), "design must be"),
+    (lambda: controller_system(""), "design must be"),
+    (lambda: plant_system(42), "coefficients must be"),
+    (lambda: plant_system(GAINS / "paper_case1.toml", disturbance=5), "disturbance must be a function"),
+    (lambda: plant_system(GAINS / "paper_case1.toml", h="1e-5"), "h must be a sample period"),
+    (lambda: plant_system(GAINS / "paper_case1.toml", h=True), "h must be a sample period"),
+    (lambda: plant_system(GAINS / "paper_case1.toml", substeps=True), "substeps must be an integer"),
+    (lambda: plant_system(GAINS / "paper_case1.toml", substeps=2.0), "substeps must be an integer"),
+    (lambda: plant_system(GAINS / "paper_case1.toml", name=None), "name must be a non-empty string"),
+    (lambda: error_systems(42), "result must be a SynthesisResult"),
+])
+def test_wrong_argument_types_are_tsg_errors_naming_the_argument(call, match):
+    with pytest.raises(TsgError, match=match):
+        call()
+
+
+def test_wrong_vectors_and_disturbances_are_tsg_errors_naming_them(case1):
+    sysc = controller_system(HEADER)
+    w = np.zeros(10)
+    with pytest.raises(TsgError, match=r"controller: the state .* must be 6 real numbers, got 3"):
+        sysc.outfcn(0.0, np.zeros(3), w, {})
+    with pytest.raises(TsgError, match=r"controller: the input .* must be 10 real numbers, got 4"):
+        sysc.updfcn(0.0, np.zeros(6), np.zeros(4), {})
+    with pytest.raises(TsgError, match=r"the state .* must be 6 real numbers, got str"):
+        sysc.outfcn(0.0, "abc", w, {})
+    with pytest.raises(TsgError, match=r"error_systems: .*synthesize it first"):
+        error_systems(case1.design)
+    sysp = plant_system(GAINS / "paper_case1.toml", disturbance=lambda t: [1.0, 2.0, 3.0])
+    with pytest.raises(TsgError, match=r"plant: disturbance\(0\.0\) \(dx, dy\) must be 2 real numbers, got 3"):
+        sysp.updfcn(0.0, np.zeros(4), np.zeros(4), {})
+    with pytest.raises(TsgError, match=r"plant: the input \(u1..u4\) must be 4 real numbers, got 2"):
+        sysp.updfcn(0.0, np.zeros(4), np.zeros(2), {})

@@ -82,6 +82,22 @@ def params_from_struct(ffi: Any, p: Any) -> StepParams:
     return StepParams(**vals)
 
 
+class _Holder:
+    """A no-op destructor for ``ffi.gc`` that holds ``owners``: the cdata ``ffi.gc`` returns keeps them alive.
+
+    Parameters
+    ----------
+    *owners
+        The objects the C side points to (a ``tsg_params_t``, its compiled module).
+    """
+
+    def __init__(self, *owners: Any) -> None:
+        self.owners = owners
+
+    def __call__(self, cdata: Any) -> None:
+        """Nothing to free: the cdata was allocated by ``ffi.new``."""
+
+
 @dataclass(frozen=True)
 class Binding:
     """The compiled C library behind a :class:`Controller`, for harnesses that call it directly.
@@ -96,9 +112,12 @@ class Binding:
     lib : object
         The module's C functions and macros (``lib.tsg_step``, ``lib.TSG_STATUS_ERR_ARG``, ...).
     instance : cdata ``tsg_instance_t *``
-        The controller's instance (its state is the controller's).
+        The controller's instance (its state is the controller's). It points to ``params``
+        (``inst->params``) and keeps them alive, with the compiled module: a caller may keep
+        the instance alone. A pointer derived from it (``instance + 0``, ``ffi.cast``) does
+        not: keep the instance itself.
     params : cdata ``tsg_params_t *``
-        The parameters bound to the instance (kept alive by the controller).
+        The parameters bound to the instance (kept alive by the controller and by ``instance``).
     dtype : type
         ``numpy.float64`` or ``numpy.float32``: the numpy type of ``tsg_real_t``.
     """
@@ -171,7 +190,9 @@ class Controller:
         self.step_file: Path | None = None  #: the specialized step compiled in (from_header), or None
         self.params = params
         self.nu = input_count(params)  #: inputs the step writes: 4 (paper mode) or 2 (force mode)
-        self._inst = ffi.new("tsg_instance_t *")
+        # tsg_init stores the address of the parameters in the instance (inst->params): whoever holds the
+        # instance cdata (Binding.instance, a closure) must hold the parameters and the module too
+        self._inst = ffi.gc(ffi.new("tsg_instance_t *"), _Holder(_struct, self._mod))
         st = self._mod.lib.tsg_init(self._inst, _struct)
         if st != 0:
             raise TsgError(f"invalid controller parameters (tsg_init status 0x{st:04x}): "

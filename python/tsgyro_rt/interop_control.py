@@ -51,19 +51,45 @@ def _control() -> Any:
     return control
 
 
+def _check_build_args(where: str, precision: Any, fast_pow: Any, name: Any) -> None:
+    """TsgError naming the argument for a precision, fast_pow or name of the wrong type or value."""
+    if not (isinstance(precision, str) and precision in ("double", "float")):
+        raise TsgError(f"{where}: precision must be \"double\" or \"float\", got {precision!r}")
+    if not isinstance(fast_pow, (bool, np.bool_)):
+        raise TsgError(f"{where}: fast_pow must be True or False, got {type(fast_pow).__name__} {fast_pow!r}")
+    _check_name(where, name)
+
+
+def _check_name(where: str, name: Any) -> None:
+    if not (isinstance(name, str) and name.strip()):
+        raise TsgError(f"{where}: name must be a non-empty string, got {type(name).__name__} {name!r}")
+
+
+def _vector(where: str, what: str, a: Any, n: int) -> np.ndarray:
+    """``a`` as n float64 values, or a TsgError naming ``what`` (a state or input vector of a system)."""
+    try:
+        v = np.asarray(a, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise TsgError(f"{where}: {what} must be {n} real numbers, got {type(a).__name__}") from None
+    if v.shape != (n,):
+        raise TsgError(f"{where}: {what} must be {n} real numbers, got {v.size}")
+    return v
+
+
 def _controller(design: str | Path | Design | StepParams, precision: str, fast_pow: bool) -> Controller:
     """A scratch controller of a design file, a gains header, a loaded design or step constants."""
+    fp = bool(fast_pow)
     if isinstance(design, StepParams):
-        return Controller(design, precision=precision, fast_pow=fast_pow)
+        return Controller(design, precision=precision, fast_pow=fp)
     if isinstance(design, Design):
-        return Controller(from_synthesis(synthesize(design)), precision=precision, fast_pow=fast_pow)
-    if isinstance(design, (str, Path)):
+        return Controller(from_synthesis(synthesize(design)), precision=precision, fast_pow=fp)
+    if isinstance(design, (str, Path)) and str(design).strip():
         path = Path(design)
         if path.suffix == ".h":
-            return Controller.from_header(path, precision=precision, fast_pow=fast_pow)
-        return Controller(from_synthesis(synthesize(load_design(path))), precision=precision, fast_pow=fast_pow)
+            return Controller.from_header(path, precision=precision, fast_pow=fp)
+        return Controller(from_synthesis(synthesize(load_design(path))), precision=precision, fast_pow=fp)
     raise TsgError(f"controller_system: design must be a design file, a gains header (.h), a Design or "
-                   f"StepParams, got {type(design).__name__}")
+                   f"StepParams, got {type(design).__name__} {design!r:.60}")
 
 
 def controller_system(design: str | Path | Design | StepParams, precision: str = "double", fast_pow: bool = False,
@@ -99,40 +125,52 @@ def controller_system(design: str | Path | Design | StepParams, precision: str =
     control.NonlinearIOSystem
         Discrete, ``dt = h``. Inputs ``y1 y2 r1..r4 v1..v4`` (the measured positions,
         the reference X_r(t_k) and its rate, as for ``tsg_step``); states
-        ``xhat1..4 lhat1 lhat2``; outputs ``u1..u<nu>`` (the step's command u_k),
-        ``xhat1..4``, ``lhat1 lhat2`` (the state at t_k, before the step, as in the SIL
-        traces) and ``status`` (the step's status bits). On an error status u is zero
-        and the state does not change, as in C.
+        ``xhat1..4 lhat1 lhat2``; outputs ``u1..u<nu>`` (the step's command u_k: nu = 4
+        in paper mode, 2 for a force design, whose u1, u2 are the forces on the plant's
+        velocity rows, :func:`plant_system`'s u3, u4), ``xhat1..4``, ``lhat1 lhat2`` (the
+        state at t_k, before the step, as in the SIL traces) and ``status`` (the step's
+        status bits). On an error status u is zero and the state does not change, as in
+        C. The system holds the controller, its parameters and module (the C instance
+        points to them) for as long as it lives.
 
     Raises
     ------
     TsgError
-        python-control missing, or a design that cannot be loaded or synthesized.
+        python-control missing, a design that cannot be loaded or synthesized, or an
+        argument of the wrong type or value (named); a state or input vector of the
+        wrong length when the system is evaluated.
     """
+    _check_build_args("controller_system", precision, fast_pow, name)
     ct = _control()
     ctl = _controller(design, precision, fast_pow)
     core = ctl.binding
-    ffi, lib, inst = core.ffi, core.lib, core.instance
+    ffi, lib = core.ffi, core.lib
     nx, ny = len(CONTROLLER_STATES) - 2, 2
-    nu = int(np.size(ctl.params.u_max))  # the design's number of inputs
+    nu = ctl.nu  # the inputs the step writes: 4 (paper mode), 2 (the forces of a force design)
     y_c = ffi.new("tsg_real_t[]", ny)
     r_c = ffi.new("tsg_real_t[]", nx)
     v_c = ffi.new("tsg_real_t[]", nx)
     u_c = ffi.new("tsg_real_t[]", max(nu, int(lib.TSG_NU)))
+    # everything the C side points to: the instance's parameters (inst->params), owned by the controller,
+    # and the module; the closures below hold them through this tuple, not through the instance alone
+    keep = (ctl, core, y_c, r_c, v_c, u_c)
 
-    def step(x: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    def step(x: Any, w: Any) -> tuple[np.ndarray, np.ndarray, int]:
         """One C step from state x and input w: (u, state after the step, status)."""
+        xs = _vector(name, "the state (xhat1..4, lhat1, lhat2)", x, nx + ny)
+        ws = _vector(name, "the input (y1 y2 r1..r4 v1..v4)", w, len(CONTROLLER_INPUTS))
+        c_inst, c_y, c_r, c_v, c_u = keep[1].instance, keep[2], keep[3], keep[4], keep[5]
         for j in range(nx):
-            inst.xhat[j] = float(x[j])
+            c_inst.xhat[j] = float(xs[j])
         for j in range(ny):
-            inst.lhat[j] = float(x[nx + j])
-            y_c[j] = float(w[j])
+            c_inst.lhat[j] = float(xs[nx + j])
+            c_y[j] = float(ws[j])
         for j in range(nx):
-            r_c[j] = float(w[ny + j])
-            v_c[j] = float(w[ny + nx + j])
-        st = int(lib.tsg_step(inst, y_c, r_c, v_c, u_c))
-        u = np.array([u_c[j] for j in range(nu)], dtype=float)
-        after = np.array([inst.xhat[j] for j in range(nx)] + [inst.lhat[j] for j in range(ny)], dtype=float)
+            c_r[j] = float(ws[ny + j])
+            c_v[j] = float(ws[ny + nx + j])
+        st = int(lib.tsg_step(c_inst, c_y, c_r, c_v, c_u))
+        u = np.array([c_u[j] for j in range(nu)], dtype=float)
+        after = np.array([c_inst.xhat[j] for j in range(nx)] + [c_inst.lhat[j] for j in range(ny)], dtype=float)
         return u, after, st
 
     def update(t: float, x: np.ndarray, w: np.ndarray, params: Any) -> np.ndarray:
@@ -140,7 +178,7 @@ def controller_system(design: str | Path | Design | StepParams, precision: str =
 
     def output(t: float, x: np.ndarray, w: np.ndarray, params: Any) -> np.ndarray:
         u, _, st = step(x, w)
-        return np.concatenate([u, np.asarray(x, dtype=float), [float(st)]])
+        return np.concatenate([u, np.asarray(x, dtype=float).reshape(-1), [float(st)]])
 
     outputs = [f"u{j + 1}" for j in range(nu)] + list(CONTROLLER_STATES) + ["status"]
     return ct.NonlinearIOSystem(update, output, inputs=list(CONTROLLER_INPUTS), outputs=outputs,
@@ -178,33 +216,48 @@ def plant_system(coefficients: Coefficients | Design | str | Path, disturbance: 
     Raises
     ------
     TsgError
-        python-control missing, no h, h not > 0, or substeps < 1.
+        python-control missing, no h, h not a number > 0, substeps not an integer >= 1,
+        a disturbance that is not callable, a name that is not a string (each named); a
+        state, input or disturbance value of the wrong length when the system is evaluated.
     """
+    _check_name("plant_system", name)
+    if disturbance is not None and not callable(disturbance):
+        raise TsgError(f"plant_system: disturbance must be a function of t returning [dx, dy] (or None), got "
+                       f"{type(disturbance).__name__}")
+    if isinstance(h, (bool, np.bool_)) or not (h is None or isinstance(h, (int, float, np.integer, np.floating))):
+        raise TsgError(f"plant_system: h must be a sample period > 0 (a number), got {type(h).__name__} {h!r}")
+    if isinstance(substeps, (bool, np.bool_)) or not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
+        raise TsgError(f"plant_system: substeps must be an integer >= 1, got {type(substeps).__name__} {substeps!r}")
     ct = _control()
-    source = load_design(coefficients) if isinstance(coefficients, (str, Path)) else coefficients
+    if isinstance(coefficients, (str, Path)) and str(coefficients).strip():
+        source: Any = load_design(coefficients)
+    else:
+        source = coefficients
     if isinstance(source, Design):
         h = source.h if h is None else h
         coef = coefficients_of(source.plant)
     elif isinstance(source, Coefficients):
         coef = source
     else:
-        raise TsgError(f"plant_system: expected Coefficients or a design, got {type(source).__name__}")
-    if h is None or not (isinstance(h, (int, float)) and np.isfinite(h) and h > 0):
+        raise TsgError(f"plant_system: coefficients must be Coefficients, a Design or a design file, got "
+                       f"{type(source).__name__}")
+    if h is None or not (np.isfinite(h) and h > 0):
         raise TsgError(f"plant_system: h must be a sample period > 0 (give h=... with Coefficients), got {h}")
-    if not (isinstance(substeps, int) and substeps >= 1):
-        raise TsgError(f"plant_system: substeps must be an integer >= 1, got {substeps}")
-    plant = Plant(coef, substeps)
+    plant = Plant(coef, int(substeps))
     period = float(h)
     zero = np.zeros(2)
 
     def dist(t: float) -> np.ndarray:
-        return zero if disturbance is None else np.asarray(disturbance(t), dtype=float)
+        if disturbance is None:
+            return zero
+        return _vector(name, f"disturbance({t!r}) (dx, dy)", disturbance(t), 2)
 
     def update(t: float, x: np.ndarray, u: np.ndarray, params: Any) -> np.ndarray:
-        return plant.advance(np.asarray(x, dtype=float), np.asarray(u, dtype=float), float(t), period, dist)
+        return plant.advance(_vector(name, "the state (x1..x4)", x, 4), _vector(name, "the input (u1..u4)", u, 4),
+                             float(t), period, dist)
 
     def output(t: float, x: np.ndarray, u: np.ndarray, params: Any) -> np.ndarray:
-        return np.array(x, dtype=float)
+        return _vector(name, "the state (x1..x4)", x, 4).copy()
 
     return ct.NonlinearIOSystem(update, output, inputs=[f"u{j + 1}" for j in range(4)], outputs=list(PLANT_STATES),
                                 states=list(PLANT_STATES), dt=period, name=name)
@@ -250,8 +303,11 @@ def error_systems(result: SynthesisResult) -> ErrorSystems:
     Raises
     ------
     TsgError
-        python-control missing.
+        python-control missing, or ``result`` not a SynthesisResult.
     """
+    if not isinstance(result, SynthesisResult):
+        hint = " (synthesize it first: tsgyro_rt.synth.synthesize(design))" if isinstance(result, Design) else ""
+        raise TsgError(f"error_systems: result must be a SynthesisResult, got {type(result).__name__}{hint}")
     ct = _control()
     d = result.design.dob
     e_names = ["e1", "e2", "e3", "e4"]
