@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import re
+import sys
 
 import numpy as np
 import pytest
@@ -416,3 +417,19 @@ def test_pil_host_file_refuses_the_double_build(tmp_path):
     p = subprocess.run(["gcc", "-std=c99", f"-I{CSRC}", "-c", str(CSRC / "host/tsg_pil_host.c"), "-o",
                         str(tmp_path / "x.o")], capture_output=True, text=True)
     assert p.returncode != 0 and "built with -DTSG_USE_FLOAT" in p.stderr
+
+
+@pytest.mark.parametrize("module", ["elftools", "unicorn"])
+def test_cli_sil_target_without_the_target_extra_names_the_extra(tmp_path, capsys, monkeypatch, module):
+    """A wheel installed without [target]: one line naming the extra, exit 2, not a ModuleNotFoundError."""
+    from tsgyro_rt.cli import main
+
+    monkeypatch.setitem(sys.modules, module, None)  # `import elftools` raises ImportError
+    out = tmp_path / "o"
+    assert main(["sil", str(scenario_file(tmp_path)), "--target", "cortex-m4f", "--duration", "1e-4", "--no-plots",
+                 "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert re.match(rf"tsgyro-rt: error: sil --target needs .*\(module {module}\) of the target extra, not "
+                    r"installed: pip install 'tsgyro-rt\[target\]'", err[0]), err[0]
+    assert not out.exists() or not any(out.iterdir())

@@ -366,3 +366,22 @@ def test_make_builds_the_host_library(tmp_path, precision):
     assert (tmp_path / "libtsg.a").is_file()
     assert ("-DTSG_USE_FLOAT" in p.stdout) == (precision == "float")
     assert "warning" not in (p.stdout + p.stderr).lower()
+
+
+@pytest.mark.parametrize("module", ["elftools", "unicorn"])
+def test_bench_target_without_the_target_extra_names_the_extra(capsys, monkeypatch, module):
+    """A wheel installed without [target]: `bench --target` says which extra to install (exit 2)."""
+    import sys
+
+    from tsgyro_rt import target
+    from tsgyro_rt.cli import main
+
+    monkeypatch.setitem(sys.modules, module, None)  # `import elftools` raises ImportError
+    assert main(["bench", "--target", "cortex-m4f", "--steps", "1000"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"(module {module}) of the target extra" in err[0], err
+    assert "pip install 'tsgyro-rt[target]'" in err[0]
+    for call in (lambda: target.cross_build(), lambda: target.emulate("x.elf", np.zeros((1, 2)), np.zeros((1, 4)),
+                                                                      np.zeros((1, 4)))):
+        with pytest.raises(TargetError, match=rf"\(module {module}\) of the target extra.*tsgyro-rt\[target\]"):
+            call()

@@ -37,6 +37,36 @@ class TargetError(TsgError):
     """The cross toolchain is missing, a cross build failed, or the target analysis found a problem."""
 
 
+#: The modules of the ``target`` extra (``pip install 'tsgyro-rt[target]'``) and their distributions.
+TARGET_MODULES = (("elftools", "pyelftools"), ("unicorn", "unicorn"))
+
+
+def require_target_extra(what: str = "the Cortex-M4F target") -> None:
+    """Refuse, naming the extra to install, when a module of the ``target`` extra is missing.
+
+    Parameters
+    ----------
+    what : str
+        What needs them (the start of the message), e.g. ``"sil --target"``.
+
+    Raises
+    ------
+    TargetError
+        Naming the missing distributions and ``pip install 'tsgyro-rt[target]'``.
+    """
+    import importlib
+
+    missing = []
+    for module, dist in TARGET_MODULES:
+        try:
+            importlib.import_module(module)
+        except (ImportError, OSError):  # OSError: a binding whose shared library cannot be loaded
+            missing.append(f"{dist} (module {module})")
+    if missing:
+        raise TargetError(f"{what} needs {' and '.join(missing)} of the target extra, not installed: "
+                          "pip install 'tsgyro-rt[target]'")
+
+
 def find_tool(name: str) -> str:
     """Absolute path of a toolchain program.
 
@@ -552,7 +582,8 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["APT_HINT", "TargetError", "find_tool", "CONDS", "Insn", "Disassembly", "normalize", "parse_objdump",
+__all__ = ["APT_HINT", "TargetError", "TARGET_MODULES", "require_target_extra", "find_tool", "CONDS", "Insn",
+           "Disassembly", "normalize", "parse_objdump",
            "disassemble", "CycleModel", "StackReport", "read_su", "frame_from_disasm", "call_graph", "stack_usage",
            "reachable", "main"]
 

@@ -36,7 +36,7 @@ from typing import IO, Any
 import numpy as np
 
 from ._cache import cache_dir, cached_entry
-from .cm4 import CycleModel, Disassembly, TargetError, disassemble
+from .cm4 import CycleModel, Disassembly, TargetError, disassemble, require_target_extra
 from .errors import TsgError
 from .resources import csrc_dir
 from .sil import ProgressFn, SilRun, SilSetup, execute
@@ -454,12 +454,13 @@ class PilSession:
     def __init__(self, image: PilImage, steps: int, xhat0: np.ndarray, mhz: float, loop_hz: float,
                  model: CycleModel | None = None, cycle_cap: int = DEFAULT_CYCLE_CAP,
                  block_cap: int = DEFAULT_BLOCK_CAP) -> None:
+        require_target_extra("the PIL emulator")
         try:
-            from unicorn import UC_ARCH_ARM, UC_HOOK_BLOCK, UC_MODE_MCLASS, UC_MODE_THUMB, Uc, UcError
-            from unicorn import arm_const as A
             from unicorn.unicorn_py3.unicorn import uclib  # the library the binding loaded (unicorn 2)
-        except ImportError:  # pragma: no cover - only without the extra
-            raise TargetError("the emulator needs unicorn >= 2 and pyelftools: pip install -e '.[target]'") from None
+        except ImportError:  # pragma: no cover - unicorn 1
+            raise TargetError("the PIL emulator needs unicorn >= 2: pip install 'tsgyro-rt[target]'") from None
+        from unicorn import UC_ARCH_ARM, UC_HOOK_BLOCK, UC_MODE_MCLASS, UC_MODE_THUMB, Uc, UcError
+        from unicorn import arm_const as A
         if steps < 1 or not (mhz > 0) or not (loop_hz > 0) or cycle_cap < 1 or block_cap < 1:
             raise TargetError(f"need steps >= 1, mhz > 0, loop_hz > 0 and caps >= 1; got {steps}, {mhz}, "
                               f"{loop_hz}, {cycle_cap}, {block_cap}")
@@ -655,6 +656,7 @@ def run(setup: SilSetup, mhz: float = DEFAULT_MHZ, specialized: bool = False, pr
                        "build); prepare the scenario of pil_scenario()")
     if not (mhz > 0 and np.isfinite(mhz)):
         raise TsgError(f"--mhz must be a finite number > 0, got {mhz}")
+    require_target_extra("sil --target")
     if session is None:
         image = build_image(setup, specialized)
         session = PilSession(image, setup.steps, np.asarray(setup.scenario.xhat0, dtype=float), mhz,

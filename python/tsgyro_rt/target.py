@@ -36,8 +36,8 @@ from typing import Any
 import numpy as np
 
 from ._cache import cache_dir, cached_entry
-from .cm4 import (CycleModel, Disassembly, Insn, StackReport, TargetError, disassemble, find_tool,
-                  read_su, reachable, stack_usage)
+from .cm4 import (CycleModel, Disassembly, Insn, StackReport, TargetError, disassemble, find_tool, read_su,
+                  reachable, require_target_extra, stack_usage)
 from .errors import TsgError
 from .resources import csrc_dir, gains_dir
 
@@ -209,6 +209,7 @@ def cross_build(header: str | Path | None = None, out_dir: str | Path | None = N
     TargetError
         If the toolchain is missing or the build fails.
     """
+    require_target_extra("the cross build")
     header = Path(header).resolve() if header is not None else default_header()
     if not header.is_file():
         raise TargetError(f"{header}: header file not found")
@@ -579,12 +580,10 @@ def emulate(elf: str | Path, Y: np.ndarray, R: np.ndarray, V: np.ndarray, xhat0:
         Missing unicorn/pyelftools, a fault in the emulated code, or a run that does
         not return.
     """
-    try:
-        from unicorn import (UC_ARCH_ARM, UC_HOOK_BLOCK, UC_HOOK_CODE, UC_MODE_MCLASS, UC_MODE_THUMB, Uc,
-                             UcError)
-        from unicorn import arm_const as A
-    except ImportError:  # pragma: no cover - only without the extra
-        raise TargetError("the emulator needs unicorn and pyelftools: pip install -e '.[target]'") from None
+    require_target_extra("the emulator")
+    from unicorn import UC_ARCH_ARM, UC_HOOK_BLOCK, UC_HOOK_CODE, UC_MODE_MCLASS, UC_MODE_THUMB, Uc, UcError
+    from unicorn import arm_const as A
+
     if mode not in ("block", "code"):
         raise TargetError(f"mode must be 'block' or 'code', got {mode!r}")
     elf = Path(elf)
@@ -896,6 +895,7 @@ def report(mhz: float = 168.0, loop_hz: float | None = None, steps: int = 1000,
     """
     if mhz <= 0 or (loop_hz is not None and loop_hz <= 0) or steps < 1:
         raise TargetError(f"need mhz > 0, loop_hz > 0 and steps >= 1; got {mhz}, {loop_hz}, {steps}")
+    require_target_extra("bench --target")
     header = Path(header) if header is not None else default_header()
     if not header.is_file():
         raise TargetError(f"{header}: header file not found")
