@@ -48,8 +48,8 @@ def _bench_pil(benchmark: Any, specialized: bool) -> None:
         "steps_per_s": _per_s(benchmark, run.steps),
         "c_loop_steps_per_s_last": run.time_split["c_loop_steps_per_s"],
         "target_us_per_step_last": run.time_split["step_s"] / run.steps * 1e6,
-        "cycles_median": float(np.median(res.cycles)),
-        "cycles_max": int(res.cycles.max()),
+        "cycles_median": res.metrics_block()["cycles_median"],  # of every step (res.cycles: the kept rows)
+        "cycles_max": res.metrics_block()["cycles_max"],
         "stack_bytes_measured": res.stack_bytes_measured,
     })
 

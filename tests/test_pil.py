@@ -433,3 +433,96 @@ def test_cli_sil_target_without_the_target_extra_names_the_extra(tmp_path, capsy
     assert re.match(rf"tsgyro-rt: error: sil --target needs .*\(module {module}\) of the target extra, not "
                     r"installed: pip install 'tsgyro-rt\[target\]'", err[0]), err[0]
     assert not out.exists() or not any(out.iterdir())
+
+
+# --------------------------------------------------------------------------------------
+# bounded memory: the figures stream chunk by chunk, unicorn's code buffer is bounded
+# --------------------------------------------------------------------------------------
+
+def test_step_histogram_gives_numpy_s_median_max_and_counts():
+    from tsgyro_rt.cm4 import StepHistogram
+
+    rng = np.random.default_rng(5)
+    for n in (1, 2, 7, 1000, 1001):
+        a = rng.integers(1400, 1500, n)
+        hist = StepHistogram()
+        for part in np.array_split(a, 5):
+            hist.add(part)
+        assert hist.total == n and hist.max() == a.max() and hist.median() == float(np.median(a))
+        assert hist.count_above(1450.5) == int(np.sum(a > 1450.5))
+        assert len(hist.values) <= 100  # memory per distinct value, not per step
+    assert np.isnan(StepHistogram().median())
+
+
+def test_pil_figures_of_a_decimated_run_are_those_of_every_step():
+    """trace_every 7: the kept rows are every 7th step's, the medians, maxima and deadline misses those of all."""
+    _need_cross()
+    from tsgyro_rt import pil
+
+    sc, _ = pil.pil_scenario(load_scenario("paper_case1"))
+    full_setup = sil.prepare(sc, duration=0.03)
+    full_setup.chunk = 500  # several drains of the native arrays
+    _, full = pil.run(full_setup)
+    setup = sil.prepare(sc, duration=0.03, trace_every=7)
+    setup.chunk = 333
+    run, res = pil.run(setup)
+    assert len(full.cycles) == full.steps == res.steps == 3000 and res.trace_every == 7
+    for key in ("instructions", "base_cycles", "taken", "cycles"):
+        assert np.array_equal(getattr(res, key), getattr(full, key)[::7]), key
+    assert len(res.cycles) == len(run.u)
+    mb, want = res.metrics_block(), full.metrics_block()
+    for key in ("steps", "instructions_median", "instructions_max", "cycles_median", "cycles_max",
+                "deadline_misses"):
+        assert mb[key] == want[key], key
+    assert want["cycles_median"] == float(np.median(full.cycles)) and want["cycles_max"] == int(full.cycles.max())
+    slow = pil.run(sil.prepare(sc, duration=0.03, trace_every=7), mhz=(want["cycles_median"] - 0.5) * 0.1)[1]
+    assert slow.deadline_misses == int(np.sum(full.cycles > slow.budget_cycles)) > 0
+
+
+def test_a_pil_session_holds_memory_of_a_chunk_not_of_the_run():
+    """The native per-step arrays hold a chunk; unicorn's translated-code buffer is bounded (1 GiB by default)."""
+    _need_cross()
+    from tsgyro_rt import pil
+
+    setup = float_setup("paper_case1", 1e-4)
+    image = pil.build_image(setup)
+    held = []
+    for steps in (10_000, 10_000_000):
+        session = pil.PilSession(image, steps, np.zeros(4), 168.0, 1e5)
+        assert session.uc.ctl_get_tcg_buffer_size() == pil.TCG_BUFFER_BYTES <= 32 << 20
+        held.append(sum(a.nbytes for a in session.native.arrays.values()))
+        del session
+    assert held[1] == held[0] + 3 * 4 * (sil.CHUNK - 10_000)  # 12 bytes a row, at most CHUNK rows
+
+
+_RSS_SCRIPT = """
+import os, sys
+from tsgyro_rt import pil, sil
+from tsgyro_rt.scenario import load_scenario
+
+def rss():
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+sc, _ = pil.pil_scenario(load_scenario("paper_case1"))
+setup = sil.prepare(sc, duration=1.6, trace_every=10_000)
+seen = {}
+pil.run(setup, progress=lambda done, total: seen.setdefault(done, rss()))
+print(seen[80_000], seen[160_000])
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/self/statm")
+def test_pil_resident_memory_does_not_grow_with_the_steps():
+    """RSS after 80,000 and after 160,000 steps of one run in a fresh process (traces decimated to a few rows):
+    the growth is far below the ~300 bytes a step of unicorn's default code buffer (24 MB here)."""
+    import os
+    import subprocess
+
+    _need_cross()
+    p = subprocess.run([sys.executable, "-c", _RSS_SCRIPT], capture_output=True, text=True, env=dict(os.environ),
+                       timeout=600)
+    assert p.returncode == 0, p.stderr
+    at_80k, at_160k = (int(v) for v in p.stdout.split())
+    grow = at_160k - at_80k
+    assert grow < 4 << 20, f"{grow / 80_000:.0f} bytes a step"

@@ -94,13 +94,13 @@ void tsg_pil_block_hook(void *uc, uint64_t address, uint32_t size, void *user_da
                 pil_fail(c, TSG_PIL_FAIL_CYCLES);
                 return;
             }
-            if (c->k >= c->capacity) {
+            if (c->k - c->k0 >= c->capacity) {
                 pil_fail(c, TSG_PIL_FAIL_CAPACITY);
                 return;
             }
-            c->instructions[c->k] = (uint32_t)c->n;
-            c->base_cycles[c->k] = (uint32_t)c->base;
-            c->taken[c->k] = (uint32_t)c->n_taken;
+            c->instructions[c->k - c->k0] = (uint32_t)c->n;
+            c->base_cycles[c->k - c->k0] = (uint32_t)c->base;
+            c->taken[c->k - c->k0] = (uint32_t)c->n_taken;
             c->step_done = 1u;
         } else {
             id = pil_block(c, start, size);
@@ -161,7 +161,7 @@ uint32_t tsg_pil_step(void *ctx, tsg_instance_t *inst, const tsg_real_t y[2], co
         c->fail != TSG_PIL_FAIL_NONE) {
         return TSG_STATUS_ERR_ARG;
     }
-    if (c->k >= c->capacity) {
+    if (c->k - c->k0 >= c->capacity) {
         c->fail = TSG_PIL_FAIL_CAPACITY;
         c->fail_step = c->k;
         return TSG_STATUS_ERR_ARG;

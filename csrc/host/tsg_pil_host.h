@@ -69,7 +69,7 @@ typedef int32_t (*tsg_pil_miss_fn)(void *user, uint32_t start, uint32_t size);
 #define TSG_PIL_FAIL_RETURN 4    /**< the call stopped elsewhere than at the return address */
 #define TSG_PIL_FAIL_NO_STEP 5   /**< the call returned without a complete tsg_step call */
 #define TSG_PIL_FAIL_MISS 6      /**< the miss callback failed or the block table is full */
-#define TSG_PIL_FAIL_CAPACITY 7  /**< more steps than the per-step arrays hold */
+#define TSG_PIL_FAIL_CAPACITY 7  /**< more steps since k0 than the per-step arrays hold */
 
 /** State of a PIL run (one per run; every table is the caller's memory). */
 typedef struct {
@@ -97,12 +97,14 @@ typedef struct {
     uint8_t *blk_first_ls;     /**< its first instruction is a single load/store */
     uint8_t *blk_last_ls;      /**< its last instruction is a single load/store */
     uint64_t *blk_runs;        /**< executions of each block inside tsg_step */
-    /* per-step results, capacity entries */
+    /* per-step results of the steps k0 .. k0 + capacity - 1 */
     uint32_t *instructions;    /**< instructions of step k */
     uint32_t *base_cycles;     /**< cycles without refills of step k */
     uint32_t *taken;           /**< taken branches of step k */
     uint64_t capacity;         /**< entries of the per-step arrays */
     uint64_t k;                /**< steps done */
+    uint64_t k0;               /**< the step in entry 0 of the per-step arrays (the host reads them and
+                                    moves k0 to k after each chunk: the arrays hold a chunk, not a run) */
     uint32_t min_sp;           /**< lowest SP at the entry of tsg_step */
     /* state of the block hook */
     uint32_t in_step;          /**< inside tsg_step */

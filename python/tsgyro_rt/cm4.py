@@ -20,12 +20,15 @@ Three parts:
 from __future__ import annotations
 
 import argparse
+import math
 import re
 import shutil
 import subprocess
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 from .errors import TsgError
 
@@ -65,6 +68,50 @@ def require_target_extra(what: str = "the Cortex-M4F target") -> None:
     if missing:
         raise TargetError(f"{what} needs {' and '.join(missing)} of the target extra, not installed: "
                           "pip install 'tsgyro-rt[target]'")
+
+
+class StepHistogram:
+    """The counts of the values of a per-step figure (instructions, cycles), added chunk by chunk.
+
+    Memory is two int64 per distinct value, not per step: a long PIL run keeps its exact
+    median, maximum and deadline misses without its per-step arrays.
+    """
+
+    def __init__(self) -> None:
+        self.values = np.zeros(0, dtype=np.int64)  #: distinct values, ascending
+        self.counts = np.zeros(0, dtype=np.int64)  #: steps of each value
+
+    def add(self, a: np.ndarray) -> None:
+        """Count the values of ``a`` (integers)."""
+        if a.size == 0:
+            return
+        v, c = np.unique(np.asarray(a, dtype=np.int64), return_counts=True)
+        values, inv = np.unique(np.concatenate([self.values, v]), return_inverse=True)
+        counts = np.zeros(len(values), dtype=np.int64)
+        np.add.at(counts, inv, np.concatenate([self.counts, c.astype(np.int64)]))
+        self.values, self.counts = values, counts
+
+    @property
+    def total(self) -> int:
+        """Values counted."""
+        return int(self.counts.sum())
+
+    def median(self) -> float:
+        """``numpy.median`` of the values counted (NaN for none)."""
+        n = self.total
+        if n == 0:
+            return math.nan
+        cum = np.cumsum(self.counts)
+        lo, hi = (self.values[np.searchsorted(cum, i + 1)] for i in ((n - 1) // 2, n // 2))
+        return (float(lo) + float(hi)) / 2.0
+
+    def max(self) -> int:
+        """The largest value counted (0 for none)."""
+        return int(self.values[-1]) if len(self.values) else 0
+
+    def count_above(self, x: float) -> int:
+        """Values counted that are > x."""
+        return int(self.counts[self.values > x].sum())
 
 
 def find_tool(name: str) -> str:
@@ -582,7 +629,7 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["APT_HINT", "TargetError", "TARGET_MODULES", "require_target_extra", "find_tool", "CONDS", "Insn",
+__all__ = ["APT_HINT", "TargetError", "TARGET_MODULES", "require_target_extra", "StepHistogram", "find_tool", "CONDS", "Insn",
            "Disassembly", "normalize", "parse_objdump",
            "disassemble", "CycleModel", "StackReport", "read_su", "frame_from_disasm", "call_graph", "stack_usage",
            "reachable", "main"]

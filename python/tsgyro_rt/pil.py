@@ -36,15 +36,15 @@ from typing import IO, Any
 import numpy as np
 
 from ._cache import cache_dir, cached_entry
-from .cm4 import CycleModel, Disassembly, TargetError, disassemble, require_target_extra
+from .cm4 import CycleModel, Disassembly, StepHistogram, TargetError, disassemble, require_target_extra
 from .errors import TsgError
 from .resources import csrc_dir
-from .sil import ProgressFn, SilRun, SilSetup, execute
+from .sil import CHUNK, ProgressFn, SilRun, SilSetup, default_trace_every, execute
 from .target import (CROSS, FLASH_BASE, FLASH_SIZE, RAM_BASE, RAM_SIZE, RETURN_ADDR, STACK_PAINT, TRACE_BASE,
                      BuildInfo, _enable_fpu, _load_image, _StepCounter, cross_build)
 
-__all__ = ["TARGETS", "DEFAULT_MHZ", "DEFAULT_CYCLE_CAP", "DEFAULT_BLOCK_CAP", "PilImage", "NativeCounter",
-           "PilSession", "PilResult", "pil_scenario", "build_image", "host_module", "run"]
+__all__ = ["TARGETS", "DEFAULT_MHZ", "DEFAULT_CYCLE_CAP", "DEFAULT_BLOCK_CAP", "PilImage", "NativeCounter", "StepFigures",
+           "PilSession", "PilResult", "pil_scenario", "build_image", "host_module", "run", "TCG_BUFFER_BYTES"]
 
 #: Targets of ``tsgyro-rt sil --target``.
 TARGETS = ("cortex-m4f",)
@@ -58,6 +58,10 @@ MAILBOX = TRACE_BASE
 MAILBOX_MAP = 0x1_0000
 #: Offsets in the mailbox (csrc/host/tsg_target_pil.h; checked there at compile time).
 OFF_XHAT = 56
+#: unicorn's translated-code buffer of a session (its default is 1 GiB). Every ``uc_emu_start`` translates the
+#: block at the return address again (unicorn invalidates it on exit), about 300 bytes of new host code: with
+#: the default buffer the resident memory grew by that much per step until 1 GiB was touched.
+TCG_BUFFER_BYTES = 16 << 20
 #: Slots of the native block table (a power of two) and blocks it holds at most.
 TABLE_SLOTS = 1 << 14
 MAX_BLOCKS = 1 << 12
@@ -69,7 +73,7 @@ _FAIL_TEXT = {
     4: "stopped without returning",
     5: "returned without a complete tsg_step call",
     6: "executed code the cycle model cannot charge",
-    7: "is past the steps the run was sized for",
+    7: "is past the per-step rows not yet read (more steps in a chunk than the session holds)",
 }
 
 _CDEF = """
@@ -122,6 +126,7 @@ typedef struct {
     uint32_t *taken;
     uint64_t capacity;
     uint64_t k;
+    uint64_t k0;
     uint32_t min_sp;
     uint32_t in_step;
     uint32_t ret;
@@ -270,8 +275,10 @@ class PilResult:
 
     Attributes
     ----------
-    instructions, base_cycles, taken, cycles : ndarray, (steps,) int64
-        As in :class:`tsgyro_rt.target.EmulationResult`, per ``tsg_step`` call.
+    instructions, base_cycles, taken, cycles : ndarray, (rows,) int64
+        As in :class:`tsgyro_rt.target.EmulationResult`, per ``tsg_step`` call, of the steps
+        the SIL traces keep (every ``trace_every``-th, all of a run of up to
+        :data:`tsgyro_rt.sil.TRACE_ROWS` steps).
     budget_cycles : float
         Core cycles of one period at ``mhz`` and the loop rate.
     mhz, loop_hz : float
@@ -285,6 +292,13 @@ class PilResult:
         Address -> executions inside ``tsg_step`` over the run.
     model : CycleModel
     specialized : bool
+    steps : int
+        Steps of the run (every one counted in the histograms).
+    trace_every : int
+        The decimation of the per-step arrays.
+    instructions_hist, cycles_hist : StepHistogram
+        The counts of every step's instructions and cycles (the medians, maxima and deadline
+        misses are theirs: exact over the whole run).
     """
 
     instructions: np.ndarray
@@ -301,11 +315,15 @@ class PilResult:
     executed: dict[int, int]
     model: CycleModel
     specialized: bool
+    steps: int
+    trace_every: int
+    instructions_hist: StepHistogram
+    cycles_hist: StepHistogram
 
     @property
     def deadline_misses(self) -> int:
         """Steps whose cycles exceed the budget."""
-        return int(np.sum(self.cycles > self.budget_cycles))
+        return self.cycles_hist.count_above(self.budget_cycles)
 
     def metrics_block(self) -> dict[str, Any]:
         """The ``target`` block of metrics.json."""
@@ -314,11 +332,11 @@ class PilResult:
             "mhz": self.mhz,
             "loop_hz": self.loop_hz,
             "step": "specialized" if self.specialized else "generic",
-            "steps": int(len(self.cycles)),
-            "instructions_median": float(np.median(self.instructions)),
-            "instructions_max": int(self.instructions.max()),
-            "cycles_median": float(np.median(self.cycles)),
-            "cycles_max": int(self.cycles.max()),
+            "steps": self.steps,
+            "instructions_median": self.instructions_hist.median(),
+            "instructions_max": self.instructions_hist.max(),
+            "cycles_median": self.cycles_hist.median(),
+            "cycles_max": self.cycles_hist.max(),
             "budget_cycles": self.budget_cycles,
             "deadline_misses": self.deadline_misses,
             "stack_bytes_measured": self.stack_bytes_measured,
@@ -341,12 +359,12 @@ class NativeCounter:
     dis : Disassembly
     step_addr : int
         Address of ``tsg_step``.
-    steps : int
-        Capacity of the per-step arrays.
+    rows : int
+        Capacity of the per-step arrays: the steps between two :meth:`drain` calls (a chunk).
     cycle_cap, block_cap : int
     """
 
-    def __init__(self, model: CycleModel, dis: Disassembly, step_addr: int, steps: int,
+    def __init__(self, model: CycleModel, dis: Disassembly, step_addr: int, rows: int,
                  cycle_cap: int = DEFAULT_CYCLE_CAP, block_cap: int = DEFAULT_BLOCK_CAP) -> None:
         self.counter = _StepCounter(model, dis, entry=step_addr)
         self.charges: list[Any] = []
@@ -357,8 +375,8 @@ class NativeCounter:
             "keys": np.zeros(TABLE_SLOTS, dtype=np.uint64), "slot_id": np.zeros(TABLE_SLOTS, dtype=np.int32),
             "blk_n": np.zeros(MAX_BLOCKS, dtype=np.uint32), "blk_base": np.zeros(MAX_BLOCKS, dtype=np.uint32),
             "blk_first_ls": np.zeros(MAX_BLOCKS, dtype=np.uint8), "blk_last_ls": np.zeros(MAX_BLOCKS, dtype=np.uint8),
-            "blk_runs": np.zeros(MAX_BLOCKS, dtype=np.uint64), "instructions": np.zeros(steps, dtype=np.uint32),
-            "base_cycles": np.zeros(steps, dtype=np.uint32), "taken": np.zeros(steps, dtype=np.uint32)}
+            "blk_runs": np.zeros(MAX_BLOCKS, dtype=np.uint64), "instructions": np.zeros(rows, dtype=np.uint32),
+            "base_cycles": np.zeros(rows, dtype=np.uint32), "taken": np.zeros(rows, dtype=np.uint32)}
         ctx = self.ctx = ffi.new("tsg_pil_ctx_t *")
         for key, ctype in (("keys", "uint64_t *"), ("slot_id", "int32_t *"), ("blk_n", "uint32_t *"),
                            ("blk_base", "uint32_t *"), ("blk_first_ls", "uint8_t *"), ("blk_last_ls", "uint8_t *"),
@@ -367,7 +385,7 @@ class NativeCounter:
             setattr(ctx, key, ffi.cast(ctype, self.arrays[key].ctypes.data))
         ctx.table_size = TABLE_SLOTS
         ctx.max_blocks = MAX_BLOCKS
-        ctx.capacity = steps
+        ctx.capacity = rows
         ctx.min_sp = 0xFFFF_FFFF
         ctx.step_addr = step_addr
         ctx.refill = model.refill
@@ -404,10 +422,16 @@ class NativeCounter:
         return i
 
     def counts(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Instructions, base cycles and taken branches of the first ``k`` steps (int64)."""
+        """Instructions, base cycles and taken branches of the first ``k`` steps since the last drain (int64)."""
         a = self.arrays
         return (a["instructions"][:k].astype(np.int64), a["base_cycles"][:k].astype(np.int64),
                 a["taken"][:k].astype(np.int64))
+
+    def drain(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`counts` of the steps since the last drain; the arrays then take the next steps from row 0."""
+        out = self.counts(int(self.ctx.k - self.ctx.k0))
+        self.ctx.k0 = self.ctx.k
+        return out
 
     def breakdown(self) -> tuple[dict[str, int], dict[str, int], dict[int, int]]:
         """Instructions by function and by class, and executions by address, over the steps so far."""
@@ -428,6 +452,45 @@ class NativeCounter:
         return funcs, classes, executed
 
 
+class StepFigures:
+    """The per-step target figures of a run, taken chunk by chunk from :meth:`NativeCounter.drain`.
+
+    Every step goes into the histograms of instructions and cycles; the rows of the steps
+    k with k % trace_every == 0 (the SIL traces' rows) are kept as arrays. The memory is
+    that of the traces, not of the steps.
+
+    Parameters
+    ----------
+    steps, trace_every : int
+    refill : int
+        The cycle model's branch refill (cycles = base + refill * taken).
+    """
+
+    def __init__(self, steps: int, trace_every: int, refill: int) -> None:
+        self.trace_every, self.refill, self.done = int(trace_every), int(refill), 0
+        rows = -(-int(steps) // self.trace_every)
+        self.rows = {key: np.zeros(rows, dtype=np.int64) for key in ("instructions", "base_cycles", "taken")}
+        self.instructions, self.cycles = StepHistogram(), StepHistogram()
+
+    def add(self, ins: np.ndarray, base: np.ndarray, taken: np.ndarray) -> None:
+        """The next ``len(ins)`` steps."""
+        m, k0, n = len(ins), self.done, self.trace_every
+        self.instructions.add(ins)
+        self.cycles.add(base + self.refill * taken)
+        first = (-k0) % n
+        if first < m:
+            r0 = (k0 + first) // n
+            count = len(range(first, m, n))
+            for key, a in (("instructions", ins), ("base_cycles", base), ("taken", taken)):
+                self.rows[key][r0:r0 + count] = a[first:m:n]
+        self.done += m
+
+    def kept(self) -> dict[str, np.ndarray]:
+        """The rows kept so far (instructions, base_cycles, taken)."""
+        n = -(-self.done // self.trace_every)
+        return {key: a[:n].copy() for key, a in self.rows.items()}
+
+
 class PilSession:
     """One PIL run's emulator: the image loaded and reset, the native hooks armed.
 
@@ -435,7 +498,8 @@ class PilSession:
     ----------
     image : PilImage
     steps : int
-        Steps of the run (sizes the per-step arrays).
+        Steps of the run. The native per-step arrays hold a chunk (:data:`tsgyro_rt.sil.CHUNK`
+        steps), read after each one into :class:`StepFigures`.
     xhat0 : array_like, (4,)
         Initial estimate (float32 on the target).
     mhz, loop_hz : float
@@ -469,6 +533,7 @@ class PilSession:
         self.cycle_cap, self.block_cap = int(cycle_cap), int(block_cap)
         self._UcError = UcError
         uc = Uc(UC_ARCH_ARM, UC_MODE_THUMB | UC_MODE_MCLASS)
+        uc.ctl_set_tcg_buffer_size(TCG_BUFFER_BYTES)  # before the first use (see TCG_BUFFER_BYTES)
         uc.ctl_set_cpu_model(A.UC_CPU_ARM_CORTEX_M4)
         uc.mem_map(FLASH_BASE, FLASH_SIZE)
         uc.mem_map(RAM_BASE, RAM_SIZE)
@@ -495,7 +560,9 @@ class PilSession:
         # paint the stack after the reset: the high-water mark is that of the steps
         uc.mem_write(self.stack_low, bytes([STACK_PAINT]) * (self.stack_top - self.stack_low))
 
-        native = NativeCounter(self.model, image.dis, self.step_addr, steps, self.cycle_cap, self.block_cap)
+        native = NativeCounter(self.model, image.dis, self.step_addr, min(steps, CHUNK), self.cycle_cap,
+                               self.block_cap)
+        self.figures = StepFigures(steps, default_trace_every(steps), self.model.refill)  # execute() sets the run's
         self.native = native
         self.mod, self.ffi, ctx = native.mod, native.ffi, native.ctx
         self.ctx = ctx
@@ -538,6 +605,10 @@ class PilSession:
         """Periods executed on the target so far."""
         return int(self.ctx.k)
 
+    def collect(self) -> None:
+        """Move the per-step figures of the steps since the last call from the native arrays to :attr:`figures`."""
+        self.figures.add(*self.native.drain())
+
     def check(self) -> None:
         """Raise the run's failure, if any.
 
@@ -574,8 +645,14 @@ class PilSession:
         """
         if setup.steps != self.steps:
             raise TargetError(f"the session was sized for {self.steps} steps, the run has {setup.steps}")
+        if setup.chunk > int(self.ctx.capacity):
+            raise TargetError(f"the run's chunks of {setup.chunk} steps are longer than the {int(self.ctx.capacity)} "
+                              "per-step rows of the session")
+        if self.figures.done == 0:  # the kept rows are the traces' rows
+            self.figures = StepFigures(self.steps, setup.trace_every, self.model.refill)
 
         def checked(done: int, total: int) -> None:
+            self.collect()
             self.check()
             if progress is not None:
                 progress(done, total)
@@ -588,8 +665,11 @@ class PilSession:
 
     def result(self) -> PilResult:
         """The figures of the steps run so far."""
+        self.collect()
         k = self.steps_done
-        ins, base, taken = self.native.counts(k)
+        fig = self.figures
+        rows = fig.kept()
+        ins, base, taken = rows["instructions"], rows["base_cycles"], rows["taken"]
         stack = bytes(self.uc.mem_read(self.stack_low, self.stack_top - self.stack_low))
         lowest = next((i for i, b in enumerate(stack) if b != STACK_PAINT), len(stack)) + self.stack_low
         funcs, classes, executed = self.native.breakdown()
@@ -601,7 +681,8 @@ class PilSession:
             stack_bytes_static=self.image.build.stack_bytes,
             by_function={f: m / n for f, m in sorted(funcs.items(), key=lambda t: -t[1])},
             by_class={f: m / n for f, m in sorted(classes.items(), key=lambda t: -t[1])},
-            executed=executed, model=self.model, specialized=self.image.step is not None)
+            executed=executed, model=self.model, specialized=self.image.step is not None, steps=fig.done,
+            trace_every=fig.trace_every, instructions_hist=fig.instructions, cycles_hist=fig.cycles)
 
 
 def pil_scenario(sc: Any) -> tuple[Any, list[str]]:
