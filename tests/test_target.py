@@ -385,3 +385,20 @@ def test_bench_target_without_the_target_extra_names_the_extra(capsys, monkeypat
                                                                       np.zeros((1, 4)))):
         with pytest.raises(TargetError, match=rf"\(module {module}\) of the target extra.*tsgyro-rt\[target\]"):
             call()
+
+
+def test_bench_target_steps_are_bounded_before_any_work(capsys, monkeypatch):
+    """bench --target keeps every step (trace, counts, the job in emulated RAM): a huge --steps is exit 2
+    before the build or the trace, pointing to sil --target."""
+    from tsgyro_rt import target
+    from tsgyro_rt.cli import main
+
+    def never(*a, **k):
+        raise AssertionError("reached the build or the trace")
+
+    monkeypatch.setattr(target, "cross_build", never)
+    monkeypatch.setattr(target, "header_trace", never)
+    with pytest.raises(TargetError, match=r"at most 1,000,000 steps .*sil --target"):
+        target.report(steps=target.MAX_EMULATED_STEPS + 1)
+    assert main(["bench", "--target", "cortex-m4f", "--steps", "50000000"]) == 2
+    assert "--steps 50,000,000: bench --target emulates at most" in capsys.readouterr().err

@@ -98,6 +98,27 @@ class _Holder:
         """Nothing to free: the cdata was allocated by ``ffi.new``."""
 
 
+def held_by(ffi: Any, cdata: Any, *owners: Any) -> Any:
+    """``cdata`` (a pointer) as a cdata that keeps ``owners`` alive for as long as it lives (``ffi.gc``).
+
+    For a pointer handed to C that points into objects Python owns (a struct field, a
+    hook's context): whoever keeps the returned cdata keeps what it points to.
+
+    Parameters
+    ----------
+    ffi : cffi.FFI
+    cdata : cdata pointer
+    *owners
+        The objects the pointer points into.
+
+    Returns
+    -------
+    cdata
+        The same pointer.
+    """
+    return ffi.gc(cdata, _Holder(*owners))
+
+
 @dataclass(frozen=True)
 class Binding:
     """The compiled C library behind a :class:`Controller`, for harnesses that call it directly.
@@ -192,7 +213,7 @@ class Controller:
         self.nu = input_count(params)  #: inputs the step writes: 4 (paper mode) or 2 (force mode)
         # tsg_init stores the address of the parameters in the instance (inst->params): whoever holds the
         # instance cdata (Binding.instance, a closure) must hold the parameters and the module too
-        self._inst = ffi.gc(ffi.new("tsg_instance_t *"), _Holder(_struct, self._mod))
+        self._inst = held_by(ffi, ffi.new("tsg_instance_t *"), _struct, self._mod)
         st = self._mod.lib.tsg_init(self._inst, _struct)
         if st != 0:
             raise TsgError(f"invalid controller parameters (tsg_init status 0x{st:04x}): "
@@ -363,5 +384,6 @@ class Controller:
         return RunResult(u=U[:, :self.nu].astype(float), xhat=XH.astype(float), lhat=LH.astype(float), status=ST)
 
 
-__all__ = ["STATUS_NAMES", "status_text", "StepError", "core_module", "params_from_struct", "Binding", "RunResult",
+__all__ = ["STATUS_NAMES", "status_text", "StepError", "core_module", "params_from_struct", "held_by", "Binding",
+           "RunResult",
            "Controller"]

@@ -37,6 +37,7 @@ import numpy as np
 
 from ._cache import cache_dir, cached_entry
 from .cm4 import CycleModel, Disassembly, StepHistogram, TargetError, disassemble, require_target_extra
+from .controller import held_by
 from .errors import TsgError
 from .resources import csrc_dir
 from .sil import CHUNK, ProgressFn, SilRun, SilSetup, default_trace_every, execute
@@ -594,11 +595,12 @@ class PilSession:
     def step_hook(self, ffi: Any) -> tuple[Any, Any]:
         """``(tsg_sil_config_t.step, step_ctx)`` as cdata of the SIL module's ``ffi``.
 
-        For :func:`tsgyro_rt.sil.execute`'s ``step_hook``; the session keeps what they point to alive.
+        For :func:`tsgyro_rt.sil.execute`'s ``step_hook``. The context cdata keeps this session
+        (its emulator and native context, what the pointer points to) alive while it lives.
         """
         own = self.ffi
         fn = ffi.cast("tsg_sil_step_fn", int(own.cast("uintptr_t", own.addressof(self.mod.lib, "tsg_pil_step"))))
-        return fn, ffi.cast("void *", self.native.ctx_address)
+        return fn, held_by(ffi, ffi.cast("void *", self.native.ctx_address), self)
 
     @property
     def steps_done(self) -> int:

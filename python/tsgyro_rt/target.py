@@ -42,7 +42,7 @@ from .errors import TsgError
 from .resources import csrc_dir, gains_dir
 
 __all__ = ["BuildInfo", "EmulationResult", "HostComparison", "TargetError", "cross_build", "emulate",
-           "compare_host", "report", "header_trace", "default_header", "default_design", "main"]
+           "compare_host", "report", "header_trace", "default_header", "default_design", "main", "MAX_EMULATED_STEPS"]
 
 CROSS = "arm-none-eabi-"
 #: What ``make`` printed, kept in a cached build folder (:attr:`BuildInfo.make_output`).
@@ -58,6 +58,10 @@ TRACE_BASE = 0x6000_0000
 RETURN_ADDR = FLASH_BASE + FLASH_SIZE - 0x10
 STACK_PAINT = 0xA5
 JOB_FORMAT = "<8I4f"  # tsg_target_job_t on the 32-bit target, float build
+
+
+#: Most steps of one :func:`report` (``bench --target --steps``): it keeps every step of the trace and its counts.
+MAX_EMULATED_STEPS = 1_000_000
 
 
 def default_header() -> Path:
@@ -863,7 +867,7 @@ def report(mhz: float = 168.0, loop_hz: float | None = None, steps: int = 1000,
         Control loop rate; default ``1 / (h * time_scale)`` from the header (100 kHz
         for the paper's h = 1e-5 at 1 s per model unit).
     steps : int
-        Trace length (>= 1000 for a representative figure).
+        Trace length (>= 1000 for a representative figure, at most :data:`MAX_EMULATED_STEPS`).
     header, design : str or Path, optional
         Gains header (what the target runs) and design file (plant of the trace);
         default the built-in ones of the paper's case 1.
@@ -895,6 +899,10 @@ def report(mhz: float = 168.0, loop_hz: float | None = None, steps: int = 1000,
     """
     if mhz <= 0 or (loop_hz is not None and loop_hz <= 0) or steps < 1:
         raise TargetError(f"need mhz > 0, loop_hz > 0 and steps >= 1; got {mhz}, {loop_hz}, {steps}")
+    if steps > MAX_EMULATED_STEPS:
+        raise TargetError(f"--steps {steps:,}: bench --target emulates at most {MAX_EMULATED_STEPS:,} steps (it keeps "
+                          "every step's trace and counts, about 200 bytes a step, and computes the trace in Python); "
+                          "sil --target cortex-m4f runs long closed loops on the target in bounded memory")
     require_target_extra("bench --target")
     header = Path(header) if header is not None else default_header()
     if not header.is_file():
