@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from conftest import GAINS
+from test_lifetimes import scribble
 from tsgyro_rt import scenario, sil
 from tsgyro_rt.controller import Controller
 from tsgyro_rt.errors import TsgError
@@ -192,25 +193,6 @@ def test_python_control_is_the_control_extra_and_in_the_test_extra():
 # lifetimes: the system holds everything the C step points to
 # --------------------------------------------------------------------------------------
 
-def _scribble_over_freed_memory(precision: str, count: int = 3000) -> list:
-    """Collect garbage, then allocate many blocks of a tsg_params_t's size filled with garbage: memory freed
-    by a dropped controller is reused and overwritten (deterministically, not by chance)."""
-    import gc
-
-    from tsgyro_rt.controller import core_module
-
-    gc.collect()
-    ffi = core_module(precision).ffi
-    size = ffi.sizeof("tsg_params_t")
-    noise = np.random.default_rng(7).standard_normal(size // 8 + 1).tobytes()[:size]
-    blocks = []
-    for _ in range(count):
-        b = ffi.new("char[]", size)
-        ffi.memmove(b, noise, size)
-        blocks.append(b)
-    return blocks
-
-
 def _dropped_system(kind: str, precision: str, case1):
     """A controller system built here, every other reference to its controller dropped on return."""
     from tsgyro_rt.params import from_synthesis
@@ -228,7 +210,7 @@ def test_a_dropped_controller_system_still_runs_its_own_c_step(kind, precision, 
     from tsgyro_rt.replay import replay
 
     sysc = _dropped_system(kind, precision, case1)
-    junk = _scribble_over_freed_memory(precision)
+    junk = scribble(precision)
     rng = np.random.default_rng(3)
     n = 300
     Y, R = rng.normal(0.0, 0.02, (n, 2)), rng.normal(0.0, 0.02, (n, 4))

@@ -14,7 +14,7 @@ from test_target import _need_cross
 from tsgyro_rt.controller import Controller, core_module
 
 
-def _scribble(precision: str = "double", count: int = 3000) -> list:
+def scribble(precision: str = "double", count: int = 3000) -> list:
     """Collect garbage, then fill many blocks of a tsg_params_t's size with garbage (reusing freed memory)."""
     gc.collect()
     ffi = core_module(precision).ffi
@@ -34,7 +34,7 @@ def test_a_controllers_instance_alone_keeps_its_parameters(case1_params):
     binding = Controller(case1_params).binding
     ffi, lib, inst = binding.ffi, binding.lib, binding.instance
     del binding
-    junk = _scribble()
+    junk = scribble()
     rng = np.random.default_rng(2)
     u = ffi.new("tsg_real_t[4]")
     for _ in range(200):
@@ -61,7 +61,7 @@ def test_a_pil_step_hook_keeps_its_session_alive():
     del session
     gc.collect()
     assert alive() is not None  # the context points into it
-    _scribble()
+    scribble()
     run = sil.execute(setup, step_hook=hook)
     host = sil.execute(sil.prepare(sc, duration=1e-4))
     assert np.array_equal(run.u, host.u) and alive().steps_done == setup.steps
@@ -76,7 +76,7 @@ def test_header_controllers_keep_their_module(tmp_path):
     binding = Controller.from_header(GAINS / "paper_case1.h").binding
     inst, lib, ffi = binding.instance, binding.lib, binding.ffi
     del binding
-    _scribble()
+    scribble()
     u = ffi.new("tsg_real_t[4]")
     y, r, v = [0.005, 0.015], [0.0, 0.0, 4.17, 6.132], [4.17, 6.132, 0.0, 0.0]
     st = lib.tsg_step(inst, ffi.new("tsg_real_t[2]", y), ffi.new("tsg_real_t[4]", r), ffi.new("tsg_real_t[4]", v), u)
