@@ -114,6 +114,45 @@ class StepHistogram:
         return int(self.counts[self.values > x].sum())
 
 
+class StepFigures:
+    """The per-step target figures of a run, taken chunk by chunk from :meth:`tsgyro_rt.pil.NativeCounter.drain`.
+
+    Every step goes into the :class:`StepHistogram` of its instructions and of its cycles; the rows
+    of the steps k with k % trace_every == 0 (the SIL traces' rows) are kept as arrays. The memory is
+    that of the traces, not of the steps.
+
+    Parameters
+    ----------
+    steps, trace_every : int
+    refill : int
+        The cycle model's branch refill (cycles = base + refill * taken).
+    """
+
+    def __init__(self, steps: int, trace_every: int, refill: int) -> None:
+        self.trace_every, self.refill, self.done = int(trace_every), int(refill), 0
+        rows = -(-int(steps) // self.trace_every)
+        self.rows = {key: np.zeros(rows, dtype=np.int64) for key in ("instructions", "base_cycles", "taken")}
+        self.instructions, self.cycles = StepHistogram(), StepHistogram()
+
+    def add(self, ins: np.ndarray, base: np.ndarray, taken: np.ndarray) -> None:
+        """The next ``len(ins)`` steps."""
+        m, k0, n = len(ins), self.done, self.trace_every
+        self.instructions.add(ins)
+        self.cycles.add(base + self.refill * taken)
+        first = (-k0) % n
+        if first < m:
+            r0 = (k0 + first) // n
+            count = len(range(first, m, n))
+            for key, a in (("instructions", ins), ("base_cycles", base), ("taken", taken)):
+                self.rows[key][r0:r0 + count] = a[first:m:n]
+        self.done += m
+
+    def kept(self) -> dict[str, np.ndarray]:
+        """The rows kept so far (instructions, base_cycles, taken)."""
+        n = -(-self.done // self.trace_every)
+        return {key: a[:n].copy() for key, a in self.rows.items()}
+
+
 def find_tool(name: str) -> str:
     """Absolute path of a toolchain program.
 
@@ -629,8 +668,8 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["APT_HINT", "TargetError", "TARGET_MODULES", "require_target_extra", "StepHistogram", "find_tool", "CONDS", "Insn",
-           "Disassembly", "normalize", "parse_objdump",
+__all__ = ["APT_HINT", "TargetError", "TARGET_MODULES", "require_target_extra", "StepHistogram", "StepFigures",
+           "find_tool", "CONDS", "Insn", "Disassembly", "normalize", "parse_objdump",
            "disassemble", "CycleModel", "StackReport", "read_su", "frame_from_disasm", "call_graph", "stack_usage",
            "reachable", "main"]
 

@@ -36,7 +36,7 @@ from typing import IO, Any
 import numpy as np
 
 from ._cache import cache_dir, cached_entry
-from .cm4 import CycleModel, Disassembly, StepHistogram, TargetError, disassemble, require_target_extra
+from .cm4 import CycleModel, Disassembly, StepFigures, StepHistogram, TargetError, disassemble, require_target_extra
 from .controller import held_by
 from .errors import TsgError
 from .resources import csrc_dir
@@ -44,7 +44,7 @@ from .sil import CHUNK, ProgressFn, SilRun, SilSetup, default_trace_every, execu
 from .target import (CROSS, FLASH_BASE, FLASH_SIZE, RAM_BASE, RAM_SIZE, RETURN_ADDR, STACK_PAINT, TRACE_BASE,
                      BuildInfo, _enable_fpu, _load_image, _StepCounter, cross_build)
 
-__all__ = ["TARGETS", "DEFAULT_MHZ", "DEFAULT_CYCLE_CAP", "DEFAULT_BLOCK_CAP", "PilImage", "NativeCounter", "StepFigures",
+__all__ = ["TARGETS", "DEFAULT_MHZ", "DEFAULT_CYCLE_CAP", "DEFAULT_BLOCK_CAP", "PilImage", "NativeCounter",
            "PilSession", "PilResult", "pil_scenario", "build_image", "host_module", "run", "TCG_BUFFER_BYTES"]
 
 #: Targets of ``tsgyro-rt sil --target``.
@@ -451,45 +451,6 @@ class NativeCounter:
             for addr in info.addrs:
                 executed[addr] = executed.get(addr, 0) + r
         return funcs, classes, executed
-
-
-class StepFigures:
-    """The per-step target figures of a run, taken chunk by chunk from :meth:`NativeCounter.drain`.
-
-    Every step goes into the histograms of instructions and cycles; the rows of the steps
-    k with k % trace_every == 0 (the SIL traces' rows) are kept as arrays. The memory is
-    that of the traces, not of the steps.
-
-    Parameters
-    ----------
-    steps, trace_every : int
-    refill : int
-        The cycle model's branch refill (cycles = base + refill * taken).
-    """
-
-    def __init__(self, steps: int, trace_every: int, refill: int) -> None:
-        self.trace_every, self.refill, self.done = int(trace_every), int(refill), 0
-        rows = -(-int(steps) // self.trace_every)
-        self.rows = {key: np.zeros(rows, dtype=np.int64) for key in ("instructions", "base_cycles", "taken")}
-        self.instructions, self.cycles = StepHistogram(), StepHistogram()
-
-    def add(self, ins: np.ndarray, base: np.ndarray, taken: np.ndarray) -> None:
-        """The next ``len(ins)`` steps."""
-        m, k0, n = len(ins), self.done, self.trace_every
-        self.instructions.add(ins)
-        self.cycles.add(base + self.refill * taken)
-        first = (-k0) % n
-        if first < m:
-            r0 = (k0 + first) // n
-            count = len(range(first, m, n))
-            for key, a in (("instructions", ins), ("base_cycles", base), ("taken", taken)):
-                self.rows[key][r0:r0 + count] = a[first:m:n]
-        self.done += m
-
-    def kept(self) -> dict[str, np.ndarray]:
-        """The rows kept so far (instructions, base_cycles, taken)."""
-        n = -(-self.done // self.trace_every)
-        return {key: a[:n].copy() for key, a in self.rows.items()}
 
 
 class PilSession:
