@@ -366,3 +366,39 @@ def test_make_builds_the_host_library(tmp_path, precision):
     assert (tmp_path / "libtsg.a").is_file()
     assert ("-DTSG_USE_FLOAT" in p.stdout) == (precision == "float")
     assert "warning" not in (p.stdout + p.stderr).lower()
+
+
+@pytest.mark.parametrize("module", ["elftools", "unicorn"])
+def test_bench_target_without_the_target_extra_names_the_extra(capsys, monkeypatch, module):
+    """A wheel installed without [target]: `bench --target` says which extra to install (exit 2)."""
+    import sys
+
+    from tsgyro_rt import target
+    from tsgyro_rt.cli import main
+
+    monkeypatch.setitem(sys.modules, module, None)  # `import elftools` raises ImportError
+    assert main(["bench", "--target", "cortex-m4f", "--steps", "1000"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"(module {module}) of the target extra" in err[0], err
+    assert "pip install 'tsgyro-rt[target]'" in err[0]
+    for call in (lambda: target.cross_build(), lambda: target.emulate("x.elf", np.zeros((1, 2)), np.zeros((1, 4)),
+                                                                      np.zeros((1, 4)))):
+        with pytest.raises(TargetError, match=rf"\(module {module}\) of the target extra.*tsgyro-rt\[target\]"):
+            call()
+
+
+def test_bench_target_steps_are_bounded_before_any_work(capsys, monkeypatch):
+    """bench --target keeps every step (trace, counts, the job in emulated RAM): a huge --steps is exit 2
+    before the build or the trace, pointing to sil --target."""
+    from tsgyro_rt import target
+    from tsgyro_rt.cli import main
+
+    def never(*a, **k):
+        raise AssertionError("reached the build or the trace")
+
+    monkeypatch.setattr(target, "cross_build", never)
+    monkeypatch.setattr(target, "header_trace", never)
+    with pytest.raises(TargetError, match=r"at most 1,000,000 steps .*sil --target"):
+        target.report(steps=target.MAX_EMULATED_STEPS + 1)
+    assert main(["bench", "--target", "cortex-m4f", "--steps", "50000000"]) == 2
+    assert "--steps 50,000,000: bench --target emulates at most" in capsys.readouterr().err

@@ -20,12 +20,15 @@ Three parts:
 from __future__ import annotations
 
 import argparse
+import math
 import re
 import shutil
 import subprocess
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 from .errors import TsgError
 
@@ -35,6 +38,119 @@ APT_HINT = "apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi"
 
 class TargetError(TsgError):
     """The cross toolchain is missing, a cross build failed, or the target analysis found a problem."""
+
+
+#: The modules of the ``target`` extra (``pip install 'tsgyro-rt[target]'``) and their distributions.
+TARGET_MODULES = (("elftools", "pyelftools"), ("unicorn", "unicorn"))
+
+
+def require_target_extra(what: str = "the Cortex-M4F target") -> None:
+    """Refuse, naming the extra to install, when a module of the ``target`` extra is missing.
+
+    Parameters
+    ----------
+    what : str
+        What needs them (the start of the message), e.g. ``"sil --target"``.
+
+    Raises
+    ------
+    TargetError
+        Naming the missing distributions and ``pip install 'tsgyro-rt[target]'``.
+    """
+    import importlib
+
+    missing = []
+    for module, dist in TARGET_MODULES:
+        try:
+            importlib.import_module(module)
+        except (ImportError, OSError):  # OSError: a binding whose shared library cannot be loaded
+            missing.append(f"{dist} (module {module})")
+    if missing:
+        raise TargetError(f"{what} needs {' and '.join(missing)} of the target extra, not installed: "
+                          "pip install 'tsgyro-rt[target]'")
+
+
+class StepHistogram:
+    """The counts of the values of a per-step figure (instructions, cycles), added chunk by chunk.
+
+    Memory is two int64 per distinct value, not per step: a long PIL run keeps its exact
+    median, maximum and deadline misses without its per-step arrays.
+    """
+
+    def __init__(self) -> None:
+        self.values = np.zeros(0, dtype=np.int64)  #: distinct values, ascending
+        self.counts = np.zeros(0, dtype=np.int64)  #: steps of each value
+
+    def add(self, a: np.ndarray) -> None:
+        """Count the values of ``a`` (integers)."""
+        if a.size == 0:
+            return
+        v, c = np.unique(np.asarray(a, dtype=np.int64), return_counts=True)
+        values, inv = np.unique(np.concatenate([self.values, v]), return_inverse=True)
+        counts = np.zeros(len(values), dtype=np.int64)
+        np.add.at(counts, inv, np.concatenate([self.counts, c.astype(np.int64)]))
+        self.values, self.counts = values, counts
+
+    @property
+    def total(self) -> int:
+        """Values counted."""
+        return int(self.counts.sum())
+
+    def median(self) -> float:
+        """``numpy.median`` of the values counted (NaN for none)."""
+        n = self.total
+        if n == 0:
+            return math.nan
+        cum = np.cumsum(self.counts)
+        lo, hi = (self.values[np.searchsorted(cum, i + 1)] for i in ((n - 1) // 2, n // 2))
+        return (float(lo) + float(hi)) / 2.0
+
+    def max(self) -> int:
+        """The largest value counted (0 for none)."""
+        return int(self.values[-1]) if len(self.values) else 0
+
+    def count_above(self, x: float) -> int:
+        """Values counted that are > x."""
+        return int(self.counts[self.values > x].sum())
+
+
+class StepFigures:
+    """The per-step target figures of a run, taken chunk by chunk from :meth:`tsgyro_rt.pil.NativeCounter.drain`.
+
+    Every step goes into the :class:`StepHistogram` of its instructions and of its cycles; the rows
+    of the steps k with k % trace_every == 0 (the SIL traces' rows) are kept as arrays. The memory is
+    that of the traces, not of the steps.
+
+    Parameters
+    ----------
+    steps, trace_every : int
+    refill : int
+        The cycle model's branch refill (cycles = base + refill * taken).
+    """
+
+    def __init__(self, steps: int, trace_every: int, refill: int) -> None:
+        self.trace_every, self.refill, self.done = int(trace_every), int(refill), 0
+        rows = -(-int(steps) // self.trace_every)
+        self.rows = {key: np.zeros(rows, dtype=np.int64) for key in ("instructions", "base_cycles", "taken")}
+        self.instructions, self.cycles = StepHistogram(), StepHistogram()
+
+    def add(self, ins: np.ndarray, base: np.ndarray, taken: np.ndarray) -> None:
+        """The next ``len(ins)`` steps."""
+        m, k0, n = len(ins), self.done, self.trace_every
+        self.instructions.add(ins)
+        self.cycles.add(base + self.refill * taken)
+        first = (-k0) % n
+        if first < m:
+            r0 = (k0 + first) // n
+            count = len(range(first, m, n))
+            for key, a in (("instructions", ins), ("base_cycles", base), ("taken", taken)):
+                self.rows[key][r0:r0 + count] = a[first:m:n]
+        self.done += m
+
+    def kept(self) -> dict[str, np.ndarray]:
+        """The rows kept so far (instructions, base_cycles, taken)."""
+        n = -(-self.done // self.trace_every)
+        return {key: a[:n].copy() for key, a in self.rows.items()}
 
 
 def find_tool(name: str) -> str:
@@ -552,7 +668,8 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
-__all__ = ["APT_HINT", "TargetError", "find_tool", "CONDS", "Insn", "Disassembly", "normalize", "parse_objdump",
+__all__ = ["APT_HINT", "TargetError", "TARGET_MODULES", "require_target_extra", "StepHistogram", "StepFigures",
+           "find_tool", "CONDS", "Insn", "Disassembly", "normalize", "parse_objdump",
            "disassemble", "CycleModel", "StackReport", "read_su", "frame_from_disasm", "call_graph", "stack_usage",
            "reachable", "main"]
 

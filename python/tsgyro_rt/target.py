@@ -36,13 +36,13 @@ from typing import Any
 import numpy as np
 
 from ._cache import cache_dir, cached_entry
-from .cm4 import (CycleModel, Disassembly, Insn, StackReport, TargetError, disassemble, find_tool,
-                  read_su, reachable, stack_usage)
+from .cm4 import (CycleModel, Disassembly, Insn, StackReport, TargetError, disassemble, find_tool, read_su,
+                  reachable, require_target_extra, stack_usage)
 from .errors import TsgError
 from .resources import csrc_dir, gains_dir
 
 __all__ = ["BuildInfo", "EmulationResult", "HostComparison", "TargetError", "cross_build", "emulate",
-           "compare_host", "report", "header_trace", "default_header", "default_design", "main"]
+           "compare_host", "report", "header_trace", "default_header", "default_design", "main", "MAX_EMULATED_STEPS"]
 
 CROSS = "arm-none-eabi-"
 #: What ``make`` printed, kept in a cached build folder (:attr:`BuildInfo.make_output`).
@@ -58,6 +58,10 @@ TRACE_BASE = 0x6000_0000
 RETURN_ADDR = FLASH_BASE + FLASH_SIZE - 0x10
 STACK_PAINT = 0xA5
 JOB_FORMAT = "<8I4f"  # tsg_target_job_t on the 32-bit target, float build
+
+
+#: Most steps of one :func:`report` (``bench --target --steps``): it keeps every step of the trace and its counts.
+MAX_EMULATED_STEPS = 1_000_000
 
 
 def default_header() -> Path:
@@ -209,6 +213,7 @@ def cross_build(header: str | Path | None = None, out_dir: str | Path | None = N
     TargetError
         If the toolchain is missing or the build fails.
     """
+    require_target_extra("the cross build")
     header = Path(header).resolve() if header is not None else default_header()
     if not header.is_file():
         raise TargetError(f"{header}: header file not found")
@@ -579,12 +584,10 @@ def emulate(elf: str | Path, Y: np.ndarray, R: np.ndarray, V: np.ndarray, xhat0:
         Missing unicorn/pyelftools, a fault in the emulated code, or a run that does
         not return.
     """
-    try:
-        from unicorn import (UC_ARCH_ARM, UC_HOOK_BLOCK, UC_HOOK_CODE, UC_MODE_MCLASS, UC_MODE_THUMB, Uc,
-                             UcError)
-        from unicorn import arm_const as A
-    except ImportError:  # pragma: no cover - only without the extra
-        raise TargetError("the emulator needs unicorn and pyelftools: pip install -e '.[target]'") from None
+    require_target_extra("the emulator")
+    from unicorn import UC_ARCH_ARM, UC_HOOK_BLOCK, UC_HOOK_CODE, UC_MODE_MCLASS, UC_MODE_THUMB, Uc, UcError
+    from unicorn import arm_const as A
+
     if mode not in ("block", "code"):
         raise TargetError(f"mode must be 'block' or 'code', got {mode!r}")
     elf = Path(elf)
@@ -864,7 +867,7 @@ def report(mhz: float = 168.0, loop_hz: float | None = None, steps: int = 1000,
         Control loop rate; default ``1 / (h * time_scale)`` from the header (100 kHz
         for the paper's h = 1e-5 at 1 s per model unit).
     steps : int
-        Trace length (>= 1000 for a representative figure).
+        Trace length (>= 1000 for a representative figure, at most :data:`MAX_EMULATED_STEPS`).
     header, design : str or Path, optional
         Gains header (what the target runs) and design file (plant of the trace);
         default the built-in ones of the paper's case 1.
@@ -896,6 +899,11 @@ def report(mhz: float = 168.0, loop_hz: float | None = None, steps: int = 1000,
     """
     if mhz <= 0 or (loop_hz is not None and loop_hz <= 0) or steps < 1:
         raise TargetError(f"need mhz > 0, loop_hz > 0 and steps >= 1; got {mhz}, {loop_hz}, {steps}")
+    if steps > MAX_EMULATED_STEPS:
+        raise TargetError(f"--steps {steps:,}: bench --target emulates at most {MAX_EMULATED_STEPS:,} steps (it keeps "
+                          "every step's trace and counts, about 200 bytes a step, and computes the trace in Python); "
+                          "sil --target cortex-m4f runs long closed loops on the target in bounded memory")
+    require_target_extra("bench --target")
     header = Path(header) if header is not None else default_header()
     if not header.is_file():
         raise TargetError(f"{header}: header file not found")
