@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from tsgyro_rt.cli import main
+from tsgyro_rt.export import read_header
 from tsgyro_rt.reference import STATUS_ERR_INPUT, ReferenceController
 from tsgyro_rt.replay import OUTPUT_COLUMNS, write_inputs
 from tsgyro_rt.vectors import build_command
@@ -37,7 +38,9 @@ def test_replay_matches_the_reference_to_the_bit(tmp_path, case1_params, case1_t
     arg = ["--design", str(GAINS / "paper_case1.toml")] if source == "design" else ["--header", str(GAINS / "paper_case1.h")]
     assert main(["replay", *arg, "--inputs", str(inp), "--out", str(out), "--xhat0", "0.005,0.015,0,0"]) == 0
     vals, status = read_out(out)
-    ref = ReferenceController(case1_params)
+    # the header's own constants (another machine's solver may give the synthesis other last digits)
+    params = case1_params if source == "design" else read_header(GAINS / "paper_case1.h").params
+    ref = ReferenceController(params)
     ref.reset(X0)
     want = ref.run(Y, R, V)
     assert np.array_equal(vals[:, 0:4], want["u"])
