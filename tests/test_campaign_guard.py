@@ -248,6 +248,19 @@ def test_a_script_without_the_main_guard_is_told_to_add_it_at_once(tmp_path):
     assert p.returncode == 0 and "yield" in p.stdout, p.stderr
 
 
+def test_a_script_without_the_guard_may_run_on_a_dask_cluster(tmp_path):
+    """Dask workers never import the driver's script: the guard is asked for the process pool only."""
+    pytest.importorskip("distributed")
+    f = _write(tmp_path, BASE)
+    script = tmp_path / "unguarded_dask.py"
+    script.write_text("from distributed import Client\nfrom tsgyro_rt.campaign import run_campaign\n\n"
+                      "client = Client(processes=False, n_workers=1, threads_per_worker=1, dashboard_address=None)\n"
+                      f"res = run_campaign({str(f)!r}, {str(tmp_path / 'out')!r}, executor=client, plots=False)\n"
+                      "print('yield', res.summary['yield'])\nclient.close()\n", encoding="utf-8")
+    p = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert p.returncode == 0 and "yield" in p.stdout, p.stderr
+
+
 def test_a_worker_that_imports_the_script_again_refuses_at_once():
     """The second line of defence: run_campaign called from a module run as ``__mp_main__``."""
     code = "from tsgyro_rt.campaign import run_campaign\nrun_campaign('x.toml', 'out')\n"

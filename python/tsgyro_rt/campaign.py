@@ -1195,7 +1195,8 @@ def run_campaign(path: str | Path | Campaign, out: str | Path, executor: Any = N
     """
     from .sil import prepare
 
-    check_main_guard()
+    if not _is_dask(executor):  # a Dask worker never imports the driver's script; a process pool's does
+        check_main_guard()
     _require_pyarrow()
     if str(out).strip() == "":
         raise TsgError("--out: empty folder name; give the campaign's output folder")
