@@ -83,12 +83,14 @@ def test_header_build_runs_the_same_numbers(case1_params, case1_trace):
     from conftest import GAINS
 
     hdr = Controller.from_header(GAINS / "paper_case1.h")
-    for f in ("A", "L", "eta", "chi", "alpha", "beta", "u_max"):
+    for f in ("A", "eta", "chi", "alpha", "beta", "u_max"):
         assert np.array_equal(getattr(hdr.params, f), getattr(case1_params, f)), f
+    # L is the solver's: another machine's last digits differ (test_export.SOLVER_RTOL)
+    np.testing.assert_allclose(hdr.params.L, case1_params.L, rtol=1e-7, atol=1e-12)
     assert (hdr.params.ad, hdr.params.bd, hdr.params.h) == (case1_params.ad, case1_params.bd, case1_params.h)
     Y, R, V = (a[:500] for a in case1_trace)
     hdr.reset(X0)
-    ref = ReferenceController(case1_params)
+    ref = ReferenceController(hdr.params)
     ref.reset(X0)
     assert np.array_equal(hdr.run(Y, R, V).u, ref.run(Y, R, V)["u"])
 

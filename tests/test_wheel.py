@@ -144,7 +144,7 @@ def test_wheel_sil_and_replay_from_another_folder(inst):
     assert r.returncode == 0, r.stdout + r.stderr
     assert "status: all steps clean" in r.stdout
     out = inst.cwd / "sil"
-    assert {p.name for p in out.iterdir()} == {"traces.npz", "metrics.json", "inputs.csv"}
+    assert {p.name for p in out.iterdir()} == {"traces.npz", "metrics.json", "inputs.csv", "report.txt"}
     with np.load(out / "traces.npz") as tr:
         assert np.all(np.isfinite(tr["u"])) and len(tr["u"]) == 1000
 
