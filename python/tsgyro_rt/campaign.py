@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import hashlib
 import json
 import math
 import os
@@ -57,7 +58,7 @@ from .resources import gains_dir
 from .scenario import BUILTIN, UNCERTAIN, Scenario, scenario_from_data
 from .campaign_exec import (GUARD_ADVICE, check_driver_memory, check_main_guard, cpu_count, sigint_blocked,
                             stop_pool, stop_signals, worker_count, worker_signals)
-from .campaign_store import (INPUTS, Pinned, changed_inputs, check_inputs, check_out_path, chunk_meta,
+from .campaign_store import (INPUTS, Pinned, changed_inputs, check_build, check_inputs, check_out_path, chunk_meta,
                              combined_sha256, copy_inputs, is_empty, manifest, out_lock, pin_bytes, pin_file,
                              private_copies, scan_chunks, write_chunk_file)
 from .campaign_report import QUANTILES, WORST, Z95, report_text, summarize, wilson, worst_runs, write_figures
@@ -221,6 +222,9 @@ class Campaign:
         ``resume`` checks and every chunk file carries).
     inputs : tuple of Pinned
         Those files as read once (:mod:`tsgyro_rt.campaign_store`): what the runs use.
+    build : dict
+        The code that computes the rows (:func:`build_identity`), set by :func:`run_campaign`
+        ({} before): recorded in the manifest and every chunk file.
     """
 
     name: str
@@ -239,6 +243,7 @@ class Campaign:
     force: bool
     sha256: str = ""
     inputs: tuple[Pinned, ...] = field(default=(), repr=False)
+    build: dict[str, str] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def points(self) -> int:
@@ -446,6 +451,7 @@ def parse_campaign(text: str, source: str = "<memory>", base: Path | None = None
         raise r.fail("runs", f"{camp.points} grid points x {samples} samples = {camp.runs} runs, more than "
                              f"{MAX_RUNS}")
     _check_listed_values(r, camp, local, designs, progress)
+    _check_ranges(r, camp, local, designs)
     return camp
 
 
@@ -670,8 +676,7 @@ def _check_listed_values(r: TableReader, camp: Campaign, local: dict[str, Any], 
     listed = [(sect, p) for sect, params in (("grid", camp.grid), ("vary", camp.vary)) for p in params
               if p.kind in ("grid", "choice")]
     total, done = sum(len(p.args) for _, p in listed), 0
-    if not isinstance(local.get("actuator", {}).get("u_max", None), list):  # the default, without reading the design
-        local = {**local, "actuator": {**local.get("actuator", {}), "u_max": [0.0] * camp.nu}}
+    local = _checkable(local, camp.nu)
     for sect, p in listed:
         where = f"[{sect}].{p.key!r}" if "." in p.key else f"[{sect}].{p.key}"
         seen: set[str] = set()
@@ -688,6 +693,41 @@ def _check_listed_values(r: TableReader, camp: Campaign, local: dict[str, Any], 
             except TsgError as exc:
                 at = f"{where}{'.choice' if p.kind == 'choice' else ''}[{i}]"
                 raise r.fail(at, f"{v!r:.60} makes no valid scenario: {exc}") from None
+
+
+def _checkable(local: dict[str, Any], nu: int) -> dict[str, Any]:
+    """The document of the value checks: ``actuator.u_max`` set to its default without reading the design."""
+    if not isinstance(local.get("actuator", {}).get("u_max", None), list):
+        local = {**local, "actuator": {**local.get("actuator", {}), "u_max": [0.0] * nu}}
+    return local
+
+
+def _check_ranges(r: TableReader, camp: Campaign, local: dict[str, Any], designs: dict[Path, Any]) -> None:
+    """A ``uniform`` or ``normal`` range wholly outside its key's domain is an error of the file (exit 2
+    naming the key): every sample would be an invalid run. The points checked are the range's ends
+    (``[low, high]``; ``mean -/+ 6 sd`` and the mean for ``normal``), each element of a vector key set to
+    it; the key's other values are left to the runs (an invalid one is an error row)."""
+    from .sil import check_scenario
+
+    local = _checkable(local, camp.nu)
+    for p in camp.vary:
+        if p.kind not in ("uniform", "normal"):
+            continue
+        a, b = p.args
+        points = (a, b) if p.kind == "uniform" else (a - 6 * b, a, a + 6 * b)
+        causes = []
+        for x in dict.fromkeys(points):
+            v = [x] * p.size if p.size > 0 else x
+            try:
+                check_scenario(scenario_from_data(_with_values(local, {p.key: v}), camp.source, camp.base,
+                                                  designs), camp.nu)
+                break
+            except TsgError as exc:
+                causes.append(f"{x!r}: {exc}")
+        else:
+            where = f"[vary].{p.key!r}" if "." in p.key else f"[vary].{p.key}"
+            raise r.fail(f"{where}.{p.kind}", f"{list(p.args)!r} lies wholly outside the values {p.key} takes: "
+                                              f"every run would be an invalid sample (at {causes[0]})")
 
 
 def run_scenario(camp: Campaign, run: int) -> Scenario:
@@ -885,6 +925,34 @@ def schema(camp: Campaign) -> Any:
     return pa.schema(fields)
 
 
+def build_identity() -> dict[str, str]:
+    """The code that computes a campaign's rows: the package version and a hash (20 hex digits) of the
+    core's C sources (those the run-time build compiles) and of the package's modules.
+
+    Returns
+    -------
+    dict
+        ``{"version": ..., "build": ...}``: what the manifest and the chunk files record, and what
+        ``--resume`` requires to be the same.
+    """
+    from . import __version__
+    from ._build import CORE_HEADERS, CORE_SOURCES
+    from .resources import csrc_dir
+
+    h = hashlib.sha256()
+    csrc = csrc_dir()
+    files = [(f"csrc/{n}", csrc / n) for n in CORE_SOURCES + CORE_HEADERS]
+    files += [(f"tsgyro_rt/{p.name}", p) for p in sorted(Path(__file__).resolve().parent.glob("*.py"))]
+    for name, path in files:
+        h.update(name.encode() + b"\0")
+        h.update(hashlib.sha256(path.read_bytes()).digest())
+    return {"version": __version__, "build": h.hexdigest()[:20]}
+
+
+def _build_of(camp: Campaign) -> dict[str, str]:
+    return camp.build or build_identity()
+
+
 def chunk_path(out: Path, index: int) -> Path:
     """The Parquet file of chunk ``index``."""
     return out / "runs" / f"chunk-{index:06d}.parquet"
@@ -897,7 +965,7 @@ def _write_chunk(out: Path, camp: Campaign, chunk: int, index: int, rows: list[d
 
     rr = chunk_runs(camp, chunk, index)
     write_chunk_file(out, index, pa.Table.from_pylist(rows, schema=sch),
-                     chunk_meta(camp.sha256, camp.runs, chunk, index, rr.start, rr.stop - 1))
+                     chunk_meta(camp.sha256, camp.runs, chunk, index, rr.start, rr.stop - 1, _build_of(camp)))
 
 
 def read_rows(out: Path, camp: Campaign, chunk: int | None = None) -> dict[str, np.ndarray]:
@@ -913,7 +981,7 @@ def read_rows(out: Path, camp: Campaign, chunk: int | None = None) -> dict[str, 
 
     sch = schema(camp)
     size = chunk if chunk is not None else int(check_manifest(out, camp)["chunk"])
-    good, _ = scan_chunks(out, camp.sha256, camp.runs, size, move_damaged=False)
+    good, _ = scan_chunks(out, camp.sha256, camp.runs, size, move_damaged=False, build=_build_of(camp))
     files = [str(good[i]) for i in sorted(good)]
     table = ds.dataset(files, format="parquet", schema=sch).to_table() if files else sch.empty_table()
     table = table.sort_by("run")
@@ -1128,7 +1196,8 @@ def check_manifest(out: Path, camp: Campaign) -> dict[str, Any]:
     TsgError
         No readable manifest, or one of another campaign: an input whose sha256 differs
         from the manifest's (the campaign file, its scenario, design, header or step: the
-        file is named), or another ``--runs`` (which maps run indices to other grid points).
+        file is named), another ``--runs`` (which maps run indices to other grid points), or
+        another tsgyro-rt version or core build (:func:`build_identity`; both are named).
     """
     mpath = out / "manifest.json"
     try:
@@ -1145,6 +1214,7 @@ def check_manifest(out: Path, camp: Campaign) -> dict[str, Any]:
     if man.get("runs") != camp.runs:
         raise TsgError(f"{mpath}: the campaign in {out} has {man.get('runs')} runs, this one {camp.runs} "
                        "(--runs differs); give the same --runs")
+    check_build(mpath, man, _build_of(camp), out)
     return man
 
 
@@ -1187,7 +1257,8 @@ def run_campaign(path: str | Path | Campaign, out: str | Path, executor: Any = N
         A bad campaign file (nothing written), an output folder that exists (without
         ``resume``) or that another campaign writes into, a resume after an input changed
         (naming it), an input that changed during the run (naming it; the report is not
-        written), every chunk of the invocation failed (naming the first cause), or a call
+        written), every chunk of the invocation failed (naming the first cause), every run is
+        an invalid sample (naming the first cause; no report), or a call
         from a script's top level without the ``__main__`` guard.
     KeyboardInterrupt
         Ctrl-C, SIGTERM or SIGHUP (:class:`~tsgyro_rt.campaign_exec.Stopped`): the pool is
@@ -1203,6 +1274,7 @@ def run_campaign(path: str | Path | Campaign, out: str | Path, executor: Any = N
     if isinstance(path, Campaign) and runs is not None:
         raise TsgError("run_campaign: runs applies to a campaign file; give load_campaign(path, runs) instead")
     camp = path if isinstance(path, Campaign) else load_campaign(path, runs)
+    camp = dataclasses.replace(camp, build=build_identity())
     check_driver_memory(camp.source, camp.runs, len(camp.param_columns) + len(camp.metric_columns) + 4)
     out = Path(out)
     local = localized(camp)
@@ -1224,8 +1296,9 @@ def run_campaign(path: str | Path | Campaign, out: str | Path, executor: Any = N
             from ._files import write_files
 
             write_files({out / "manifest.json": json.dumps(manifest(camp.name, camp.source, camp.sha256, camp.runs,
-                                                                    chunk, camp.inputs), indent=1) + "\n"})
-        good, damaged = scan_chunks(out, camp.sha256, camp.runs, chunk, move_damaged=True)
+                                                                    chunk, camp.inputs, camp.build), indent=1)
+                         + "\n"})
+        good, damaged = scan_chunks(out, camp.sha256, camp.runs, chunk, move_damaged=True, build=camp.build)
         todo = [i for i in range(nchunks) if i not in good]
         failed, evaluated, wall = _run_chunks(camp, chunk, todo, out, executor, nworkers, progress)
         if todo and len(failed) == len(todo):
@@ -1238,10 +1311,20 @@ def run_campaign(path: str | Path | Campaign, out: str | Path, executor: Any = N
                            f"the start (copies in {out / INPUTS}); restore the file and run --resume to write the "
                            "report, or start anew in another --out" + "".join(f"; also {c}" for c in changed[1:]))
         cols = read_rows(out, camp, chunk)
+        _check_some_valid(cols)
         summary = summarize(cols, camp, failed, wall, nworkers, evaluated * setup.steps)
         summary["damaged_chunks"] = damaged
         files = _write_report(out, camp, cols, summary, plots, paths)
     return CampaignResult(summary=summary, dataset=out / "runs", out=out, files=files)
+
+
+def _check_some_valid(cols: dict[str, np.ndarray]) -> None:
+    """Every run an invalid sample: TsgError with the first one's cause (the campaign measured nothing)."""
+    errors = cols["error"]
+    if len(errors) and all(e is not None for e in errors):
+        raise TsgError(f"every run of the campaign is an invalid sample ({len(errors)} of {len(errors)}), nothing "
+                       f"was measured; the first: run {int(cols['run'][0])}: {errors[0]}; change the [vary] or "
+                       "[grid] ranges (the chunk files are kept; no report is written)")
 
 
 def _run_chunks(camp: Campaign, chunk: int, todo: list[int], out: Path, executor: Any, workers: int,
@@ -1382,6 +1465,8 @@ def _write_report(out: Path, camp: Campaign, cols: dict[str, np.ndarray], summar
     from ._files import StagedFiles
 
     rel = {k: f"../{v}" for k, v in paths.items()}
+    earlier = _earlier_worst(out)
+    summary["worst_files"] = [f"run{r}.toml" for r in worst_runs(cols)]
 
     with StagedFiles() as stage:
         stage.path(out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=1, allow_nan=False)
@@ -1392,10 +1477,20 @@ def _write_report(out: Path, camp: Campaign, cols: dict[str, np.ndarray], summar
         if plots and len(cols["run"]):
             write_figures(cols, camp, out / "figures", stage)
         files = stage.commit()
-    for old in (out / "worst").glob("run*.toml"):  # an earlier invocation's worst runs (before a resume)
-        if old not in files:
-            old.unlink()
+    for name in earlier - set(summary["worst_files"]):  # an earlier report's worst runs (before a resume)
+        (out / "worst" / name).unlink(missing_ok=True)
     return files
+
+
+def _earlier_worst(out: Path) -> set[str]:
+    """The worst/*.toml an earlier report of the campaign in ``out`` wrote: the names its summary.json records
+    (``worst_files``) that are of the form ``runN.toml``; any other file of worst/ is the user's and stays."""
+    try:
+        names = json.loads((out / "summary.json").read_text(encoding="utf-8")).get("worst_files", [])
+    except (OSError, ValueError, AttributeError):
+        return set()
+    return {n for n in names if isinstance(n, str) and re.fullmatch(r"run[0-9]+\.toml", n)} \
+        if isinstance(names, list) else set()
 
 
 __all__ = ["EXTRA_INSTALL", "GAMMA", "MAX_RUNS", "CHUNKS_PER_WORKER", "MAX_CHUNK", "WORST", "QUANTILES", "Z95",
@@ -1403,5 +1498,5 @@ __all__ = ["EXTRA_INSTALL", "GAMMA", "MAX_RUNS", "CHUNKS_PER_WORKER", "MAX_CHUNK
            "noise_seed", "Param", "Campaign", "metric_columns", "parse_campaign", "load_campaign", "run_values", "run_document",
            "run_scenario", "toml_text", "run_scenario_text", "chunk_runs", "run_chunk", "schema", "chunk_path",
            "read_rows", "wilson", "summarize", "report_text", "write_figures", "worst_runs", "CampaignResult",
-           "progress_printer", "check_printer", "default_chunk", "check_manifest", "run_campaign", "localized", "RUN_BYTES",
+           "progress_printer", "check_printer", "build_identity", "default_chunk", "check_manifest", "run_campaign", "localized", "RUN_BYTES",
            "MAX_CHUNK_RUNS"]

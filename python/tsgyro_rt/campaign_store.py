@@ -13,8 +13,9 @@ Output folder ``DIR``:
 - ``DIR/.tsgyro-campaign.lock`` is held (``fcntl.flock``) by the process that writes
   into ``DIR``: a second one is refused (:func:`out_lock`);
 - ``DIR/inputs/`` holds a copy of the inputs (what ``worst/*.toml`` name, relative);
-- ``DIR/manifest.json`` records the campaign's hash, its runs, chunk size and the
-  sha256 of every input;
+- ``DIR/manifest.json`` records the campaign's hash, its runs, chunk size, the
+  sha256 of every input and the code that computes the rows (``tsgyro_rt``: the
+  package version and a hash of the core's C sources and the package's modules);
 - ``DIR/chunks.jsonl`` is the chunk ledger: one line per chunk file, appended after
   the file is renamed into place (size, sha256, run range);
 - ``DIR/runs/chunk-NNNNNN.parquet`` carry the campaign's hash and their run range in
@@ -232,11 +233,26 @@ def is_empty(out: Path) -> bool:
     return not out.exists() or all(p.name == LOCK for p in out.iterdir())
 
 
-def manifest(name: str, source: str, sha256: str, runs: int, chunk: int, pins: tuple[Pinned, ...]) -> dict[str, Any]:
-    """The content of manifest.json (format 2)."""
+def manifest(name: str, source: str, sha256: str, runs: int, chunk: int, pins: tuple[Pinned, ...],
+             build: dict[str, str] | None = None) -> dict[str, Any]:
+    """The content of manifest.json (format 2); ``build``: the code that computes the rows
+    (``{"version", "build"}``, recorded as ``tsgyro_rt``)."""
     return {"format": 2, "name": name, "campaign": source, "sha256": sha256, "runs": runs, "chunk": chunk,
             "chunks": -(-runs // chunk), "ledger": LEDGER,
-            "inputs": [{"role": p.role, "path": p.path, "sha256": p.sha256, "size": len(p.data)} for p in pins]}
+            "inputs": [{"role": p.role, "path": p.path, "sha256": p.sha256, "size": len(p.data)} for p in pins],
+            **({"tsgyro_rt": build} if build is not None else {})}
+
+
+def check_build(mpath: Path, man: dict[str, Any], build: dict[str, str], out: Path) -> None:
+    """Refuse a manifest written by another tsgyro-rt version or core build (TsgError naming both)."""
+    was = man.get("tsgyro_rt")
+    if was == build:
+        return
+    what = (f"tsgyro-rt {was.get('version')} (core build {was.get('build')})" if isinstance(was, dict)
+            else "a tsgyro-rt that recorded no version")
+    raise TsgError(f"{mpath}: the campaign in {out} was written by {what}, this is tsgyro-rt {build['version']} "
+                   f"(core build {build['build']}); its rows would mix two code versions: start anew in another "
+                   "--out, or finish it with the version that started it")
 
 
 def check_inputs(mpath: Path, man: dict[str, Any], pins: tuple[Pinned, ...], out: Path) -> None:
@@ -251,9 +267,12 @@ def check_inputs(mpath: Path, man: dict[str, Any], pins: tuple[Pinned, ...], out
                            "start anew in another --out")
 
 
-def chunk_meta(sha256: str, runs_total: int, chunk: int, index: int, first: int, last: int) -> dict[str, Any]:
-    """The Parquet metadata of a chunk file: whose chunk it is and which runs it holds."""
-    return {"campaign": sha256, "runs_total": runs_total, "chunk_size": chunk, "chunk": index, "runs": [first, last]}
+def chunk_meta(sha256: str, runs_total: int, chunk: int, index: int, first: int, last: int,
+               build: dict[str, str] | None = None) -> dict[str, Any]:
+    """The Parquet metadata of a chunk file: whose chunk it is, which runs it holds and (``build``) the code
+    that computed them."""
+    return {"campaign": sha256, "runs_total": runs_total, "chunk_size": chunk, "chunk": index, "runs": [first, last],
+            **({"tsgyro_rt": build} if build is not None else {})}
 
 
 def write_chunk_file(out: Path, index: int, table: Any, meta: dict[str, Any]) -> None:
@@ -307,8 +326,8 @@ def _file_campaign(path: Path) -> dict[str, Any] | None:
     return meta if isinstance(meta, dict) else None
 
 
-def scan_chunks(out: Path, sha256: str, runs_total: int, chunk: int, move_damaged: bool
-                ) -> tuple[dict[int, Path], list[str]]:
+def scan_chunks(out: Path, sha256: str, runs_total: int, chunk: int, move_damaged: bool,
+                build: dict[str, str] | None = None) -> tuple[dict[int, Path], list[str]]:
     """Sort the files of ``out/runs`` (see the module docstring).
 
     Parameters
@@ -320,6 +339,9 @@ def scan_chunks(out: Path, sha256: str, runs_total: int, chunk: int, move_damage
         The campaign's runs and its chunk size (the chunk files' run ranges follow).
     move_damaged : bool
         Move a damaged chunk file aside (``.chunk-NNNNNN.parquet.damaged``), to be run again.
+    build : dict, optional
+        The code's identity (:func:`chunk_meta`): a chunk file of another one is not this campaign's.
+        None: not compared.
 
     Returns
     -------
@@ -354,13 +376,15 @@ def scan_chunks(out: Path, sha256: str, runs_total: int, chunk: int, move_damage
             raise TsgError(f"{path}: an extra chunk file (the campaign has {nchunks} chunks, 0 to {nchunks - 1}); "
                            "is it of another campaign? move it away")
         first, last = index * chunk, min(runs_total, (index + 1) * chunk) - 1
-        want = chunk_meta(sha256, runs_total, chunk, index, first, last)
+        want = chunk_meta(sha256, runs_total, chunk, index, first, last, build)
         e = ledger.get(path.name)
         if e is not None and e.get("size") == path.stat().st_size and e.get("runs") == [first, last] \
                 and _file_sha(path) == e["sha256"]:
             good[index] = path
             continue
         meta = _file_campaign(path)
+        if meta is not None and build is None:
+            meta.pop("tsgyro_rt", None)
         if meta is not None and meta != want:
             raise TsgError(f"{path}: a chunk file of another campaign or chunk (its metadata: runs "
                            f"{meta.get('runs')}, campaign sha256 {str(meta.get('campaign'))[:12]}...; this chunk has runs "
@@ -376,4 +400,4 @@ def scan_chunks(out: Path, sha256: str, runs_total: int, chunk: int, move_damage
 
 __all__ = ["LOCK", "LEDGER", "INPUTS", "META_KEY", "MAX_INPUT_BYTES", "ROLES", "Pinned", "pin_bytes", "pin_file",
            "combined_sha256", "private_copies", "changed_inputs", "copy_inputs", "check_out_path", "out_lock",
-           "is_empty", "manifest", "check_inputs", "chunk_meta", "write_chunk_file", "scan_chunks"]
+           "is_empty", "manifest", "check_build", "check_inputs", "chunk_meta", "write_chunk_file", "scan_chunks"]

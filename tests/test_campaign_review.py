@@ -1,0 +1,173 @@
+"""Campaign findings of the hostile review after issue 20's first round: the report's worst files, ranges outside
+a key's domain, the code's identity on resume, ``--only`` folders, the scheduler connect, the driver's script."""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("pyarrow")
+from tsgyro_rt import campaign  # noqa: E402
+from tsgyro_rt.cli import main  # noqa: E402
+from tsgyro_rt.errors import TsgError  # noqa: E402
+
+#: 4 runs of 100 steps, chunks of 2.
+TINY = """\
+name = "tiny"
+scenario = "paper_case1"
+runs = 4
+seed = 3
+duration = 0.001
+chunk = 2
+
+[vary]
+"x0" = { uniform = [-0.01, 0.01] }
+
+[spec]
+true_position_max = 0.005
+"""
+
+
+def _write(tmp_path: Path, text: str = TINY) -> Path:
+    p = tmp_path / "c.toml"
+    p.write_text(text, encoding="utf-8")
+    return p
+
+
+# C3 ------------------------------------------------------------------------------------
+
+def test_the_report_deletes_only_the_worst_files_an_earlier_report_wrote(tmp_path):
+    f = _write(tmp_path)
+    out = tmp_path / "out"
+    campaign.run_campaign(f, out, workers=1, plots=False)
+    written = sorted(p.name for p in (out / "worst").glob("*.toml"))
+    assert written and json.loads((out / "summary.json").read_text())["worst_files"] == \
+        [f"run{r}.toml" for r in campaign.worst_runs(campaign.read_rows(out, campaign.load_campaign(f)))]
+    mine = {"run0_tweaked.toml": "a", "runaway.toml": "b", "run999.toml": "c"}  # run999: no report wrote it
+    for name, text in mine.items():
+        (out / "worst" / name).write_text(text)
+    stale = out / "worst" / "run3.toml"  # as if an earlier report had written it: recorded in summary.json
+    summary = json.loads((out / "summary.json").read_text())
+    if "run3.toml" not in summary["worst_files"]:
+        summary["worst_files"].append("run3.toml")
+        (out / "summary.json").write_text(json.dumps(summary))
+        stale.write_text("old")
+    campaign.chunk_path(out, 1).unlink()
+    campaign.run_campaign(f, out, workers=1, plots=False, resume=True)
+    for name, text in mine.items():
+        assert (out / "worst" / name).read_text() == text, name  # the user's files stay
+    now = json.loads((out / "summary.json").read_text())["worst_files"]
+    assert sorted(p.name for p in (out / "worst").glob("run[0-9]*.toml") if p.name not in mine) == sorted(now)
+
+
+# M3 ------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("line, key", [
+    ('"actuator.u_max" = { uniform = [-5.0, -1.0] }', "actuator.u_max"),
+    ('"metrics.s_band" = { uniform = [-1.0, 0.0] }', "metrics.s_band"),
+    ('"plant_uncertainty.a1" = { uniform = [-2.0, -1.5] }', "plant_uncertainty.a1"),
+    ('"plant_uncertainty.a1" = { normal = [-3.0, 0.1] }', "plant_uncertainty.a1"),
+])
+def test_a_range_wholly_outside_the_keys_domain_is_exit_2_naming_it(tmp_path, capsys, line, key):
+    f = _write(tmp_path, TINY.replace('"x0" = { uniform = [-0.01, 0.01] }', line))
+    assert main(["campaign", str(f), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert key in err and "wholly outside" in err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_step_time_range_below_zero_is_exit_2(tmp_path, capsys):
+    sc = tmp_path / "s.toml"
+    design = (Path(__file__).resolve().parents[1] / "gains" / "paper_case1.toml").as_posix()
+    sc.write_text(f'name = "s"\ndesign = "{design}"\n[[disturbance]]\nkind = "step"\namplitude = [0.1, 0.1]\n'
+                  'time = 0.0005\n')
+    f = _write(tmp_path, TINY.replace('scenario = "paper_case1"', 'scenario = "s.toml"')
+               .replace('"x0" = { uniform = [-0.01, 0.01] }', '"disturbance.0.time" = { uniform = [-2.0, -1.0] }'))
+    assert main(["campaign", str(f), "--out", str(tmp_path / "out")]) == 2
+    assert "disturbance.0.time" in capsys.readouterr().err
+
+
+def test_a_range_partly_inside_the_domain_is_accepted(tmp_path):
+    f = _write(tmp_path, TINY.replace('"x0" = { uniform = [-0.01, 0.01] }',
+                                      '"plant_uncertainty.a1" = { uniform = [-2.0, 0.0] }'))
+    assert campaign.load_campaign(f).vary[0].key == "plant_uncertainty.a1"
+
+
+def test_a_campaign_whose_every_run_is_invalid_raises_and_the_cli_exits_non_zero(tmp_path, capsys, monkeypatch):
+    # ranges that each pass the load check but whose every combination is invalid: a1 in [-1.2, -1.0]
+    # gives invalid runs except near its upper end; force it by patching the draws to the lower end
+    f = _write(tmp_path, TINY.replace('"x0" = { uniform = [-0.01, 0.01] }',
+                                      '"plant_uncertainty.a1" = { uniform = [-1.5, 0.5] }'))
+    real = campaign.run_values
+
+    def low(camp, run):  # type: ignore[no-untyped-def]
+        seed, values = real(camp, run)
+        return seed, {**values, "plant_uncertainty.a1": -1.4}
+
+    monkeypatch.setattr(campaign, "run_values", low)
+    camp = campaign.load_campaign(f)
+    with pytest.raises(TsgError, match="every run of the campaign is an invalid sample"):
+        campaign.run_campaign(camp, tmp_path / "o1", executor=_Inline(), plots=False)
+    assert not (tmp_path / "o1" / "summary.json").exists()
+
+
+class _Inline:
+    """An executor that runs a task at once in this process (so that a monkeypatch applies)."""
+
+    def submit(self, fn, *args, **kwargs):  # type: ignore[no-untyped-def]
+        from concurrent.futures import Future
+
+        fut: Future = Future()
+        try:
+            fut.set_result(fn(*args, **kwargs))
+        except Exception as exc:  # noqa: BLE001
+            fut.set_exception(exc)
+        return fut
+
+
+# M5 ------------------------------------------------------------------------------------
+
+def test_the_manifest_and_chunks_record_the_code_and_resume_refuses_another(tmp_path, capsys):
+    import pyarrow.parquet as pq
+
+    f = _write(tmp_path)
+    out = tmp_path / "out"
+    assert main(["campaign", str(f), "--out", str(out), "--workers", "1", "--no-plots"]) == 0
+    ident = campaign.build_identity()
+    import tsgyro_rt
+
+    assert ident["version"] == tsgyro_rt.__version__ and len(ident["build"]) == 20
+    man = json.loads((out / "manifest.json").read_text())
+    assert man["tsgyro_rt"] == ident
+    meta = json.loads(pq.read_schema(campaign.chunk_path(out, 0)).metadata[b"tsgyro_rt.campaign"])
+    assert meta["tsgyro_rt"] == ident
+    man["tsgyro_rt"] = {"version": "0.0.9", "build": "0123456789abcdef0123"}
+    (out / "manifest.json").write_text(json.dumps(man))
+    campaign.chunk_path(out, 1).unlink()
+    capsys.readouterr()
+    assert main(["campaign", str(f), "--out", str(out), "--workers", "1", "--resume", "--no-plots"]) == 2
+    err = capsys.readouterr().err
+    assert "0.0.9" in err and "0123456789abcdef0123" in err and ident["build"] in err
+    assert not campaign.chunk_path(out, 1).exists()
+
+
+def test_the_build_identity_follows_the_core_sources(tmp_path, monkeypatch):
+    import shutil
+
+    from tsgyro_rt import resources
+
+    a = campaign.build_identity()
+    copy = tmp_path / "csrc"
+    shutil.copytree(resources.csrc_dir(), copy)
+    monkeypatch.setattr(resources, "csrc_dir", lambda: copy)
+    assert campaign.build_identity() == a
+    with open(copy / "tsg_ctrl.c", "a") as fh:
+        fh.write("\n/* changed */\n")
+    assert campaign.build_identity()["build"] != a["build"]
