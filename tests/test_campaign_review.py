@@ -171,3 +171,91 @@ def test_the_build_identity_follows_the_core_sources(tmp_path, monkeypatch):
     with open(copy / "tsg_ctrl.c", "a") as fh:
         fh.write("\n/* changed */\n")
     assert campaign.build_identity()["build"] != a["build"]
+
+
+# L5 ------------------------------------------------------------------------------------
+
+def test_a_folder_of_only_runs_accepts_a_campaign_start_and_keeps_them(tmp_path, capsys):
+    f = _write(tmp_path)
+    out = tmp_path / "out"
+    assert main(["campaign", str(f), "--out", str(out), "--only", "1", "--no-plots"]) == 0
+    scen = (out / "run1" / "scenario.toml").read_text()
+    assert main(["campaign", str(f), "--out", str(out), "--workers", "1", "--no-plots"]) == 0
+    assert (out / "manifest.json").is_file() and (out / "run1" / "scenario.toml").read_text() == scen
+    other = tmp_path / "other"
+    assert main(["campaign", str(f), "--out", str(other), "--only", "1", "--no-plots"]) == 0
+    (other / "notes.txt").write_text("mine")  # anything else still makes the folder not a campaign's to start
+    capsys.readouterr()
+    assert main(["campaign", str(f), "--out", str(other), "--workers", "1", "--no-plots"]) == 2
+    assert "--resume" in capsys.readouterr().err
+
+
+# M2, L8 ---------------------------------------------------------------------------------
+
+@pytest.fixture
+def no_client(monkeypatch):  # type: ignore[no-untyped-def]
+    """distributed.Client replaced by one that records its calls and refuses (the probe must come first)."""
+    distributed = pytest.importorskip("distributed")
+    calls: list[str] = []
+
+    def client(address, **kw):  # type: ignore[no-untyped-def]
+        calls.append(address)
+        raise OSError("the test's client: not connecting")
+
+    monkeypatch.setattr(distributed, "Client", client)
+    return calls
+
+
+def test_a_refused_scheduler_port_fails_at_once_without_the_client(tmp_path, capsys, no_client):
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()  # nothing listens: refused
+    f = _write(tmp_path)
+    assert main(["campaign", str(f), "--out", str(tmp_path / "out"), "--scheduler", f"tcp://127.0.0.1:{port}"]) == 2
+    err = capsys.readouterr().err
+    assert f"127.0.0.1:{port}" in err and "cannot connect" in err and err.count("\n") == 1
+    assert no_client == [] and not (tmp_path / "out").exists()
+
+
+def test_a_port_that_accepts_but_never_speaks_dask_is_an_error(tmp_path, capsys, no_client, monkeypatch):
+    from tsgyro_rt import campaign_exec
+
+    monkeypatch.setattr(campaign_exec, "HANDSHAKE_TIMEOUT_S", 0.5)
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(4)
+    port = srv.getsockname()[1]
+    held: list[socket.socket] = []
+    stop = threading.Event()
+
+    def accept() -> None:  # accept and say nothing
+        srv.settimeout(0.2)
+        while not stop.is_set():
+            try:
+                held.append(srv.accept()[0])
+            except OSError:
+                continue
+
+    t = threading.Thread(target=accept, daemon=True)
+    t.start()
+    try:
+        f = _write(tmp_path)
+        rc = main(["campaign", str(f), "--out", str(tmp_path / "out"), "--scheduler", f"127.0.0.1:{port}"])
+    finally:
+        stop.set()
+        t.join()
+        for c in held:
+            c.close()
+        srv.close()
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "does not answer as a Dask scheduler" in err and no_client == [] and not (tmp_path / "out").exists()
+
+
+def test_a_real_scheduler_passes_the_probe():
+    distributed = pytest.importorskip("distributed")
+    from tsgyro_rt import campaign_exec
+
+    with distributed.LocalCluster(n_workers=0, processes=False, dashboard_address=None) as cluster:
+        campaign_exec.probe_scheduler(cluster.scheduler_address)

@@ -8,7 +8,9 @@
   no child prints a KeyboardInterrupt traceback.
 - **Workers.** The own pool has ``min(workers, chunks, WORKERS_PER_CPU x CPUs)``
   processes (:func:`worker_count`).
-- **Scheduler.** ``--scheduler`` is checked before any connection (:func:`check_scheduler`).
+- **Scheduler.** ``--scheduler`` is checked before any connection (:func:`check_scheduler`),
+  then its port is probed (:func:`probe_scheduler`): a refused port, or one that accepts
+  but does not speak Dask's protocol, is an error within seconds, not a hang.
 - **The ``__main__`` guard.** A script that calls ``run_campaign`` at its top level
   without ``if __name__ == "__main__":`` is refused at once (:func:`check_main_guard`):
   each worker of a process pool imports the script again, and would run the campaign
@@ -21,6 +23,7 @@ import ast
 import os
 import re
 import signal
+import socket
 import sys
 import threading
 from contextlib import contextmanager
@@ -32,6 +35,12 @@ from .errors import TsgError
 WORKERS_PER_CPU = 2
 #: Schemes of a Dask scheduler address.
 SCHEMES = ("tcp", "tls", "inproc", "ucx", "ws", "wss")
+#: Seconds to reach a scheduler's port (:func:`probe_scheduler`).
+CONNECT_TIMEOUT_S = 5.0
+#: Seconds for a scheduler's first bytes once connected (a Dask server sends its handshake first).
+HANDSHAKE_TIMEOUT_S = 10.0
+#: The port of a tcp:// or tls:// address without one (Dask's default).
+DEFAULT_PORT = 8786
 #: The message's advice for a script without the guard.
 GUARD_ADVICE = ('put the call under `if __name__ == "__main__":` (every worker process of the pool imports the '
                 "script again, and would start the campaign again instead of running its chunks)")
@@ -171,6 +180,41 @@ def check_scheduler(address: str) -> str:
     return s
 
 
+def probe_scheduler(address: str) -> None:
+    """Probe a ``tcp://`` or ``tls://`` scheduler address (checked by :func:`check_scheduler`) before the
+    Dask client connects: its port must accept within :data:`CONNECT_TIMEOUT_S` and (tcp) send its handshake
+    within :data:`HANDSHAKE_TIMEOUT_S` (a Dask server speaks first). Other schemes are left to the client.
+
+    Raises
+    ------
+    TsgError
+        The port refuses or cannot be reached, or accepts and stays silent (not a Dask scheduler).
+    """
+    m = re.fullmatch(r"(?:([A-Za-z][A-Za-z0-9+.-]*)://)?(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+)(?::([0-9]+))?/?",
+                     address.strip())
+    scheme = (m.group(1) or "tcp").lower() if m else ""
+    if m is None or scheme not in ("tcp", "tls"):
+        return
+    host, port = m.group(2).strip("[]"), int(m.group(3) or DEFAULT_PORT)
+    try:
+        sock = socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S)
+    except OSError as exc:
+        why = f"no answer within {CONNECT_TIMEOUT_S:g} s" if isinstance(exc, TimeoutError) else (exc.strerror or exc)
+        raise TsgError(f"--scheduler {address}: cannot connect to {host}:{port} ({why}); is a Dask scheduler "
+                       "running there (`dask scheduler`)? check the address and port") from None
+    with sock:
+        if scheme == "tls":  # the client speaks first in TLS
+            return
+        sock.settimeout(HANDSHAKE_TIMEOUT_S)
+        try:
+            first = sock.recv(1)
+        except OSError:  # a timeout or a reset
+            first = b""
+    if not first:
+        raise TsgError(f"--scheduler {address}: {host}:{port} accepts connections but does not answer as a Dask "
+                       f"scheduler (no handshake within {HANDSHAKE_TIMEOUT_S:g} s); check the address and port")
+
+
 def _guarded(tree: ast.Module, line: int) -> bool | None:
     """Whether the top-level statement at ``line`` is under ``if __name__ == "__main__":`` (None: not found)."""
     def is_guard(node: ast.stmt) -> bool:
@@ -233,4 +277,5 @@ def check_main_guard() -> None:
 
 __all__ = ["WORKERS_PER_CPU", "SCHEMES", "Stopped", "stop_signals", "sigint_blocked", "worker_signals", "stop_pool",
            "cpu_count", "worker_count", "ROW_CELL_BYTES", "ROW_BYTES", "physical_memory", "check_driver_memory",
-           "check_scheduler", "check_main_guard"]
+           "check_scheduler", "probe_scheduler", "CONNECT_TIMEOUT_S", "HANDSHAKE_TIMEOUT_S", "DEFAULT_PORT",
+           "check_main_guard"]

@@ -229,8 +229,15 @@ def out_lock(out: Path) -> Iterator[None]:
 
 
 def is_empty(out: Path) -> bool:
-    """Whether an output folder holds nothing but its lock."""
-    return not out.exists() or all(p.name == LOCK for p in out.iterdir())
+    """Whether an output folder holds nothing but its lock and the run folders ``campaign --only`` writes
+    (``runN/`` holding its ``metrics.json``), so that a campaign may start there."""
+    return not out.exists() or all(p.name == LOCK or _only_run(p) for p in out.iterdir())
+
+
+def _only_run(p: Path) -> bool:
+    """Whether ``p`` is a run folder of ``campaign --only`` (``runN/`` with its metrics.json)."""
+    return re.fullmatch(r"run[0-9]+", p.name) is not None and p.is_dir() and not p.is_symlink() \
+        and (p / "metrics.json").is_file()
 
 
 def manifest(name: str, source: str, sha256: str, runs: int, chunk: int, pins: tuple[Pinned, ...],

@@ -409,6 +409,7 @@ def _cmd_campaign(args: argparse.Namespace) -> int:
             from distributed import Client
         except ImportError:
             raise TsgError(f"--scheduler needs dask distributed: {campaign.EXTRA_INSTALL}") from None
+        campaign_exec.probe_scheduler(address)  # a refused or silent port fails within seconds
         try:
             executor = Client(address, timeout=30)
         except (OSError, TimeoutError, ValueError) as exc:
