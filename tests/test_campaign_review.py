@@ -259,3 +259,29 @@ def test_a_real_scheduler_passes_the_probe():
 
     with distributed.LocalCluster(n_workers=0, processes=False, dashboard_address=None) as cluster:
         campaign_exec.probe_scheduler(cluster.scheduler_address)
+
+
+# M4 ------------------------------------------------------------------------------------
+
+def _driver(tmp_path: Path, *args: str, stdin: str | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, *args], input=stdin, cwd=tmp_path, capture_output=True, text=True,
+                          timeout=300)
+
+
+def test_a_driver_read_from_stdin_is_refused_before_anything_is_written(tmp_path):
+    _write(tmp_path)
+    script = ("from tsgyro_rt.campaign import run_campaign\nif __name__ == '__main__':\n"
+              "    run_campaign('c.toml', 'o', workers=1, plots=False)\n")
+    p = _driver(tmp_path, "-", stdin=script)
+    assert p.returncode != 0
+    assert "read from stdin" in p.stderr and "save the script as a file" in p.stderr
+    assert "__name__" not in p.stderr.splitlines()[-1]  # not the advice on the guard
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_driver_given_with_python_c_runs_its_campaign(tmp_path):
+    _write(tmp_path)
+    p = _driver(tmp_path, "-c", "from tsgyro_rt.campaign import run_campaign\n"
+                                "print(run_campaign('c.toml', 'o', workers=1, plots=False).summary['runs'])")
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.split()[-1] == "4" and (tmp_path / "o" / "summary.json").is_file()

@@ -56,8 +56,8 @@ from .errors import DesignError, TsgError
 from .batch import CONTROLLER_KEYS, LANES, run_batch
 from .resources import gains_dir
 from .scenario import BUILTIN, UNCERTAIN, Scenario, scenario_from_data
-from .campaign_exec import (GUARD_ADVICE, check_driver_memory, check_main_guard, cpu_count, sigint_blocked,
-                            stop_pool, stop_signals, worker_count, worker_signals)
+from .campaign_exec import (GUARD_ADVICE, check_driver_memory, check_main_guard, check_main_importable, cpu_count,
+                            sigint_blocked, stop_pool, stop_signals, worker_count, worker_signals)
 from .campaign_store import (INPUTS, Pinned, changed_inputs, check_build, check_inputs, check_out_path, chunk_meta,
                              combined_sha256, copy_inputs, is_empty, manifest, out_lock, pin_bytes, pin_file,
                              private_copies, scan_chunks, write_chunk_file)
@@ -1258,8 +1258,9 @@ def run_campaign(path: str | Path | Campaign, out: str | Path, executor: Any = N
         ``resume``) or that another campaign writes into, a resume after an input changed
         (naming it), an input that changed during the run (naming it; the report is not
         written), every chunk of the invocation failed (naming the first cause), every run is
-        an invalid sample (naming the first cause; no report), or a call
-        from a script's top level without the ``__main__`` guard.
+        an invalid sample (naming the first cause; no report), a call from a script's top
+        level without the ``__main__`` guard, or (own pool) a driver whose ``__main__`` the
+        workers cannot run again (read from stdin: nothing is written).
     KeyboardInterrupt
         Ctrl-C, SIGTERM or SIGHUP (:class:`~tsgyro_rt.campaign_exec.Stopped`): the pool is
         stopped, only complete chunk files are left.
@@ -1268,6 +1269,8 @@ def run_campaign(path: str | Path | Campaign, out: str | Path, executor: Any = N
 
     if not _is_dask(executor):  # a Dask worker never imports the driver's script; a process pool's does
         check_main_guard()
+    if executor is None:  # the own pool's workers run the driver's __main__ file again
+        check_main_importable()
     _require_pyarrow()
     if str(out).strip() == "":
         raise TsgError("--out: empty folder name; give the campaign's output folder")

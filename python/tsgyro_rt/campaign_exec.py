@@ -15,6 +15,11 @@
   without ``if __name__ == "__main__":`` is refused at once (:func:`check_main_guard`):
   each worker of a process pool imports the script again, and would run the campaign
   again instead of its chunks.
+- **A driver the workers cannot re-import.** A process pool's workers run the driver's
+  ``__main__`` file again as they start; a ``__main__`` read from stdin (``python -``) or
+  from a file that is gone cannot be, and every worker would die: refused before anything
+  is written (:func:`check_main_importable`). ``python -c``, ``python -m``, the interactive
+  interpreter, IPython and Jupyter have no ``__main__`` file to run and work.
 """
 
 from __future__ import annotations
@@ -242,6 +247,35 @@ def _guarded(tree: ast.Module, line: int) -> bool | None:
     return find(tree.body, False)
 
 
+def check_main_importable() -> None:
+    """Refuse a driver whose ``__main__`` the own pool's workers cannot run again as they start.
+
+    ``multiprocessing`` (spawn and forkserver) runs ``__main__.__file__`` in each worker unless
+    ``__main__`` was imported by name (``python -m``); with no ``__file__`` (``python -c``, the
+    interactive interpreter, Jupyter) nothing is run.
+
+    Raises
+    ------
+    TsgError
+        ``__main__.__file__`` is not a file (``<stdin>`` for ``python -``, or a script removed since):
+        the message says to run a script file, ``python -c``, or to give an executor.
+    """
+    import multiprocessing.process
+
+    main = sys.modules.get("__main__")
+    if getattr(getattr(main, "__spec__", None), "name", None) is not None:
+        return
+    path = getattr(main, "__file__", None)
+    if path is None:
+        return
+    full = path if os.path.isabs(path) else os.path.join(multiprocessing.process.ORIGINAL_DIR or os.getcwd(), path)
+    if not os.path.isfile(full):
+        what = "read from stdin" if path == "<stdin>" else f"{full}, which is not a file now"
+        raise TsgError(f"the campaign's worker processes cannot start: each one runs the driver's script again "
+                       f"(__main__: {what}); save the script as a file and run that (python script.py), use "
+                       "python -c, or give an executor (e.g. a dask.distributed Client)")
+
+
 def check_main_guard() -> None:
     """Refuse a call of ``run_campaign`` from the top level of a script without the ``__main__`` guard.
 
@@ -278,4 +312,4 @@ def check_main_guard() -> None:
 __all__ = ["WORKERS_PER_CPU", "SCHEMES", "Stopped", "stop_signals", "sigint_blocked", "worker_signals", "stop_pool",
            "cpu_count", "worker_count", "ROW_CELL_BYTES", "ROW_BYTES", "physical_memory", "check_driver_memory",
            "check_scheduler", "probe_scheduler", "CONNECT_TIMEOUT_S", "HANDSHAKE_TIMEOUT_S", "DEFAULT_PORT",
-           "check_main_guard"]
+           "check_main_guard", "check_main_importable"]
