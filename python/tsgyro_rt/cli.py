@@ -574,8 +574,8 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("replay", help="run the compiled C step over a CSV of step inputs",
                        description="Run the compiled C step over a CSV of inputs (columns "
                                    "y1,y2,r1,r2,r3,r4,v1,v2,v3,v4; header row optional; one row a step) and "
-                                   "write u1..u4,xhat1..xhat4,lhat1,lhat2,status per step (state after the "
-                                   "step, 17 significant digits). lhat starts at 0, xhat at --xhat0 (default 0). "
+                                   "write u1..u4,xhat1..xhat4,lhat1,lhat2,status per step (u1,u2,xhat1..: the forces on x "
+                                   "and y, for a force design; state after the step, 17 significant digits). lhat starts at 0, xhat at --xhat0 (default 0). "
                                    "NaN/Inf cells are allowed: the step reports them in its status.")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--design", metavar="D.toml", help="design file (synthesized now)")

@@ -1,7 +1,7 @@
 """Step replay files (DESIGN.md section 10): CSV of step inputs in, CSV of outputs out.
 
 Input columns ``y1,y2,r1,r2,r3,r4,v1,v2,v3,v4`` (a header row with these names is
-optional), one row a step. Output columns ``u1..u4,xhat1..xhat4,lhat1,lhat2,status``
+optional), one row a step; UTF-8, a leading byte-order mark is skipped. Output columns ``u1..u4,xhat1..xhat4,lhat1,lhat2,status``
 with xhat and lhat the state after the step, every number with 17 significant
 digits (round-trips exactly in double), status the integer status bit set.
 NaN and Inf are valid input cells (the step reports them in its status).
@@ -45,7 +45,7 @@ def read_inputs(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if p.exists() and not p.is_file():
         raise InputError(f"{p}: cannot read: not a regular file")
     try:
-        fh = p.open(newline="", encoding="utf-8")
+        fh = p.open(newline="", encoding="utf-8-sig")  # a BOM (as spreadsheets write) is not part of y1
     except OSError as exc:
         raise InputError(f"{p}: cannot read: {exc.strerror}") from None
     rows: list[list[float]] = []
