@@ -316,3 +316,56 @@ def test_wrong_vectors_and_disturbances_are_tsg_errors_naming_them(case1):
         sysp.updfcn(0.0, np.zeros(4), np.zeros(4), {})
     with pytest.raises(TsgError, match=r"plant: the input \(u1..u4\) must be 4 real numbers, got 2"):
         sysp.updfcn(0.0, np.zeros(4), np.zeros(2), {})
+
+
+NOISY = """\
+name = "noisy"
+design = "{g}/paper_case1.toml"
+header = "{g}/paper_case1.h"
+[[disturbance]]
+kind = "noise"
+rms = [0.5, 0.3]
+bandwidth = 2000.0
+seed = 11
+[[disturbance]]
+kind = "sine"
+amplitude = [0.2, 0.1]
+frequency = [500.0, 700.0]
+[[disturbance]]
+kind = "noise"
+rms = [0.2, 0.4]
+bandwidth = 500.0
+seed = 5
+"""
+
+
+@pytest.mark.filterwarnings("ignore:Unused output")
+def test_the_documented_loop_matches_the_sil_with_noise_terms(monkeypatch):
+    """The docs' recipe, run on a scenario with two noise terms: the python-control loop is the SIL's run."""
+    noisy = scenario.parse_scenario(NOISY.format(g=GAINS.as_posix()), "noisy.toml")
+    monkeypatch.setattr(scenario, "load_scenario", lambda name: noisy)
+    resp, setup = _docs_loop("noisy")
+    run = sil.execute(sil.prepare(noisy, duration=setup.steps * setup.h))
+    X = resp.outputs[:4].T
+    scale = np.abs(run.X).max()
+    assert X.shape == run.X.shape and np.abs(X - run.X).max() / scale <= 1e-9
+    quiet = sil.execute(sil.prepare(scenario.parse_scenario(NOISY.format(g=GAINS.as_posix()).split("[[")[0], "q"),
+                                    duration=setup.steps * setup.h))
+    assert np.abs(quiet.X - run.X).max() / scale > 1e-5  # the noise matters: the match is not of a quiet loop
+
+
+def test_a_single_time_call_with_a_noise_term_is_refused_and_the_sil_disturbance_varies():
+    from tsgyro_rt.interop_control import sil_disturbance
+
+    noisy = scenario.parse_scenario(NOISY.format(g=GAINS.as_posix()), "noisy.toml")
+    with pytest.raises(TsgError, match="sil_disturbance"):
+        noisy.disturbance(np.array([0.0]))
+    h, S = 1e-5, 4
+    d = sil_disturbance(noisy, h, S)
+    grid = np.arange(2000) * h / (2 * S)
+    vals = np.array([d(t) for t in grid])
+    assert np.array_equal(vals, np.array([d(t) for t in grid]))  # pure: the same values on a second pass
+    sine = sum(t.sample(grid) for t in noisy.disturbances if t.kind == "sine")
+    assert np.std(vals - sine, axis=0).min() > 0.05  # the noise is not frozen
+    with pytest.raises(TsgError, match="grid"):
+        d(0.3 * h / (2 * S))

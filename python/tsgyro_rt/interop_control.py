@@ -7,6 +7,8 @@ here is called, not when this module is imported.
   (dt = h) whose state is the controller's (xhat, lhat);
 - :func:`plant_system`: the nonlinear gyroscope integrated with RK4 over a period
   (:class:`tsgyro_rt.plant.Plant`, u held), as a discrete ``NonlinearIOSystem``;
+- :func:`sil_disturbance`: a scenario's disturbance as the SIL applies it (its noise
+  terms drawn on the SIL's half-substep grid from the SIL's own random streams);
 - :func:`error_systems`: the per-rule continuous ``StateSpace`` models of the
   observer error and of the combined observer-DOB error.
 
@@ -18,6 +20,7 @@ r_k, v_k and held over [t_k, t_k+1), exactly the SIL's order.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -31,6 +34,7 @@ from .model import C, E, Coefficients, error_dob_matrix
 from .model import coefficients as coefficients_of
 from .params import StepParams, from_synthesis
 from .plant import Plant
+from .scenario import Scenario
 from .synth import SynthesisResult, synthesize
 
 #: Input names of the controller system, in order.
@@ -185,7 +189,99 @@ def controller_system(design: str | Path | Design | StepParams, precision: str =
                                 states=list(CONTROLLER_STATES), dt=float(ctl.params.h), name=name)
 
 
-def plant_system(coefficients: Coefficients | Design | str | Path, disturbance: Callable[[float], Any] | None = None,
+class _SilDisturbance:
+    """A scenario's disturbance on the SIL's grid (:func:`sil_disturbance`): a pure function of t."""
+
+    def __init__(self, sc: Scenario, h: float, substeps: int) -> None:
+        from .controller import core_module
+        from .sil import SEED_MASK
+
+        core = core_module("double")
+        self._ffi, self._lib = core.ffi, core.lib
+        self._dt = float(h) / (2 * int(substeps))  # the grid of the RK4 stage times
+        self._det = tuple(t for t in sc.disturbances if t.kind != "noise")
+        self._noise = []  # per noise term: [rms, a, b, generator, values so far (2, m)]
+        for term in (t for t in sc.disturbances if t.kind == "noise"):
+            g = self._ffi.new("tsg_rng_t *")
+            self._lib.tsg_rng_seed(g, term.seed & SEED_MASK, self._lib.TSG_RNG_DISTURBANCE)
+            a = math.exp(-term.bandwidth * self._dt)
+            self._noise.append([np.asarray(term.rms, dtype=float), a, math.sqrt(1.0 - a * a), g, np.zeros((2, 0))])
+
+    def _values(self, term: list[Any], j: int) -> np.ndarray:
+        """z at grid point j of a noise term (its process drawn up to there, as the C loop draws it)."""
+        from scipy.signal import lfilter
+
+        rms, a, b, g, z = term
+        if j >= z.shape[1]:
+            count = max(j + 1 - z.shape[1], 4096)
+            buf = self._ffi.new("double[]", 2 * count)
+            self._lib.tsg_rng_normals(g, count, buf)  # count pairs (x, y): two normals per grid point
+            w = np.frombuffer(self._ffi.buffer(buf), dtype=np.float64).reshape(count, 2).T.copy()
+            if z.shape[1] == 0:  # z_0 standard normal (stationary start), then z_m = a z_(m-1) + b w_m
+                first, w, zi = w[:, :1], w[:, 1:], a * w[:, :1]
+            else:
+                first, zi = w[:, :0], a * z[:, -1:]
+            rest = lfilter([b], [1.0, -a], w, axis=1, zi=zi)[0] if w.shape[1] else w
+            term[4] = z = np.hstack([z, first, rest])
+        return z[:, j]
+
+    def __call__(self, t: float) -> np.ndarray:
+        tt = np.array([float(t)])
+        out = np.zeros((1, 2))
+        for term in self._det:
+            out += term.sample(tt)
+        d = out[0]
+        if self._noise:
+            x = float(t) / self._dt
+            j = int(round(x))
+            if not (j >= 0 and abs(x - j) <= 1e-6 * max(1.0, x)):
+                raise TsgError(f"sil_disturbance: t = {t!r} is not a point of the SIL's grid (multiples of "
+                               f"h / (2 substeps) = {self._dt!r}), where its noise terms are defined")
+            for term in self._noise:
+                d = d + term[0] * self._values(term, j)
+        return d
+
+
+def sil_disturbance(sc: Scenario, h: float, substeps: int) -> Callable[[float], np.ndarray]:
+    """A scenario's disturbance ``d(t) -> [dx, dy]`` as the SIL applies it, for :func:`plant_system`.
+
+    Its sine and step terms are evaluated at t. Its noise terms are the SIL's own
+    processes: drawn on the SIL's grid of the RK4 stage times, t_j = j h / (2 substeps),
+    from the SIL's random streams (the C generator, seeded from each term's seed as
+    ``tsgyro-rt sil`` seeds it), so that a python-control loop with this plant matches
+    the SIL with noise as it does without. The function is pure (a value is drawn once
+    and kept): it may be called any number of times, at any grid point, in any order.
+
+    Parameters
+    ----------
+    sc : Scenario
+    h : float
+        The sample period of the run (``sil.prepare(sc).h``).
+    substeps : int
+        RK4 steps per period (``sil.prepare(sc).substeps``).
+
+    Returns
+    -------
+    callable
+        ``d(t)``, shape (2,). With a noise term, a t that is not a grid point is a TsgError.
+
+    Raises
+    ------
+    TsgError
+        h not a number > 0 or substeps not an integer >= 1.
+    """
+    if not isinstance(sc, Scenario):
+        raise TsgError(f"sil_disturbance: sc must be a Scenario, got {type(sc).__name__}")
+    if isinstance(h, (bool, np.bool_)) or not isinstance(h, (int, float, np.integer, np.floating)) \
+            or not (np.isfinite(h) and h > 0):
+        raise TsgError(f"sil_disturbance: h must be a sample period > 0, got {h!r}")
+    if isinstance(substeps, (bool, np.bool_)) or not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
+        raise TsgError(f"sil_disturbance: substeps must be an integer >= 1, got {substeps!r}")
+    return _SilDisturbance(sc, float(h), int(substeps))
+
+
+def plant_system(coefficients: Coefficients | Design | str | Path,
+                 disturbance: Callable[[float], Any] | Scenario | None = None,
                  substeps: int = 4, *, h: float | None = None, name: str = "plant") -> Any:
     """The RK4-discretized nonlinear plant as a discrete python-control system.
 
@@ -197,9 +293,12 @@ def plant_system(coefficients: Coefficients | Design | str | Path, disturbance: 
     ----------
     coefficients : Coefficients, Design, str or Path
         The plant's coefficients, or a design (file) whose plant and h are taken.
-    disturbance : callable, optional
-        ``disturbance(t) -> [dx, dy]`` on the force rows (default none). For a scenario
-        ``sc``: ``lambda t: sc.disturbance(np.array([t]))[0]``.
+    disturbance : callable or Scenario, optional
+        ``disturbance(t) -> [dx, dy]`` on the force rows (default none), or a scenario
+        ``sc``, whose disturbance is then :func:`sil_disturbance` ``(sc, h, substeps)``:
+        the SIL's, its noise terms included. (``sc.disturbance(np.array([t]))`` is not
+        it: :meth:`~tsgyro_rt.scenario.Scenario.disturbance` takes a whole grid, and
+        refuses a single time when the scenario has a noise term.)
     substeps : int
         RK4 steps per period (>= 1).
     h : float, optional
@@ -221,9 +320,9 @@ def plant_system(coefficients: Coefficients | Design | str | Path, disturbance: 
         state, input or disturbance value of the wrong length when the system is evaluated.
     """
     _check_name("plant_system", name)
-    if disturbance is not None and not callable(disturbance):
-        raise TsgError(f"plant_system: disturbance must be a function of t returning [dx, dy] (or None), got "
-                       f"{type(disturbance).__name__}")
+    if disturbance is not None and not callable(disturbance) and not isinstance(disturbance, Scenario):
+        raise TsgError(f"plant_system: disturbance must be a function of t returning [dx, dy], a Scenario (or "
+                       f"None), got {type(disturbance).__name__}")
     if isinstance(h, (bool, np.bool_)) or not (h is None or isinstance(h, (int, float, np.integer, np.floating))):
         raise TsgError(f"plant_system: h must be a sample period > 0 (a number), got {type(h).__name__} {h!r}")
     if isinstance(substeps, (bool, np.bool_)) or not (isinstance(substeps, (int, np.integer)) and substeps >= 1):
@@ -245,6 +344,8 @@ def plant_system(coefficients: Coefficients | Design | str | Path, disturbance: 
         raise TsgError(f"plant_system: h must be a sample period > 0 (give h=... with Coefficients), got {h}")
     plant = Plant(coef, int(substeps))
     period = float(h)
+    if isinstance(disturbance, Scenario):
+        disturbance = sil_disturbance(disturbance, period, int(substeps))
     zero = np.zeros(2)
 
     def dist(t: float) -> np.ndarray:
@@ -328,5 +429,5 @@ def error_systems(result: SynthesisResult) -> ErrorSystems:
     return ErrorSystems(observer=tuple(observer), dob=tuple(dob))
 
 
-__all__ = ["CONTROLLER_INPUTS", "CONTROLLER_STATES", "PLANT_STATES", "controller_system", "plant_system",
+__all__ = ["CONTROLLER_INPUTS", "CONTROLLER_STATES", "PLANT_STATES", "controller_system", "plant_system", "sil_disturbance",
            "ErrorSystems", "error_systems"]

@@ -19,7 +19,7 @@ import numpy as np
 
 from ._toml import loads_toml, read_toml_text
 from .design import TableReader
-from .errors import DesignError
+from .errors import DesignError, TsgError
 from .model import Coefficients
 from .params import StepParams, plant_input
 from .plant import Plant
@@ -143,7 +143,10 @@ class DisturbanceTerm:
         return self.sample_columns(t).T
 
     def sample_columns(self, t: np.ndarray) -> np.ndarray:
-        """:meth:`sample` transposed, shape (2, len(t)): one row an axis (numpy runs faster along rows)."""
+        """:meth:`sample` transposed, shape (2, len(t)): one row an axis (numpy runs faster along rows).
+
+        A ``noise`` term needs the whole grid: a single time is a TsgError (see
+        :func:`tsgyro_rt.interop_control.sil_disturbance` for a function of t)."""
         t = np.asarray(t, dtype=float)
         if self.kind == "sine":  # amplitude * sin(t * frequency + phase), as numpy would broadcast it
             ph = np.multiply.outer(self.frequency, t)
@@ -153,6 +156,10 @@ class DisturbanceTerm:
             return ph
         if self.kind == "step":
             return np.where((t >= self.time)[None, :], self.amplitude[:, None], 0.0)
+        if len(t) == 1:  # a process on a uniform grid: one time has no grid (it would freeze the noise)
+            raise TsgError("a noise disturbance term is a process on a uniform grid: give the whole grid (two or "
+                           "more times), or for a function of t as the SIL applies it (e.g. a python-control "
+                           "plant) use tsgyro_rt.interop_control.sil_disturbance(sc, h, substeps)")
         dt = float(t[1] - t[0]) if len(t) > 1 else 1.0
         return NoiseStream(self, dt).take_columns(len(t))
 
@@ -160,9 +167,10 @@ class DisturbanceTerm:
 class NoiseStream:
     """The ``noise`` term of a disturbance on a uniform grid, drawn in consecutive pieces (numpy's generator).
 
-    This is the numpy model of the term (:meth:`Scenario.disturbance`, python-control
-    systems); the SIL loop draws its own stream in C (the same process, the generator of
-    DESIGN.md section 7.1), so the two agree in distribution, not value for value.
+    This is the numpy model of the term (:meth:`Scenario.disturbance`); the SIL loop
+    draws its own stream in C (the same process, the generator of DESIGN.md section 7.1),
+    so the two agree in distribution, not value for value. The SIL's stream itself, as a
+    function of t: :func:`tsgyro_rt.interop_control.sil_disturbance`.
 
     Exact discretization of a stationary Ornstein-Uhlenbeck process: ``out[0] = w[0]``,
     ``out[m] = a out[m-1] + sqrt(1 - a^2) w[m]`` with ``a = exp(-bandwidth dt)`` and w
@@ -309,7 +317,11 @@ class Scenario:
         return DisturbanceStream(self.disturbances, dt)
 
     def disturbance(self, t: np.ndarray) -> np.ndarray:
-        """Sum of the disturbance terms at times t, shape (len(t), 2)."""
+        """Sum of the disturbance terms at the uniform times t, shape (len(t), 2).
+
+        A noise term is drawn on the grid t (numpy's generator: the SIL's values agree in
+        distribution); a single time with a noise term is a TsgError. For ``d(t)`` as the SIL
+        applies it: :func:`tsgyro_rt.interop_control.sil_disturbance`."""
         out = np.zeros((len(t), 2))
         for term in self.disturbances:
             out += term.sample(t)
