@@ -203,14 +203,12 @@ def test_invalid_samples_are_rows_with_an_error(tmp_path):
 
 
 def test_cli_names_only_the_folders_it_wrote(tmp_path, capsys):
-    # every sample invalid: no run to reproduce (no worst/), and --no-plots: no figures/
-    f = _write(tmp_path, SMALL.replace('"x0" = { uniform = [-0.01, 0.01] }',
-                                       '"plant_uncertainty.a1" = { uniform = [-1.6, -1.4] }')
-               .replace("runs = 4", "runs = 1"))
+    # --no-plots: no figures/ (a campaign whose every sample is invalid writes no report: exit 2)
+    f = _write(tmp_path, SMALL.replace("runs = 4", "runs = 1"))
     assert main(["campaign", str(f), "--out", str(tmp_path / "out"), "--workers", "1", "--no-plots"]) == 0
     wrote = [x for x in capsys.readouterr().out.splitlines() if x.startswith("wrote ")]
-    assert wrote == [f"wrote {tmp_path / 'out'}/: runs/ (Parquet), summary.json, report.txt"]
-    assert not (tmp_path / "out" / "worst").exists() and not (tmp_path / "out" / "figures").exists()
+    assert wrote == [f"wrote {tmp_path / 'out'}/: runs/ (Parquet), summary.json, report.txt, worst/"]
+    assert (tmp_path / "out" / "worst").is_dir() and not (tmp_path / "out" / "figures").exists()
 
 # --------------------------------------------------------------------------------------
 # faults

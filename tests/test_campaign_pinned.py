@@ -144,7 +144,7 @@ def test_every_chunk_file_carries_the_campaigns_hash_and_run_range(reference):
     for i in range(3):
         meta = json.loads(pq.read_schema(campaign.chunk_path(res.out, i)).metadata[b"tsgyro_rt.campaign"])
         assert meta == {"campaign": camp.sha256, "runs_total": 6, "chunk_size": 2, "chunk": i,
-                        "runs": [2 * i, 2 * i + 1]}
+                        "runs": [2 * i, 2 * i + 1], "tsgyro_rt": campaign.build_identity()}
     ledger = [json.loads(x) for x in (res.out / "chunks.jsonl").read_text().splitlines()]
     assert sorted(e["file"] for e in ledger) == [f"chunk-00000{i}.parquet" for i in range(3)]
     for e in ledger:
