@@ -1501,5 +1501,5 @@ __all__ = ["EXTRA_INSTALL", "GAMMA", "MAX_RUNS", "CHUNKS_PER_WORKER", "MAX_CHUNK
            "noise_seed", "Param", "Campaign", "metric_columns", "parse_campaign", "load_campaign", "run_values", "run_document",
            "run_scenario", "toml_text", "run_scenario_text", "chunk_runs", "run_chunk", "schema", "chunk_path",
            "read_rows", "wilson", "summarize", "report_text", "write_figures", "worst_runs", "CampaignResult",
-           "progress_printer", "check_printer", "build_identity", "default_chunk", "check_manifest", "run_campaign", "localized", "RUN_BYTES",
-           "MAX_CHUNK_RUNS"]
+           "progress_printer", "check_printer", "build_identity", "default_chunk", "check_manifest", "run_campaign",
+           "localized", "RUN_BYTES", "MAX_CHUNK_RUNS"]

@@ -429,5 +429,6 @@ def error_systems(result: SynthesisResult) -> ErrorSystems:
     return ErrorSystems(observer=tuple(observer), dob=tuple(dob))
 
 
-__all__ = ["CONTROLLER_INPUTS", "CONTROLLER_STATES", "PLANT_STATES", "controller_system", "plant_system", "sil_disturbance",
+__all__ = ["CONTROLLER_INPUTS", "CONTROLLER_STATES", "PLANT_STATES", "controller_system", "plant_system",
+           "sil_disturbance",
            "ErrorSystems", "error_systems"]
