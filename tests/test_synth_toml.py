@@ -108,3 +108,13 @@ def test_every_toml_format_goes_through_the_one_reader():
     users = sorted(p.name for p in pkg.glob("*.py")
                    if re.search(r"import tomllib|tomllib\.load", p.read_text(encoding="utf-8")))
     assert users == ["_toml.py"], users
+
+
+def test_the_too_deep_message_names_a_short_key_path(tmp_path):
+    from tsgyro_rt._toml import loads_toml
+    from tsgyro_rt.errors import DesignError
+
+    with pytest.raises(DesignError) as exc:
+        loads_toml(".".join(["a"] * 150) + " = 1\n", "f.toml")
+    msg = str(exc.value)
+    assert msg.startswith("f.toml: a.a.a... is nested too deep; ") and len(msg) < 120, msg

@@ -71,6 +71,14 @@ def _too_deep(data: Any) -> str | None:
     return None
 
 
+def _short_path(where: str, parts: int = 3) -> str:
+    """A key path for a message: its first ``parts`` keys (``a.b.c...``), without array indices."""
+    keys = where.split("[")[0].split(".") if where.split("[")[0] else []
+    if not keys:
+        return "a value"
+    return ".".join(keys[:parts]) + ("..." if len(keys) > parts else "")
+
+
 def loads_toml(text: str, source: str) -> dict[str, Any]:
     """Parse a TOML document.
 
@@ -102,7 +110,7 @@ def loads_toml(text: str, source: str) -> dict[str, Any]:
         raise DesignError(f"{source}: values nested too deep for the TOML parser; {limit}") from None
     where = _too_deep(data)
     if where is not None:  # what the parser took, the checks and writers after it need not recurse through
-        raise DesignError(f"{source}: {where.split('[')[0] or 'a value'} is nested too deep; {limit}")
+        raise DesignError(f"{source}: {_short_path(where)} is nested too deep; {limit}")
     return data
 
 
