@@ -82,9 +82,8 @@ def test_a_folder_without_metrics_json_is_not_an_earlier_run(tmp_path, capsys):
 
 def test_a_folder_holding_the_scenario_file_is_not_replaced(tmp_path, capsys):
     out = tmp_path / "o"
-    out.mkdir()
-    (out / "metrics.json").write_text("{}")
-    f = scenario(out, name="metrics.json")  # an earlier run's folder, in all appearance, that holds the input
+    assert main(["sil", "paper_case1", *SHORT, "--out", str(out), "--no-plots"]) == 0
+    f = scenario(out, name="report.txt")  # a file of the earlier run, in all appearance, that is the input now
     assert main(["sil", str(f), *SHORT, "--out", str(out), "--no-plots"]) == 2
     assert "an input or the current folder" in one_line_error(capsys)
     assert f.is_file()
@@ -273,3 +272,15 @@ def test_campaign_only_replaces_its_run_folder_as_a_whole(tmp_path, capsys):
     err = one_line_error(capsys)
     assert "holds 'mine.txt', which is not a file of a run; give an empty or new folder" in err
     assert "--force" not in err
+
+
+def test_a_header_whose_sample_period_and_h_differ_is_refused(tmp_path, capsys):
+    h = tmp_path / "h2.h"
+    h.write_text((GAINS / "paper_case1.h").read_text().replace(
+        "#define TSG_PAPER_CASE1_SAMPLE_PERIOD TSG_R(1e-05)", "#define TSG_PAPER_CASE1_SAMPLE_PERIOD TSG_R(2e-05)"))
+    f = tmp_path / "s.toml"
+    f.write_text(f'design = "{GAINS / "paper_case1.toml"}"\nheader = "{h}"\n')
+    assert main(["sil", str(f), *SHORT, "--out", str(tmp_path / "o"), "--no-plots"]) == 2
+    err = one_line_error(capsys)
+    assert f"{h}: TSG_PAPER_CASE1_SAMPLE_PERIOD is 2e-05 but TSG_PAPER_CASE1_PARAMS_INIT sets .h = 1e-05" in err
+    assert not (tmp_path / "o").exists()

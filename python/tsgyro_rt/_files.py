@@ -21,6 +21,9 @@ from typing import IO, Any, Iterable, Iterator
 
 from .errors import InputError
 
+#: The identity of a folder entry: (device, inode, mode, size, mtime in ns), of the entry itself (a link not followed).
+Ident = tuple[int, int, int, int, int]
+
 
 def json_text(obj: Any, indent: int | None = 1, sort_keys: bool = False) -> str:
     """``obj`` as strict JSON text (RFC 8259), with a trailing newline.
@@ -280,7 +283,16 @@ class StagedFiles:
     With ``replace=FOLDER`` the files of that folder are staged in a new sibling folder
     (``.FOLDER.XXXX.part``) that replaces FOLDER as a whole at the commit (the earlier
     folder is renamed aside, the new one into its place, then the earlier one deleted):
-    no file of an earlier run is left beside the new ones (see :func:`check_run_folder`).
+    no file of an earlier run is left beside the new ones (see :func:`plan_run_folder`).
+    Only the entries of ``owned`` (an earlier run's files, as :func:`earlier_run` finds
+    them; default: the folder's entries when the object is made) go with the earlier
+    folder: anything that appeared or changed meanwhile is moved into the new folder
+    (:attr:`notes` says so), and the new folder gets the earlier one's permissions and,
+    where allowed, its owner and group.
+
+    With ``into=FOLDER`` (``--force``) the files of that folder are written in place, but
+    never through a symbolic link and never over a file that is not one of ``owned``
+    (refused, naming it, when the file is staged and again at the commit).
 
     Examples
     --------
@@ -289,12 +301,19 @@ class StagedFiles:
     ...     st.commit()
     """
 
-    def __init__(self, inputs: Iterable[str | Path | None] = (), replace: Path | None = None) -> None:
+    def __init__(self, inputs: Iterable[str | Path | None] = (), replace: Path | None = None,
+                 into: Path | None = None, owned: dict[str, Ident] | None = None) -> None:
         self._tmps: list[tuple[Path, Path]] = []
         self._made: list[Path] = []
         self._inputs = [Path(p) for p in inputs if p is not None]
         self._folder = None if replace is None else Path(os.path.realpath(replace))  # a link's target is swapped
+        self._into = None if into is None else Path(os.path.abspath(into))
+        if owned is None:  # the folder's entries now: only these may be deleted or overwritten at the commit
+            owned = entries(self._folder) if self._folder is not None else {}
+        self._owned = dict(owned)
         self._stage: Path | None = None
+        #: What the commit did beside the asked for (a file kept that appeared in the replaced folder), for the user.
+        self.notes: list[str] = []
 
     def __enter__(self) -> StagedFiles:
         return self
@@ -316,6 +335,21 @@ class StagedFiles:
         for inp in self._inputs:
             if _same_file(inp, target):
                 raise InputError(f"{target} is the input {inp}; writing it would overwrite the input")
+
+    def _in_place(self, target: Path) -> bool:
+        return self._into is not None and Path(os.path.abspath(target.parent)) == self._into
+
+    def _check_owned(self, target: Path) -> None:
+        """Refuse ``target`` in the folder written in place if it exists and is not a file of the earlier run."""
+        try:
+            now: Ident | None = _ident(target.lstat())
+        except FileNotFoundError:
+            now = None
+        if now is not None and self._owned.get(target.name) != now:
+            kind = " (a symbolic link)" if stat.S_ISLNK(now[2]) else ""
+            raise InputError(f"{target}{kind}: is not a file of an earlier run (it is not listed in that run's "
+                             "files, or changed since), and is not overwritten; move or rename it, or give "
+                             "another folder")
 
     def _staged_dir(self, target: Path) -> Path | None:
         """The folder of the staging copy of the replaced folder that ``target`` goes to (None: not inside it)."""
@@ -343,8 +377,12 @@ class StagedFiles:
         InputError
             If the target cannot be written.
         """
-        self._check(target)
-        target = _write_target(target)  # a symbolic link is written through and stays a link
+        if self._in_place(target):  # never written through a link, never over a file of no earlier run
+            self._check_owned(target)
+            self._check(target)
+        else:
+            self._check(target)
+            target = _write_target(target)  # a symbolic link is written through and stays a link
         try:
             folder = self._staged_dir(target)
             if folder is None:
@@ -393,6 +431,11 @@ class StagedFiles:
         with self.open(target, "wb") as fh:
             fh.write(data)
 
+    def names_in(self, folder: Path) -> list[str]:
+        """The names of the files staged so far for ``folder``."""
+        real = os.path.realpath(folder)
+        return [t.name for _, t in self._tmps if os.path.realpath(t.parent) == real]
+
     def commit(self) -> list[Path]:
         """Rename every temporary file into place (and the staged folder over the replaced one); returns the targets.
 
@@ -406,6 +449,10 @@ class StagedFiles:
         done: list[Path] = []
         staged = [(tmp, t) for tmp, t in self._tmps if self._stage is not None and self._stage in tmp.parents]
         target: Path | None = None
+        for tmp, target in self._tmps:  # a file that appeared meanwhile: refused before anything is renamed
+            if self._in_place(target):
+                self._check_owned(target)
+        target = None
         try:
             for tmp, target in self._tmps:
                 os.chmod(tmp, 0o666 & ~umask)
@@ -413,7 +460,8 @@ class StagedFiles:
                 for folder in (self._stage, *(p for p in self._stage.rglob("*") if p.is_dir())):
                     os.chmod(folder, 0o777 & ~umask)
                 target = self._folder
-                _swap_folder(self._stage, self._folder)
+                _keep_mode(self._folder, self._stage)
+                self.notes += _swap_folder(self._stage, self._folder, self._owned)
                 self._stage = None
                 done += [t for _, t in staged]
             for tmp, target in self._tmps:
@@ -446,15 +494,55 @@ class StagedFiles:
         self._made = []
 
 
-def _swap_folder(new: Path, folder: Path) -> None:
+def _ident(st: os.stat_result) -> Ident:
+    return (st.st_dev, st.st_ino, st.st_mode, st.st_size, st.st_mtime_ns)
+
+
+def entries(folder: Path | None) -> dict[str, Ident]:
+    """Name -> identity (device, inode, mode, size, mtime) of each entry of ``folder`` (links not followed)."""
+    out: dict[str, Ident] = {}
+    if folder is None or not folder.is_dir():
+        return out
+    for p in folder.iterdir():
+        try:
+            out[p.name] = _ident(p.lstat())
+        except FileNotFoundError:
+            pass
+    return out
+
+
+def _keep_mode(folder: Path, new: Path) -> None:
+    """Give ``new`` the permissions (setgid too) and, where allowed, the owner and group of ``folder``."""
+    try:
+        st = os.stat(folder)
+    except FileNotFoundError:
+        return
+    os.chmod(new, stat.S_IMODE(st.st_mode))
+    if hasattr(os, "chown"):
+        try:
+            os.chown(new, st.st_uid, st.st_gid)
+        except OSError:  # not the owner's to give: the user's own, as a new folder
+            pass
+
+
+def _swap_folder(new: Path, folder: Path, owned: dict[str, Ident]) -> list[str]:
     """Put the folder ``new`` in the place of ``folder`` (which may not exist), deleting the earlier one.
 
     The earlier folder is renamed aside first and back if the second rename fails; a
-    reader sees the earlier folder or the new one, never a mix of their files.
+    reader sees the earlier folder or the new one, never a mix of their files. Only the
+    entries of ``owned`` (an earlier run's files, unchanged) are deleted with it: an
+    entry that appeared or changed meanwhile is moved into the new folder, or, where the
+    new folder has that name, refused before the swap (nothing replaced). Returns a note
+    for each entry kept.
     """
     if not folder.exists():
         os.rename(new, folder)
-        return
+        return []
+    foreign = [n for n, i in entries(folder).items() if owned.get(n) != i]
+    clash = [n for n in foreign if os.path.lexists(new / n)]
+    if clash:
+        raise InputError(f"{folder / clash[0]}: appeared or changed while the run went and is not a file of the "
+                         f"earlier run, and the run writes that name; nothing replaced (move it and run again)")
     old = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".old", dir=folder.parent))
     os.rename(folder, old / folder.name)
     try:
@@ -462,20 +550,58 @@ def _swap_folder(new: Path, folder: Path) -> None:
     except OSError:
         os.rename(old / folder.name, folder)
         raise
-    shutil.rmtree(old, ignore_errors=True)
+    notes, kept = [], False
+    for n, i in entries(old / folder.name).items():  # again, set aside: nobody writes there now
+        if owned.get(n) == i:
+            continue
+        if os.path.lexists(folder / n):
+            kept = True
+            notes.append(f"{old / folder.name / n}: appeared while the run went, and the new {folder} has that "
+                         "name: the earlier folder is kept there")
+        else:
+            os.rename(old / folder.name / n, folder / n)
+            notes.append(f"{folder / n}: appeared while the run went; kept (it is not a file of the earlier run)")
+    if not kept:
+        shutil.rmtree(old, ignore_errors=True)
+    return notes
 
 
-def check_run_folder(folder: Path, known: Iterable[str], marker: str, force: bool = False,
-                     inputs: Iterable[str | Path | None] = (), force_option: str | None = "--force") -> bool:
-    """Whether an output folder is replaced as a whole (True) or written into (False, ``force``).
+def earlier_run(folder: Path, known: Iterable[str], marker: str) -> dict[str, Ident]:
+    """The files of an earlier run in ``folder``: name -> identity (empty: no earlier run).
 
-    A folder that does not exist, is empty, or holds an earlier run (``marker``, e.g.
-    ``metrics.json``, and only files named in ``known``) is replaced as a whole
-    (:class:`StagedFiles` with ``replace=folder``). A folder that holds anything else is
-    refused unless ``force``. With ``force`` the run's files are written into a folder
-    that is not empty, its other files kept (:func:`remove_stale` deletes the earlier
-    run's files that this run does not write); this also serves where the folder's
-    parent is not writable (the replacement is staged there).
+    An earlier run is a ``marker`` (a regular file, e.g. ``metrics.json``) whose JSON
+    object lists the files that run wrote under ``"files"``; its files are those listed
+    that are named in ``known`` and are regular files (not links), and the marker.
+    """
+    mark = folder / marker
+    try:
+        if mark.is_symlink() or not mark.is_file() or mark.stat().st_size > MAX_INPUT_BYTES:
+            return {}
+        listed = json.loads(mark.read_text(encoding="utf-8")).get("files")
+    except (OSError, ValueError, AttributeError):
+        return {}
+    if not isinstance(listed, list):
+        return {}
+    names = {n for n in listed if isinstance(n, str) and n in set(known)} | {marker}
+    ents = entries(folder)
+    return {n: ents[n] for n in names if n in ents and stat.S_ISREG(ents[n][2])}
+
+
+def plan_run_folder(folder: Path, known: Iterable[str], marker: str, force: bool = False,
+                    inputs: Iterable[str | Path | None] = (),
+                    force_option: str | None = "--force",
+                    writes: Iterable[str] | None = None) -> tuple[bool, dict[str, Ident]]:
+    """Whether an output folder is replaced as a whole (True) or written into (False, ``force``), and the files
+    of the earlier run in it (:func:`earlier_run`): the only ones a run may delete or overwrite.
+
+    A folder that does not exist, is empty, or holds an earlier run and nothing else is
+    replaced as a whole (:class:`StagedFiles` with ``replace=folder``). A folder that
+    holds anything else is refused unless ``force``. With ``force`` the run's files are
+    written into a folder that is not empty (:class:`StagedFiles` with ``into=folder``),
+    its other files kept: a file with the name of one this run writes (``writes``) that
+    is not the earlier run's is refused (never overwritten, a link never written
+    through); :func:`remove_stale` deletes the earlier run's files that this run did not
+    write. This also serves where the folder's parent is not writable.
 
     Parameters
     ----------
@@ -483,12 +609,14 @@ def check_run_folder(folder: Path, known: Iterable[str], marker: str, force: boo
     known : iterable of str
         The names of the files a run writes.
     marker : str
-        The file whose presence marks a folder as a run's.
+        The file that marks a folder as a run's and lists its files.
     force : bool
     inputs : iterable of Path
         The command's inputs: a folder that holds one (or the current folder) is not replaced.
     force_option : str or None
         The command's option that sets ``force``, for the messages (None: it has none).
+    writes : iterable of str, optional
+        The names this run writes (default: ``known``).
 
     Raises
     ------
@@ -498,15 +626,30 @@ def check_run_folder(folder: Path, known: Iterable[str], marker: str, force: boo
     hint = f", or {force_option} to write into it (its other files are kept)" if force_option else ""
     check_output_dir(folder)
     if not folder.exists():
-        return True
-    names = sorted(p.name for p in folder.iterdir())
+        return True, {}
+    writes = set(known if writes is None else writes)
     known = set(known)
-    foreign = [n for n in names if n not in known or not (folder / n).is_file() or (folder / n).is_symlink()]
+    owned = earlier_run(folder, known, marker)
+    names = sorted(p.name for p in folder.iterdir())
+    foreign = [n for n in names if n not in owned]
     if names and force:  # asked for: written in place (also where the folder's parent is not writable)
-        return False
-    if names and (foreign or marker not in names):
-        what = (f"{foreign[0]!r}, which is not a file of a run" if foreign else
-                f"files but no {marker}, so it is not the folder of an earlier run")
+        for n in foreign:
+            if n in writes:
+                link = " (a symbolic link)" if (folder / n).is_symlink() else ""
+                raise InputError(f"{folder / n}{link}: has the name of an output but is not a file of an earlier "
+                                 f"run (its {marker} does not list it), and is not overwritten; move or rename "
+                                 "it, or give another folder")
+        return False, owned
+    if foreign:
+        other = [n for n in foreign if n not in known]
+        if other:
+            what = f"{other[0]!r}, which is not a file of a run"
+        elif marker not in names:
+            what = f"files but no {marker}, so it is not the folder of an earlier run"
+        elif marker not in owned:
+            what = f"a {marker} that lists no files of a run, so it is not the folder of an earlier run"
+        else:
+            what = f"{foreign[0]!r}, which is not a file of the earlier run (its {marker} does not list it)"
         raise InputError(f"{folder}: holds {what}; give an empty or new folder{hint}")
     real = Path(os.path.realpath(folder))
     for p in [Path(x) for x in inputs if x is not None] + [Path.cwd()]:
@@ -514,19 +657,29 @@ def check_run_folder(folder: Path, known: Iterable[str], marker: str, force: boo
         if rp == real or real in rp.parents:
             raise InputError(f"{folder}: holds {p} (an input or the current folder), and the folder is replaced "
                              f"as a whole; give another folder{hint}")
-    return True
+    return True, owned
 
 
-def remove_stale(folder: Path, names: Iterable[str]) -> list[str]:
-    """Delete the files ``names`` in ``folder`` that exist (an earlier run's files that this run did not write)."""
+def check_run_folder(folder: Path, known: Iterable[str], marker: str, force: bool = False,
+                     inputs: Iterable[str | Path | None] = (), force_option: str | None = "--force") -> bool:
+    """The first part of :func:`plan_run_folder`: whether the folder is replaced as a whole."""
+    return plan_run_folder(folder, known, marker, force, inputs, force_option)[0]
+
+
+def remove_stale(folder: Path, owned: dict[str, Ident], written: Iterable[str]) -> list[str]:
+    """Delete the earlier run's files (``owned``, see :func:`earlier_run`) that this run did not write.
+
+    A file that changed since it was found (another file by that name now) is kept.
+    """
     gone = []
-    for n in sorted(set(names)):
-        p = folder / n
-        if p.is_file() and not p.is_symlink():
+    keep = set(written)
+    now = entries(folder)
+    for n in sorted(set(owned) - keep):
+        if now.get(n) == owned[n]:
             try:
-                p.unlink()
+                (folder / n).unlink()
             except OSError as exc:
-                raise InputError(f"cannot delete {p} of an earlier run: {exc.strerror}") from None
+                raise InputError(f"cannot delete {folder / n} of an earlier run: {exc.strerror}") from None
             gone.append(n)
     return gone
 
@@ -574,4 +727,4 @@ def write_files(files: dict[Path, str | bytes], inputs: Iterable[str | Path | No
 
 __all__ = ["read_regular_file", "MAX_INPUT_BYTES", "file_hashes", "check_unchanged", "check_free_space", "json_text",
            "check_output_path", "check_outputs", "child_path", "check_output_dir", "StagedFiles", "check_run_folder",
-           "remove_stale", "write_files"]
+           "plan_run_folder", "earlier_run", "entries", "Ident", "remove_stale", "write_files"]

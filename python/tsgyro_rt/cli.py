@@ -214,7 +214,8 @@ def _cmd_sil(args: argparse.Namespace) -> int:
     import math
 
     from ._files import check_free_space
-    from .export import StagedFiles, check_output_dir, check_run_folder, child_path, remove_stale
+    from .campaign_exec import Stopped, stop_signals
+    from .export import StagedFiles, check_output_dir, child_path, plan_run_folder, remove_stale
 
     sc = load_scenario(args.scenario)
     pil_notes: list[str] = []
@@ -232,11 +233,14 @@ def _cmd_sil(args: argparse.Namespace) -> int:
         raise TsgError(f"--duration must be a finite number > 0, got {args.duration}")
     if args.trace_every is not None and not 1 <= args.trace_every < 2 ** 53:
         raise TsgError(f"--trace-every must be >= 1 and below 2^53, got {args.trace_every}")
-    out = Path(args.out) if args.out else child_path(Path("out") / "sil", sc.name)
+    if args.out is not None and not args.out.strip():
+        raise TsgError("--out: empty folder name; give the sil output folder (or leave --out out: out/sil/NAME)")
+    out = Path(args.out) if args.out is not None else child_path(Path("out") / "sil", sc.name)
     check_output_dir(out)
     scenario_file = None if args.scenario in BUILTIN else Path(args.scenario)
     inputs = (scenario_file, sc.design, sc.header, sc.step)
-    replace = check_run_folder(out, SIL_FILES, "metrics.json", args.force, inputs)
+    writes = {*SIL_FILES} - ({"inputs.csv"} if not args.save_inputs else set()) - (FIGURES if args.no_plots else set())
+    replace, owned = plan_run_folder(out, SIL_FILES, "metrics.json", args.force, inputs, writes=writes)
     setup = sil.prepare(sc, duration=args.duration, trace_every=args.trace_every, plots=not args.no_plots)
     check_free_space(out, sil.output_bytes(setup.steps, setup.trace_every, args.save_inputs, not args.no_plots),
                      "the outputs (traces.npz" + (", inputs.csv" if args.save_inputs else "") + ")")
@@ -248,18 +252,26 @@ def _cmd_sil(args: argparse.Namespace) -> int:
     print(head)
     for note in pil_notes + setup.notes:
         print(f"tsgyro-rt: warning: {note}", file=sys.stderr)
-    # every output goes to a temporary name (a folder that replaces out/ as a whole) and into place at the end
-    with StagedFiles(inputs=inputs, replace=out if replace else None) as stage:
-        try:
-            m, written = _sil_outputs(args, setup, out, stage)
-        except OSError as exc:  # a failure no write named (the staged files are deleted)
-            raise TsgError(f"cannot write the outputs in {out}: {exc.strerror or exc}; nothing written") from None
-        report = _sil_report(m, sc.paper, [head])
-        stage.write_text(out / "report.txt", report)
-        written.append("report.txt")
-        stage.commit()
-    if not replace:  # --force into a folder of other files: the earlier run's files that this one did not write
-        remove_stale(out, set(SIL_FILES) - set(written))
+    # every output goes to a temporary name (a folder that replaces out/ as a whole) and into place at the end;
+    # SIGTERM and SIGHUP stop the run as Ctrl-C does: the temporary files are deleted
+    try:
+        with stop_signals(), StagedFiles(inputs=inputs, replace=out if replace else None,
+                                         into=None if replace else out, owned=owned) as stage:
+            try:
+                m, written = _sil_outputs(args, setup, out, stage, also=("report.txt",))
+            except OSError as exc:  # a failure no write named (the staged files are deleted)
+                raise TsgError(f"cannot write the outputs in {out}: {exc.strerror or exc}; nothing written") from None
+            report = _sil_report(m, sc.paper, [head])
+            stage.write_text(out / "report.txt", report)
+            written.append("report.txt")
+            stage.commit()
+            if not replace:  # --force: the earlier run's files (as it listed them) that this one did not write
+                remove_stale(out, owned, written)
+    except Stopped as exc:
+        print(f"tsgyro-rt: sil {exc}; nothing written", file=sys.stderr)
+        return 128 + exc.signum
+    for note in stage.notes:
+        print(f"tsgyro-rt: warning: {note}", file=sys.stderr)
     print(report, end="")
     print(f"wrote {out}/: {', '.join(written)}")
     return 0
@@ -268,6 +280,8 @@ def _cmd_sil(args: argparse.Namespace) -> int:
 #: The files a sil run writes into its folder (a folder of these and metrics.json is replaced as a whole).
 SIL_FILES = ("traces.npz", "metrics.json", "inputs.csv", "states.png", "errors.png", "errors_log.png",
              "disturbance.png", "control.png", "report.txt")
+#: The figures among them.
+FIGURES = {"states.png", "errors.png", "errors_log.png", "disturbance.png", "control.png"}
 
 
 def _sil_report(m: dict[str, Any], paper: Any, head: list[str]) -> str:
@@ -284,9 +298,13 @@ def _sil_report(m: dict[str, Any], paper: Any, head: list[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _sil_outputs(args: argparse.Namespace, setup: SilSetup, out: Path,
-                 stage: StagedFiles) -> tuple[dict[str, Any], list[str]]:
-    """Run a prepared SIL run and write its outputs to the temporary files of ``stage``."""
+def _sil_outputs(args: argparse.Namespace, setup: SilSetup, out: Path, stage: StagedFiles,
+                 also: tuple[str, ...] = ()) -> tuple[dict[str, Any], list[str]]:
+    """Run a prepared SIL run and write its outputs to the temporary files of ``stage``.
+
+    metrics.json, written last, lists under ``"files"`` the files of the run's folder:
+    those staged in ``out`` and ``also`` (written after); a later run deletes or
+    overwrites only these (see :func:`tsgyro_rt._files.earlier_run`)."""
     from . import metrics, sil
     from .export import json_text
 
@@ -315,7 +333,6 @@ def _sil_outputs(args: argparse.Namespace, setup: SilSetup, out: Path,
         m["target"] = target
     with stage.open(out / "traces.npz", "wb") as fh:
         run.save_npz(fh)
-    stage.write_text(out / "metrics.json", json_text(m))
     if not args.no_plots:
         from .plots import write_figures
 
@@ -326,6 +343,8 @@ def _sil_outputs(args: argparse.Namespace, setup: SilSetup, out: Path,
         except Exception as exc:  # a plotting library failure: one line, nothing written
             raise TsgError(f"cannot draw the figures ({type(exc).__name__}: {exc}); nothing written "
                            "(--no-plots skips them)") from None
+    files = sorted({*stage.names_in(out), *also, "metrics.json"})
+    stage.write_text(out / "metrics.json", json_text({**m, "files": files}))
     return m, written
 
 

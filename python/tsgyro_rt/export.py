@@ -20,7 +20,7 @@ import numpy as np
 
 from . import __version__
 from ._files import (StagedFiles, check_output_dir, check_output_path, check_outputs, check_run_folder, child_path,
-                     json_text, read_regular_file, remove_stale, write_files)
+                     json_text, plan_run_folder, read_regular_file, remove_stale, write_files)
 from .params import (ACTUATION_FORCE, ACTUATION_NAMES, DOB_AUGMENTED, DOB_NAMES, FIELDS, StepParams, from_synthesis,
                      input_count)
 from .synth import SynthesisResult, format_radius
@@ -443,7 +443,8 @@ def read_header(path: str | Path) -> HeaderInfo:
     InputError
         If the file cannot be read, is not UTF-8, or is not a tsgyro-rt gains header
         (no ``TSG_<NAME>_PARAMS_INIT``, or an initializer that does not fill
-        ``tsg_params_t`` field by field).
+        ``tsg_params_t`` field by field), or if its ``SAMPLE_PERIOD`` macro and the
+        initializer's ``.h`` differ.
     """
     from .errors import InputError
     from .params import SHAPES
@@ -505,8 +506,12 @@ def read_header(path: str | Path) -> HeaderInfo:
     if nu is not None and not (nu.isdigit() and 1 <= int(nu) <= 4):
         raise InputError(f"{p}: TSG_{name}_NU is {nu[:20]!r}; expected a number of inputs 1..4")
     sha = re.search(r"sha256 ([0-9a-f]{64})", text)
+    h = real("SAMPLE_PERIOD")
+    if h is not None and h != values["h"]:  # the plant would run at one period, the controller at the other
+        raise InputError(f"{p}: TSG_{name}_SAMPLE_PERIOD is {h!r} but TSG_{name}_PARAMS_INIT sets .h = "
+                         f"{values['h']!r}; they must agree (an edited header? write it again with synth)")
     return HeaderInfo(name=name, params=StepParams(**values),  # type: ignore[arg-type]
-                      h=real("SAMPLE_PERIOD"), time_scale=real("TIME_SCALE"),
+                      h=h, time_scale=real("TIME_SCALE"),
                       design_sha256=sha.group(1) if sha else None,
                       header_format=int(fmt) if fmt and fmt.isdigit() else None,
                       nu=int(nu) if nu is not None else 4)
@@ -521,4 +526,4 @@ def report_json(result: SynthesisResult) -> str:
 __all__ = ["HEADER_FORMAT", "c_number", "synth_command", "header_text", "header_for_params", "params_initializer",
            "HEADER_MACROS", "header_guard", "report_dict", "report_text", "HeaderInfo", "read_header",
            "check_output_path", "check_outputs", "child_path", "check_output_dir", "StagedFiles", "write_files",
-           "check_run_folder", "remove_stale", "json_text", "report_json"]
+           "check_run_folder", "plan_run_folder", "remove_stale", "json_text", "report_json"]
