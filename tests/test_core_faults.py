@@ -96,3 +96,15 @@ def test_reset_rejects_non_finite_and_wrong_size(case1_params):
         c.reset([0, math.nan, 0, 0])
     with pytest.raises(TsgError, match="4 entries"):
         c.reset([0, 0, 0])
+
+
+def test_run_in_float_takes_a_value_beyond_float_range_quietly_as_step_does(case1_params):
+    """|y| > 3.4e38 is inf in float: flagged by the core, with no numpy 'overflow in cast' warning."""
+    import warnings
+
+    Yb = np.array([[1e39, -0.02]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = Controller(case1_params, precision="float").run(Yb, R[None, :], V[None, :])
+    _, st = Controller(case1_params, precision="float").step(Yb[0], R, V)
+    assert int(res.status[0]) == st and st & STATUS_ERR_INPUT

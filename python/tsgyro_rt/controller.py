@@ -359,9 +359,10 @@ class Controller:
             On inconsistent shapes; :class:`StepError` (first failing step) with
             ``raise_on_error``.
         """
-        Yc: np.ndarray = np.ascontiguousarray(real_array(Y, "run(): Y"), dtype=self._dtype)
-        Rc: np.ndarray = np.ascontiguousarray(real_array(R, "run(): R"), dtype=self._dtype)
-        Vc: np.ndarray = np.ascontiguousarray(real_array(V, "run(): V"), dtype=self._dtype)
+        with np.errstate(over="ignore"):  # in float, |x| > 3.4e38 becomes inf as in step(): the core flags it
+            Yc: np.ndarray = np.ascontiguousarray(real_array(Y, "run(): Y"), dtype=self._dtype)
+            Rc: np.ndarray = np.ascontiguousarray(real_array(R, "run(): R"), dtype=self._dtype)
+            Vc: np.ndarray = np.ascontiguousarray(real_array(V, "run(): V"), dtype=self._dtype)
         n = Yc.shape[0] if Yc.ndim == 2 else -1
         if Yc.shape != (n, 2) or Rc.shape != (n, 4) or Vc.shape != (n, 4):
             raise TsgError(f"run() wants Y (n, 2), R (n, 4), V (n, 4); got {Yc.shape}, {Rc.shape}, {Vc.shape}")
