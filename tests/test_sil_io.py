@@ -284,3 +284,15 @@ def test_a_header_whose_sample_period_and_h_differ_is_refused(tmp_path, capsys):
     err = one_line_error(capsys)
     assert f"{h}: TSG_PAPER_CASE1_SAMPLE_PERIOD is 2e-05 but TSG_PAPER_CASE1_PARAMS_INIT sets .h = 1e-05" in err
     assert not (tmp_path / "o").exists()
+
+
+def test_the_estimation_error_says_how_many_rows_it_covers(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["sil", str(scenario(tmp_path, "[1e300, 1e300, 0.0, 0.0]")), "--duration", "0.002", "--out",
+                 str(out), "--no-plots"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["steps"] == 200 and m["estimation_error"]["rows"] == 1
+    line = next(x for x in (out / "report.txt").read_text().splitlines() if x.startswith("estimation error"))
+    assert line.endswith("(over the 1 of 200 steps where X - Xhat is a number; the NaN rows are left out)")
+    assert main(["sil", "paper_case1", *SHORT, "--out", str(tmp_path / "p"), "--no-plots"]) == 0
+    assert "NaN rows" not in (tmp_path / "p" / "report.txt").read_text()

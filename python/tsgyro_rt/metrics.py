@@ -324,7 +324,7 @@ class OnlineMetrics:
             "steps": n,
             "s": self._tracking(0, self.s_bands),
             "true_error": self._tracking(4, self.true_bands),
-            "estimation_error": {"rms": est_rms.tolist(), "max": est_max.tolist()},
+            "estimation_error": {"rms": est_rms.tolist(), "max": est_max.tolist(), "rows": rows},
             "dob_error_rms": np.sqrt(self._vec("de_sq", 0, 2) / n).tolist(),
             "dob_error_max": nanmax("de_max", "de_nan", 2),
             "control": {"rms": np.sqrt(self._vec("u_sq", 0, 4) / n).tolist(),
@@ -468,7 +468,7 @@ def compute_offline(run: SilRun, cap_ns: int = STEP_NS_CAP) -> dict[str, Any]:
         **sigma,
         "true_error": _tracking(run.t, te, t_bands),
         "estimation_error": {"rms": np.sqrt(np.mean(est[ok] ** 2, axis=0)).tolist(),
-                             "max": np.max(np.abs(est[ok]), axis=0).tolist()},
+                             "max": np.max(np.abs(est[ok]), axis=0).tolist(), "rows": int(ok.sum())},
         "dob_error_rms": np.sqrt(np.mean(de ** 2, axis=0)).tolist(),
         "dob_error_max": np.max(np.abs(de), axis=0).tolist(),
         "control": {"rms": np.sqrt(np.mean(run.u ** 2, axis=0)).tolist(),
@@ -531,8 +531,12 @@ def comparison_table(m: dict[str, Any], paper: dict[str, Any] | None) -> str:
 def summary_lines(m: dict[str, Any]) -> list[str]:
     """Short readable summary: estimation, DOB, control, timing, status."""
     ts = m["time_split"]
+    est = m["estimation_error"]
+    rows = est.get("rows", m["steps"])
     lines = [
-        "estimation error X - Xhat rms: " + ", ".join(f"{v:.3g}" for v in m["estimation_error"]["rms"]),
+        "estimation error X - Xhat rms: " + ", ".join(f"{v:.3g}" for v in est["rms"])
+        + (f" (over the {rows:,} of {m['steps']:,} steps where X - Xhat is a number; the NaN rows are left out)"
+           if rows != m["steps"] else ""),
         "DOB error d - lhat rms: " + ", ".join(f"{v:.3g}" for v in m["dob_error_rms"])
         + "; max: " + ", ".join(f"{v:.3g}" for v in m["dob_error_max"]),
         "control rms: " + ", ".join(f"{v:.4g}" for v in m["control"]["rms"])
