@@ -87,23 +87,25 @@ def test_a_link_that_appears_in_the_folder_written_in_place_is_refused_at_the_co
     assert victim.read_text() == "victim" and [p.name for p in out.iterdir()] == ["report.txt"]
 
 
-def _adds_file(monkeypatch, path, text):
+def _rerun_adding(tmp_path, capsys, monkeypatch, name: str, text: str) -> int:
+    """A second run into an earlier run's folder, during which the user writes ``name`` into it."""
+    out = tmp_path / "run"
+    assert main(["sil", "paper_case1", *SHORT, "--no-plots", "--out", str(out)]) == 0
     real = sil.execute
 
     def execute(*a, **k):
         res = real(*a, **k)
-        path.write_text(text)  # the user writes into the folder while the run goes
+        (out / name).write_text(text)  # the user writes into the folder while the run goes
         return res
 
     monkeypatch.setattr(sil, "execute", execute)
+    capsys.readouterr()
+    return main(["sil", "paper_case1", *SHORT, "--no-plots", "--out", str(out)])
 
 
 def test_a_file_added_while_the_run_goes_survives_the_swap(tmp_path, capsys, monkeypatch):
     out = tmp_path / "run"
-    assert main(["sil", "paper_case1", *SHORT, "--no-plots", "--out", str(out)]) == 0
-    _adds_file(monkeypatch, out / "my_notes.txt", "notes")
-    capsys.readouterr()
-    assert main(["sil", "paper_case1", *SHORT, "--no-plots", "--out", str(out)]) == 0
+    assert _rerun_adding(tmp_path, capsys, monkeypatch, "my_notes.txt", "notes") == 0
     assert (out / "my_notes.txt").read_text() == "notes"
     assert f"{out / 'my_notes.txt'}: appeared while the run went; kept" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]  # no staged or earlier folder left
@@ -111,10 +113,7 @@ def test_a_file_added_while_the_run_goes_survives_the_swap(tmp_path, capsys, mon
 
 def test_an_earlier_file_edited_while_the_run_goes_is_not_replaced(tmp_path, capsys, monkeypatch):
     out = tmp_path / "run"
-    assert main(["sil", "paper_case1", *SHORT, "--no-plots", "--out", str(out)]) == 0
-    _adds_file(monkeypatch, out / "report.txt", "my edited report, longer than it was")
-    capsys.readouterr()
-    assert main(["sil", "paper_case1", *SHORT, "--no-plots", "--out", str(out)]) == 2
+    assert _rerun_adding(tmp_path, capsys, monkeypatch, "report.txt", "my edited report, longer than it was") == 2
     assert "report.txt: appeared or changed while the run went" in one_line_error(capsys)
     assert (out / "report.txt").read_text() == "my edited report, longer than it was"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run"]

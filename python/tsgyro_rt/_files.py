@@ -284,15 +284,10 @@ class StagedFiles:
     (``.FOLDER.XXXX.part``) that replaces FOLDER as a whole at the commit (the earlier
     folder is renamed aside, the new one into its place, then the earlier one deleted):
     no file of an earlier run is left beside the new ones (see :func:`plan_run_folder`).
-    Only the entries of ``owned`` (an earlier run's files, as :func:`earlier_run` finds
-    them; default: the folder's entries when the object is made) go with the earlier
-    folder: anything that appeared or changed meanwhile is moved into the new folder
-    (:attr:`notes` says so), and the new folder gets the earlier one's permissions and,
-    where allowed, its owner and group.
-
-    With ``into=FOLDER`` (``--force``) the files of that folder are written in place, but
-    never through a symbolic link and never over a file that is not one of ``owned``
-    (refused, naming it, when the file is staged and again at the commit).
+    Only the entries of ``owned`` (:func:`earlier_run`; default: the folder's entries
+    now) go with it: an entry that appears or changes meanwhile is kept (:func:`_swap_folder`).
+    With ``into=FOLDER`` (``--force``) the files are written in place, never through a link
+    nor over a file not in ``owned`` (refused, naming it, when staged and at the commit).
 
     Examples
     --------
@@ -460,7 +455,6 @@ class StagedFiles:
                 for folder in (self._stage, *(p for p in self._stage.rglob("*") if p.is_dir())):
                     os.chmod(folder, 0o777 & ~umask)
                 target = self._folder
-                _keep_mode(self._folder, self._stage)
                 self.notes += _swap_folder(self._stage, self._folder, self._owned)
                 self._stage = None
                 done += [t for _, t in staged]
@@ -528,16 +522,15 @@ def _keep_mode(folder: Path, new: Path) -> None:
 def _swap_folder(new: Path, folder: Path, owned: dict[str, Ident]) -> list[str]:
     """Put the folder ``new`` in the place of ``folder`` (which may not exist), deleting the earlier one.
 
-    The earlier folder is renamed aside first and back if the second rename fails; a
-    reader sees the earlier folder or the new one, never a mix of their files. Only the
-    entries of ``owned`` (an earlier run's files, unchanged) are deleted with it: an
-    entry that appeared or changed meanwhile is moved into the new folder, or, where the
-    new folder has that name, refused before the swap (nothing replaced). Returns a note
-    for each entry kept.
+    The earlier folder is renamed aside first (back if the second rename fails): a reader
+    sees one folder or the other, never a mix. Only the unchanged entries of ``owned`` are
+    deleted with it; another is moved into the new folder (a note returned for each), or
+    refused before the swap where the new folder has its name. It keeps ``folder``'s mode.
     """
     if not folder.exists():
         os.rename(new, folder)
         return []
+    _keep_mode(folder, new)
     foreign = [n for n, i in entries(folder).items() if owned.get(n) != i]
     clash = [n for n in foreign if os.path.lexists(new / n)]
     if clash:
@@ -582,7 +575,8 @@ def earlier_run(folder: Path, known: Iterable[str], marker: str) -> dict[str, Id
         return {}
     if not isinstance(listed, list):
         return {}
-    names = {n for n in listed if isinstance(n, str) and n in set(known)} | {marker}
+    known = set(known)
+    names = {n for n in listed if isinstance(n, str) and n in known} | {marker}
     ents = entries(folder)
     return {n: ents[n] for n in names if n in ents and stat.S_ISREG(ents[n][2])}
 
@@ -595,13 +589,10 @@ def plan_run_folder(folder: Path, known: Iterable[str], marker: str, force: bool
     of the earlier run in it (:func:`earlier_run`): the only ones a run may delete or overwrite.
 
     A folder that does not exist, is empty, or holds an earlier run and nothing else is
-    replaced as a whole (:class:`StagedFiles` with ``replace=folder``). A folder that
-    holds anything else is refused unless ``force``. With ``force`` the run's files are
-    written into a folder that is not empty (:class:`StagedFiles` with ``into=folder``),
-    its other files kept: a file with the name of one this run writes (``writes``) that
-    is not the earlier run's is refused (never overwritten, a link never written
-    through); :func:`remove_stale` deletes the earlier run's files that this run did not
-    write. This also serves where the folder's parent is not writable.
+    replaced as a whole (:class:`StagedFiles` ``replace=``); any other is refused unless
+    ``force``: then the files are written into it (``into=``), its other files kept, but
+    one with the name of a file this run ``writes`` that is not the earlier run's is
+    refused; :func:`remove_stale` deletes the earlier run's files this run did not write.
 
     Parameters
     ----------

@@ -640,8 +640,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", metavar="DIR", help="output folder (default out/sil/NAME)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument("--force", action="store_true",
-                   help="write into the --out folder, keeping its files other than an earlier sil run's (without "
-                        "--force a folder of an earlier run is replaced as a whole, any other one refused)")
+                   help="write into the --out folder, keeping its files other than an earlier sil run's (a file "
+                        "with an output's name that no earlier run wrote is refused; without --force a folder of an "
+                        "earlier run is replaced as a whole, any other one refused)")
     p.add_argument("--show", action="store_true", help="print the built-in scenario file (a template) and exit")
     p.add_argument("--save-inputs", action="store_true",
                    help="also write the step inputs as a replay CSV (inputs.csv: y, r, v), e.g. for "
