@@ -628,7 +628,7 @@ def plan_run_folder(folder: Path, known: Iterable[str], marker: str, force: bool
             if n in writes:
                 link = " (a symbolic link)" if (folder / n).is_symlink() else ""
                 raise InputError(f"{folder / n}{link}: has the name of an output but is not a file of an earlier "
-                                 f"run (its {marker} does not list it), and is not overwritten; move or rename "
+                                 f"run (no earlier run's {marker} lists it), and is not overwritten; move or rename "
                                  "it, or give another folder")
         return False, owned
     if foreign:
