@@ -618,13 +618,17 @@ def plan_run_folder(folder: Path, known: Iterable[str], marker: str, force: bool
     check_output_dir(folder)
     if not folder.exists():
         return True, {}
-    writes = set(known if writes is None else writes)
     known = set(known)
+    writes = set(known if writes is None else writes)
+    ins = [Path(x) for x in inputs if x is not None]
     owned = earlier_run(folder, known, marker)
     names = sorted(p.name for p in folder.iterdir())
     foreign = [n for n in names if n not in owned]
     if names and force:  # asked for: written in place (also where the folder's parent is not writable)
         for n in foreign:
+            for inp in ins:
+                if n in writes and _same_file(folder / n, inp):
+                    raise InputError(f"{folder / n} is the input {inp}; writing it would overwrite the input")
             if n in writes:
                 link = " (a symbolic link)" if (folder / n).is_symlink() else ""
                 raise InputError(f"{folder / n}{link}: has the name of an output but is not a file of an earlier "
@@ -632,7 +636,7 @@ def plan_run_folder(folder: Path, known: Iterable[str], marker: str, force: bool
                                  "it, or give another folder")
         return False, owned
     if foreign:
-        other = [n for n in foreign if n not in known]
+        other = [n for n in foreign if n not in known or (folder / n).is_symlink() or not (folder / n).is_file()]
         if other:
             what = f"{other[0]!r}, which is not a file of a run"
         elif marker not in names:
@@ -643,7 +647,7 @@ def plan_run_folder(folder: Path, known: Iterable[str], marker: str, force: bool
             what = f"{foreign[0]!r}, which is not a file of the earlier run (its {marker} does not list it)"
         raise InputError(f"{folder}: holds {what}; give an empty or new folder{hint}")
     real = Path(os.path.realpath(folder))
-    for p in [Path(x) for x in inputs if x is not None] + [Path.cwd()]:
+    for p in ins + [Path.cwd()]:
         rp = Path(os.path.realpath(p))
         if rp == real or real in rp.parents:
             raise InputError(f"{folder}: holds {p} (an input or the current folder), and the folder is replaced "
