@@ -46,9 +46,10 @@ sysdeps:
 	  else echo "missing:$$missing; install them (Debian: apt-get install$$missing)" >&2; exit 1; fi; \
 	fi
 
-## test: the whole test suite
+## test: the whole test suite, on every core (pytest-xdist; PYTEST_WORKERS=0 runs it in one process)
+PYTEST_WORKERS ?= auto
 test: $(STAMP) sysdeps
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(PYTEST_WORKERS)
 
 ## bench: pytest-benchmark timings of bench/ (one step via cffi, the C loop, numpy reference, LMI synthesis)
 bench: $(STAMP)
