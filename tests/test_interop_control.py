@@ -354,6 +354,21 @@ def test_the_documented_loop_matches_the_sil_with_noise_terms(monkeypatch):
     assert np.abs(quiet.X - run.X).max() / scale > 1e-5  # the noise matters: the match is not of a quiet loop
 
 
+@pytest.mark.filterwarnings("ignore:Unused output")
+def test_the_documented_loop_feeds_the_scenarios_own_rate(monkeypatch):
+    """``rate = "analytic"``: the docs' recipe feeds dX_r/dt as the SIL does (it fed the discrete rate)."""
+    text = NOISY.format(g=GAINS.as_posix()).replace('header = ', 'rate = "analytic"\nheader = ')
+    analytic = scenario.parse_scenario(text, "analytic.toml")
+    assert analytic.rate == "analytic"
+    monkeypatch.setattr(scenario, "load_scenario", lambda name: analytic)
+    resp, setup = _docs_loop("analytic")
+    run = sil.execute(sil.prepare(analytic, duration=setup.steps * setup.h))
+    X = resp.outputs[:4].T
+    assert np.abs(X - run.X).max() / np.abs(run.X).max() <= 1e-9
+    R = analytic.reference(np.arange(4) * setup.h)
+    assert not np.array_equal(analytic.reference_rate(R, setup.h), scenario.discrete_rate(R, setup.h))
+
+
 def test_a_single_time_call_with_a_noise_term_is_refused_and_the_sil_disturbance_varies():
     from tsgyro_rt.interop_control import sil_disturbance
 

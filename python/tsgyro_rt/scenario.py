@@ -308,6 +308,25 @@ class Scenario:
         ph = np.outer(t, w)
         return np.hstack([A * w * np.cos(ph), -A * w * w * np.sin(ph)])
 
+    def reference_rate(self, R: np.ndarray, h: float) -> np.ndarray:
+        """The reference rates v_k the SIL feeds the step, for the samples R = reference(k h), k = 0..n.
+
+        Parameters
+        ----------
+        R : ndarray, shape (n + 1, 4)
+            The reference at the sample instants t_k = k h, one past the last step.
+        h : float
+            Sample period (model time).
+
+        Returns
+        -------
+        ndarray, shape (n, 4)
+            ``(r_{k+1} - r_k) / h``, or dX_r/dt at t_k for ``rate = "analytic"``.
+        """
+        if self.rate == "analytic":
+            return self.reference_rate_analytic(np.arange(len(R) - 1) * h)
+        return discrete_rate(R, h)
+
     def reference_amplitudes(self) -> np.ndarray:
         """Amplitude of each reference component [Ax, Ay, Ax wx, Ay wy]."""
         return np.concatenate([np.abs(self.ref_amplitude), np.abs(self.ref_amplitude * self.ref_frequency)])
