@@ -369,6 +369,22 @@ def test_the_documented_loop_feeds_the_scenarios_own_rate(monkeypatch):
     assert not np.array_equal(analytic.reference_rate(R, setup.h), scenario.discrete_rate(R, setup.h))
 
 
+@pytest.mark.parametrize("t", [0.3, "0.3", [0.2, 0.1], [[0.0, 1e-5]], [0.0, float("nan")]])
+def test_disturbance_of_wrong_times_is_a_tsg_error(t):
+    sc = scenario.load_scenario("paper_case1")
+    with pytest.raises(TsgError, match=r"disturbance\(t\): t must be"):
+        sc.disturbance(t)
+
+
+@pytest.mark.parametrize("t", [float("nan"), float("inf"), "0.1", None, np.array([0.0])])
+def test_the_sil_disturbance_of_a_wrong_time_is_a_tsg_error(t):
+    from tsgyro_rt.interop_control import sil_disturbance
+
+    d = sil_disturbance(scenario.parse_scenario(NOISY.format(g=GAINS.as_posix()), "noisy.toml"), 1e-5, 4)
+    with pytest.raises(TsgError, match="t must be a finite real time"):
+        d(t)
+
+
 def test_a_single_time_call_with_a_noise_term_is_refused_and_the_sil_disturbance_varies():
     from tsgyro_rt.interop_control import sil_disturbance
 

@@ -226,6 +226,8 @@ class _SilDisturbance:
         return z[:, j]
 
     def __call__(self, t: float) -> np.ndarray:
+        if isinstance(t, bool) or not isinstance(t, (int, float, np.integer, np.floating)) or not np.isfinite(t):
+            raise TsgError(f"sil_disturbance: t must be a finite real time (model time), got {t!r}")
         tt = np.array([float(t)])
         out = np.zeros((1, 2))
         for term in self._det:

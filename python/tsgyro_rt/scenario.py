@@ -341,6 +341,14 @@ class Scenario:
         A noise term is drawn on the grid t (numpy's generator: the SIL's values agree in
         distribution); a single time with a noise term is a TsgError. For ``d(t)`` as the SIL
         applies it: :func:`tsgyro_rt.interop_control.sil_disturbance`."""
+        try:
+            t = np.asarray(t, dtype=float)
+        except (TypeError, ValueError):
+            raise TsgError(f"disturbance(t): t must be an array of times (model time), got {type(t).__name__}") \
+                from None
+        if t.ndim != 1 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+            raise TsgError("disturbance(t): t must be a 1-D array of finite, increasing times (model time), got "
+                           f"shape {t.shape}")
         out = np.zeros((len(t), 2))
         for term in self.disturbances:
             out += term.sample(t)
