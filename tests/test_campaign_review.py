@@ -285,3 +285,28 @@ def test_a_driver_given_with_python_c_runs_its_campaign(tmp_path):
                                 "print(run_campaign('c.toml', 'o', workers=1, plots=False).summary['runs'])")
     assert p.returncode == 0, p.stderr
     assert p.stdout.split()[-1] == "4" and (tmp_path / "o" / "summary.json").is_file()
+
+
+# second review, findings 1 and 6 ----------------------------------------------------------
+
+@pytest.mark.parametrize("name", ["worst", "report.txt", "summary.json"])
+def test_the_report_never_writes_through_a_link_in_its_folder(tmp_path, name):
+    f = _write(tmp_path)
+    out = tmp_path / "out"
+    campaign.run_campaign(f, out, workers=1, plots=False)
+    outside = tmp_path / "outside.txt"
+    outside.write_text("mine\n")
+    if name == "worst":  # a worst run's file made a link onto the campaign's own input file
+        target = out / "worst" / json.loads((out / "summary.json").read_text())["worst_files"][0]
+        target.unlink()
+        target.symlink_to(Path("..") / ".." / f.name)
+        guarded = f
+    else:
+        target = out / name
+        target.unlink()
+        target.symlink_to(outside)
+        guarded = outside
+    before = guarded.read_bytes()
+    with pytest.raises(TsgError, match="symbolic link"):
+        campaign.run_campaign(f, out, workers=1, plots=False, resume=True)
+    assert guarded.read_bytes() == before and target.is_symlink()

@@ -186,6 +186,21 @@ def check_output_path(path: Path, what: str = "output file") -> None:
             break
 
 
+def check_not_link(path: Path) -> None:
+    """Refuse ``path`` if it, or the folder it is in, is a symbolic link (a file the tool names in an output
+    folder is never written through a link: it could lead onto an input or a file outside the folder).
+
+    Raises
+    ------
+    InputError
+        Naming the link.
+    """
+    for p in (path, path.parent):
+        if p.is_symlink():
+            raise InputError(f"{p}: is a symbolic link (to {os.readlink(p)}), and an output of this folder is not "
+                             "written through a link; remove the link, or give another folder")
+
+
 def _write_target(path: Path) -> Path:
     """The file a write to ``path`` replaces: the target of a symbolic link (which stays a link), else ``path``."""
     return Path(os.path.realpath(path)) if path.is_symlink() else path
@@ -288,6 +303,9 @@ class StagedFiles:
     now) go with it: an entry that appears or changes meanwhile is kept (:func:`_swap_folder`).
     With ``into=FOLDER`` (``--force``) the files are written in place, never through a link
     nor over a file not in ``owned`` (refused, naming it, when staged and at the commit).
+    With ``no_links=True`` a target that is a symbolic link, or whose folder is one, is
+    refused (for files whose names the tool picks inside an output folder: a link there is
+    never written through; a file the user names, e.g. ``--header x.h``, may be a link).
 
     Examples
     --------
@@ -297,7 +315,8 @@ class StagedFiles:
     """
 
     def __init__(self, inputs: Iterable[str | Path | None] = (), replace: Path | None = None,
-                 into: Path | None = None, owned: dict[str, Ident] | None = None) -> None:
+                 into: Path | None = None, owned: dict[str, Ident] | None = None, no_links: bool = False) -> None:
+        self._no_links = no_links
         self._tmps: list[tuple[Path, Path]] = []
         self._made: list[Path] = []
         self._inputs = [Path(p) for p in inputs if p is not None]
@@ -323,6 +342,8 @@ class StagedFiles:
                 raise _write_error(target, exc) from None
 
     def _check(self, target: Path) -> None:
+        if self._no_links:
+            check_not_link(target)
         check_output_path(target)
         for _, other in self._tmps:
             if _same_file(other, target):
@@ -447,6 +468,8 @@ class StagedFiles:
         for tmp, target in self._tmps:  # a file that appeared meanwhile: refused before anything is renamed
             if self._in_place(target):
                 self._check_owned(target)
+            if self._no_links:
+                check_not_link(target)
         target = None
         try:
             for tmp, target in self._tmps:
@@ -679,7 +702,8 @@ def remove_stale(folder: Path, owned: dict[str, Ident], written: Iterable[str]) 
     return gone
 
 
-def write_files(files: dict[Path, str | bytes], inputs: Iterable[str | Path | None] = ()) -> None:
+def write_files(files: dict[Path, str | bytes], inputs: Iterable[str | Path | None] = (),
+                no_links: bool = False) -> None:
     """Write several files so that either all appear or none is touched (see :class:`StagedFiles`).
 
     Every target is checked first (a regular file or a new one, not a folder, FIFO or
@@ -695,6 +719,9 @@ def write_files(files: dict[Path, str | bytes], inputs: Iterable[str | Path | No
     inputs : iterable of Path, optional
         The command's input files: a target that is one of them (also through a link
         inside an output folder) is refused.
+    no_links : bool
+        Refuse a target that is a symbolic link or in a folder that is one (:func:`check_not_link`):
+        for files whose names the tool picks.
 
     Raises
     ------
@@ -704,6 +731,8 @@ def write_files(files: dict[Path, str | bytes], inputs: Iterable[str | Path | No
     paths = list(files)
     ins = [Path(p) for p in inputs if p is not None]
     for i, path in enumerate(paths):
+        if no_links:
+            check_not_link(path)
         check_output_path(path)
         for other in paths[:i]:
             if _same_file(other, path):
@@ -711,7 +740,7 @@ def write_files(files: dict[Path, str | bytes], inputs: Iterable[str | Path | No
         for inp in ins:
             if _same_file(inp, path):
                 raise InputError(f"{path} is the input {inp}; writing it would overwrite the input")
-    with StagedFiles(ins) as st:
+    with StagedFiles(ins, no_links=no_links) as st:
         for path, data in files.items():
             if isinstance(data, bytes):
                 st.write_bytes(path, data)
@@ -721,5 +750,5 @@ def write_files(files: dict[Path, str | bytes], inputs: Iterable[str | Path | No
 
 
 __all__ = ["read_regular_file", "MAX_INPUT_BYTES", "file_hashes", "check_unchanged", "check_free_space", "json_text",
-           "check_output_path", "check_outputs", "child_path", "check_output_dir", "StagedFiles", "check_run_folder",
+           "check_output_path", "check_not_link", "check_outputs", "child_path", "check_output_dir", "StagedFiles", "check_run_folder",
            "plan_run_folder", "earlier_run", "entries", "Ident", "remove_stale", "write_files"]

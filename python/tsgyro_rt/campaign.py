@@ -1471,7 +1471,8 @@ def _write_report(out: Path, camp: Campaign, cols: dict[str, np.ndarray], summar
     earlier = _earlier_worst(out)
     summary["worst_files"] = [f"run{r}.toml" for r in worst_runs(cols)]
 
-    with StagedFiles() as stage:
+    inputs = [camp.source, *(p.path for p in camp.inputs)]  # a link in out/ onto one of them: refused
+    with StagedFiles(inputs=[Path(p) for p in inputs if not p.startswith("<")], no_links=True) as stage:
         stage.path(out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=1, allow_nan=False)
                                                     + "\n", encoding="utf-8")
         stage.path(out / "report.txt").write_text(report_text(summary), encoding="utf-8")
