@@ -15,6 +15,7 @@ import pytest
 
 pytest.importorskip("pyarrow")
 from tsgyro_rt import campaign  # noqa: E402
+from tsgyro_rt._files import file_record  # noqa: E402
 from tsgyro_rt.cli import main  # noqa: E402
 from tsgyro_rt.errors import TsgError  # noqa: E402
 
@@ -48,17 +49,17 @@ def test_the_report_deletes_only_the_worst_files_an_earlier_report_wrote(tmp_pat
     out = tmp_path / "out"
     campaign.run_campaign(f, out, workers=1, plots=False)
     written = sorted(p.name for p in (out / "worst").glob("*.toml"))
-    assert written and json.loads((out / "summary.json").read_text())["worst_files"] == \
-        [f"run{r}.toml" for r in campaign.worst_runs(campaign.read_rows(out, campaign.load_campaign(f)))]
+    assert written and sorted(json.loads((out / "summary.json").read_text())["worst_files"]) == \
+        sorted(f"run{r}.toml" for r in campaign.worst_runs(campaign.read_rows(out, campaign.load_campaign(f))))
     mine = {"run0_tweaked.toml": "a", "runaway.toml": "b", "run999.toml": "c"}  # run999: no report wrote it
     for name, text in mine.items():
         (out / "worst" / name).write_text(text)
     stale = out / "worst" / "run3.toml"  # as if an earlier report had written it: recorded in summary.json
     summary = json.loads((out / "summary.json").read_text())
     if "run3.toml" not in summary["worst_files"]:
-        summary["worst_files"].append("run3.toml")
-        (out / "summary.json").write_text(json.dumps(summary))
         stale.write_text("old")
+        summary["worst_files"]["run3.toml"] = file_record(stale)
+        (out / "summary.json").write_text(json.dumps(summary))
     campaign.chunk_path(out, 1).unlink()
     campaign.run_campaign(f, out, workers=1, plots=False, resume=True)
     for name, text in mine.items():
@@ -297,7 +298,7 @@ def test_the_report_never_writes_through_a_link_in_its_folder(tmp_path, name):
     outside = tmp_path / "outside.txt"
     outside.write_text("mine\n")
     if name == "worst":  # a worst run's file made a link onto the campaign's own input file
-        target = out / "worst" / json.loads((out / "summary.json").read_text())["worst_files"][0]
+        target = out / "worst" / sorted(json.loads((out / "summary.json").read_text())["worst_files"])[0]
         target.unlink()
         target.symlink_to(Path("..") / ".." / f.name)
         guarded = f
@@ -310,3 +311,14 @@ def test_the_report_never_writes_through_a_link_in_its_folder(tmp_path, name):
     with pytest.raises(TsgError, match="symbolic link"):
         campaign.run_campaign(f, out, workers=1, plots=False, resume=True)
     assert guarded.read_bytes() == before and target.is_symlink()
+
+
+def test_a_worst_file_edited_in_place_is_not_overwritten_on_resume(tmp_path):
+    f = _write(tmp_path)
+    out = tmp_path / "out"
+    campaign.run_campaign(f, out, workers=1, plots=False)
+    edited = out / "worst" / sorted(json.loads((out / "summary.json").read_text())["worst_files"])[0]
+    edited.write_text(edited.read_text() + "# my notes\n")
+    with pytest.raises(TsgError, match="edited since"):
+        campaign.run_campaign(f, out, workers=1, plots=False, resume=True)
+    assert edited.read_text().endswith("# my notes\n")

@@ -14,7 +14,7 @@ import time
 import pytest
 
 from tsgyro_rt import sil
-from tsgyro_rt._files import StagedFiles
+from tsgyro_rt._files import StagedFiles, file_record
 from tsgyro_rt.cli import main
 
 SHORT = ["--duration", "0.001"]
@@ -34,7 +34,9 @@ def test_force_without_an_earlier_run_deletes_and_overwrites_nothing(tmp_path, c
     assert main(["sil", "paper_case1", *SHORT, "--no-plots", "--out", str(out), "--force"]) == 0
     assert {n: (out / n).read_text() for n in ("inputs.csv", "control.png", "README")} == \
         {"inputs.csv": "data", "control.png": "mine", "README": "keep"}
-    assert json.loads((out / "metrics.json").read_text())["files"] == ["metrics.json", "report.txt", "traces.npz"]
+    files = json.loads((out / "metrics.json").read_text())["files"]
+    assert sorted(files) == ["report.txt", "traces.npz"]
+    assert all(files[n] == file_record(out / n) for n in files)
     capsys.readouterr()
     # with figures, control.png would be overwritten: refused, naming it, before anything is written
     before = sorted(p.name for p in out.iterdir())
@@ -169,3 +171,34 @@ def test_sigterm_and_sighup_delete_the_staging_folder(tmp_path, signum):
     assert p.returncode == 128 + signum, err
     assert f"stopped by {signal.Signals(signum).name}" in err
     assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("force", [False, True])
+def test_a_file_changed_since_the_earlier_run_is_not_that_runs(tmp_path, capsys, force):
+    """Second review, finding 3: metrics.json records each file's size and sha256; a file edited or replaced
+    under an output's name is the user's: neither overwritten nor deleted."""
+    out = tmp_path / "s5"
+    assert main(["sil", "paper_case1", *SHORT, "--out", str(out)]) == 0  # figures
+    (out / "report.txt").write_text("notes\n")
+    (out / "control.png").write_bytes(b"my figure")
+    capsys.readouterr()
+    assert main(["sil", "paper_case1", *SHORT, "--no-plots", "--out", str(out), *(["--force"] if force else [])]) == 2
+    err = one_line_error(capsys)
+    assert ("report.txt" in err and "lists it, but" in err) if force else "lists it, but it changed since" in err
+    assert (out / "report.txt").read_text() == "notes\n" and (out / "control.png").read_bytes() == b"my figure"
+    (out / "report.txt").unlink()  # only control.png is foreign now: --force keeps it, it is not written
+    assert main(["sil", "paper_case1", *SHORT, "--no-plots", "--out", str(out), "--force"]) == 0
+    assert (out / "control.png").read_bytes() == b"my figure" and not (out / "states.png").exists()
+
+
+def test_force_names_a_listed_output_that_is_now_a_folder(tmp_path, capsys):
+    """Second review, finding 9: the message says the earlier run lists it, not that no run does."""
+    out = tmp_path / "s9"
+    assert main(["sil", "paper_case1", *SHORT, "--no-plots", "--out", str(out)]) == 0
+    (out / "report.txt").unlink()
+    (out / "report.txt").mkdir()
+    capsys.readouterr()
+    assert main(["sil", "paper_case1", *SHORT, "--no-plots", "--out", str(out), "--force"]) == 2
+    err = one_line_error(capsys)
+    assert "the earlier run's metrics.json lists it, but it is not the file that run wrote" in err
+    assert "no earlier run" not in err

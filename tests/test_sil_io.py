@@ -84,6 +84,13 @@ def test_a_folder_holding_the_scenario_file_is_not_replaced(tmp_path, capsys):
     out = tmp_path / "o"
     assert main(["sil", "paper_case1", *SHORT, "--out", str(out), "--no-plots"]) == 0
     f = scenario(out, name="report.txt")  # a file of the earlier run, in all appearance, that is the input now
+    import json
+
+    from tsgyro_rt._files import file_record
+
+    m = json.loads((out / "metrics.json").read_text())
+    m["files"]["report.txt"] = file_record(f)  # recorded as the earlier run's (its size and sha256)
+    (out / "metrics.json").write_text(json.dumps(m))
     assert main(["sil", str(f), *SHORT, "--out", str(out), "--no-plots"]) == 2
     assert "an input or the current folder" in one_line_error(capsys)
     assert f.is_file()

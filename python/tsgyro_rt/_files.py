@@ -447,6 +447,12 @@ class StagedFiles:
         with self.open(target, "wb") as fh:
             fh.write(data)
 
+    def records(self, folder: Path) -> dict[str, dict[str, Any]]:
+        """Name -> :func:`file_record` of each file staged so far for ``folder`` (written and closed)."""
+        real = os.path.realpath(folder)
+        return {t.name: file_record(tmp) for tmp, t in sorted(self._tmps, key=lambda x: x[1].name)
+                if os.path.realpath(t.parent) == real}
+
     def names_in(self, folder: Path) -> list[str]:
         """The names of the files staged so far for ``folder``."""
         real = os.path.realpath(folder)
@@ -582,13 +588,31 @@ def _swap_folder(new: Path, folder: Path, owned: dict[str, Ident]) -> list[str]:
     return notes
 
 
-def earlier_run(folder: Path, known: Iterable[str], marker: str) -> dict[str, Ident]:
-    """The files of an earlier run in ``folder``: name -> identity (empty: no earlier run).
+def file_record(path: Path) -> dict[str, Any]:
+    """``{"size": bytes, "sha256": hex}`` of a file (read in pieces: any size), as a run's marker records it."""
+    import hashlib
 
-    An earlier run is a ``marker`` (a regular file, e.g. ``metrics.json``) whose JSON
-    object lists the files that run wrote under ``"files"``; its files are those listed
-    that are named in ``known`` and are regular files (not links), and the marker.
-    """
+    h, size = hashlib.sha256(), 0
+    with open(path, "rb") as fh:
+        for piece in iter(lambda: fh.read(1 << 20), b""):
+            h.update(piece)
+            size += len(piece)
+    return {"size": size, "sha256": h.hexdigest()}
+
+
+def is_recorded(path: Path, record: Any) -> bool:
+    """Whether ``path`` is a regular file (not a link) with the size and sha256 of ``record`` (:func:`file_record`)."""
+    try:
+        st = path.lstat()
+        if not stat.S_ISREG(st.st_mode) or not isinstance(record, dict) or record.get("size") != st.st_size:
+            return False
+        return file_record(path)["sha256"] == record.get("sha256")
+    except OSError:
+        return False
+
+
+def _listed(folder: Path, marker: str) -> dict[str, Any]:
+    """The ``"files"`` mapping (name -> :func:`file_record`) of the marker in ``folder`` (empty: none readable)."""
     mark = folder / marker
     try:
         if mark.is_symlink() or not mark.is_file() or mark.stat().st_size > MAX_INPUT_BYTES:
@@ -596,12 +620,25 @@ def earlier_run(folder: Path, known: Iterable[str], marker: str) -> dict[str, Id
         listed = json.loads(mark.read_text(encoding="utf-8")).get("files")
     except (OSError, ValueError, AttributeError):
         return {}
-    if not isinstance(listed, list):
+    return {n: r for n, r in listed.items() if isinstance(n, str)} if isinstance(listed, dict) else {}
+
+
+def earlier_run(folder: Path, known: Iterable[str], marker: str) -> dict[str, Ident]:
+    """The files of an earlier run in ``folder``: name -> identity (empty: no earlier run).
+
+    An earlier run is a ``marker`` (a regular file, e.g. ``metrics.json``) whose JSON
+    object maps under ``"files"`` the name of each file that run wrote to its size and
+    sha256 (:func:`file_record`); its files are those listed that are named in ``known``
+    and are still the file recorded (a regular file, not a link, same size and sha256:
+    a file edited or replaced since is not the run's), and the marker.
+    """
+    listed = _listed(folder, marker)
+    if not listed:
         return {}
     known = set(known)
-    names = {n for n in listed if isinstance(n, str) and n in known} | {marker}
     ents = entries(folder)
-    return {n: ents[n] for n in names if n in ents and stat.S_ISREG(ents[n][2])}
+    names = {n for n, r in listed.items() if n in known and n in ents and is_recorded(folder / n, r)}
+    return {n: ents[n] for n in names | {marker} if n in ents and stat.S_ISREG(ents[n][2])}
 
 
 def plan_run_folder(folder: Path, known: Iterable[str], marker: str, force: bool = False,
@@ -645,6 +682,7 @@ def plan_run_folder(folder: Path, known: Iterable[str], marker: str, force: bool
     writes = set(known if writes is None else writes)
     ins = [Path(x) for x in inputs if x is not None]
     owned = earlier_run(folder, known, marker)
+    listed = _listed(folder, marker)
     names = sorted(p.name for p in folder.iterdir())
     foreign = [n for n in names if n not in owned]
     if names and force:  # asked for: written in place (also where the folder's parent is not writable)
@@ -654,9 +692,10 @@ def plan_run_folder(folder: Path, known: Iterable[str], marker: str, force: bool
                     raise InputError(f"{folder / n} is the input {inp}; writing it would overwrite the input")
             if n in writes:
                 link = " (a symbolic link)" if (folder / n).is_symlink() else ""
+                why = (f"the earlier run's {marker} lists it, but it is not the file that run wrote: now a folder, "
+                       "a link or other content" if n in listed else f"no earlier run's {marker} lists it")
                 raise InputError(f"{folder / n}{link}: has the name of an output but is not a file of an earlier "
-                                 f"run (no earlier run's {marker} lists it), and is not overwritten; move or rename "
-                                 "it, or give another folder")
+                                 f"run ({why}), and is not overwritten; move or rename it, or give another folder")
         return False, owned
     if foreign:
         other = [n for n in foreign if n not in known or (folder / n).is_symlink() or not (folder / n).is_file()]
@@ -667,7 +706,9 @@ def plan_run_folder(folder: Path, known: Iterable[str], marker: str, force: bool
         elif marker not in owned:
             what = f"a {marker} that lists no files of a run, so it is not the folder of an earlier run"
         else:
-            what = f"{foreign[0]!r}, which is not a file of the earlier run (its {marker} does not list it)"
+            what = f"{foreign[0]!r}, which is not a file of the earlier run (" + (
+                f"its {marker} lists it, but it changed since" if foreign[0] in listed
+                else f"its {marker} does not list it") + ")"
         raise InputError(f"{folder}: holds {what}; give an empty or new folder{hint}")
     real = Path(os.path.realpath(folder))
     for p in ins + [Path.cwd()]:
@@ -751,4 +792,4 @@ def write_files(files: dict[Path, str | bytes], inputs: Iterable[str | Path | No
 
 __all__ = ["read_regular_file", "MAX_INPUT_BYTES", "file_hashes", "check_unchanged", "check_free_space", "json_text",
            "check_output_path", "check_not_link", "check_outputs", "child_path", "check_output_dir", "StagedFiles", "check_run_folder",
-           "plan_run_folder", "earlier_run", "entries", "Ident", "remove_stale", "write_files"]
+           "plan_run_folder", "earlier_run", "file_record", "is_recorded", "entries", "Ident", "remove_stale", "write_files"]

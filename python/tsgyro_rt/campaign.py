@@ -1464,37 +1464,63 @@ def _json_safe(x: Any) -> Any:
 def _write_report(out: Path, camp: Campaign, cols: dict[str, np.ndarray], summary: dict[str, Any],
                   plots: bool, paths: dict[str, str]) -> list[Path]:
     """summary.json, report.txt, the figures and worst/*.toml, all or nothing. ``paths``: the copies of the
-    inputs relative to ``out`` (worst/*.toml name them relative to themselves: the folder can move)."""
-    from ._files import StagedFiles
+    inputs relative to ``out`` (worst/*.toml name them relative to themselves: the folder can move).
 
+    summary.json records under ``worst_files`` the size and sha256 of each worst/*.toml; a later report
+    deletes or overwrites only those still unchanged, and refuses another file with the name of one it writes
+    (unless it holds that text already)."""
+    from ._files import StagedFiles, check_not_link
+
+    for name in ("summary.json", "report.txt", "worst"):  # refused first: before a link is read through
+        check_not_link(out / name / "x")
     rel = {k: f"../{v}" for k, v in paths.items()}
     earlier = _earlier_worst(out)
-    summary["worst_files"] = [f"run{r}.toml" for r in worst_runs(cols)]
-
+    worst = {f"run{r}.toml": run_scenario_text(camp, r, rel) for r in worst_runs(cols)}
+    for name, text in worst.items():
+        at = out / "worst" / name
+        if os.path.lexists(at) and name not in earlier and not _holds(at, text):
+            link = " (a symbolic link)" if at.is_symlink() else ""
+            raise TsgError(f"{at}{link}: is not the file an earlier report wrote (its summary.json does not record "
+                           "it, or it was edited since), and the report writes that name; move or rename it, and "
+                           "run --resume again")
     inputs = [camp.source, *(p.path for p in camp.inputs)]  # a link in out/ onto one of them: refused
     with StagedFiles(inputs=[Path(p) for p in inputs if not p.startswith("<")], no_links=True) as stage:
-        stage.path(out / "summary.json").write_text(json.dumps(_json_safe(summary), indent=1, allow_nan=False)
-                                                    + "\n", encoding="utf-8")
-        stage.path(out / "report.txt").write_text(report_text(summary), encoding="utf-8")
-        for r in worst_runs(cols):
-            stage.path(out / "worst" / f"run{r}.toml").write_text(run_scenario_text(camp, r, rel), encoding="utf-8")
+        for name, text in worst.items():
+            stage.write_text(out / "worst" / name, text)
+        summary["worst_files"] = stage.records(out / "worst")
+        stage.write_text(out / "summary.json", json.dumps(_json_safe(summary), indent=1, allow_nan=False) + "\n")
+        stage.write_text(out / "report.txt", report_text(summary))
         if plots and len(cols["run"]):
             write_figures(cols, camp, out / "figures", stage)
         files = stage.commit()
-    for name in earlier - set(summary["worst_files"]):  # an earlier report's worst runs (before a resume)
+    for name in set(earlier) - set(worst):  # an earlier report's worst runs (before a resume), if unchanged
         (out / "worst" / name).unlink(missing_ok=True)
     return files
 
 
-def _earlier_worst(out: Path) -> set[str]:
-    """The worst/*.toml an earlier report of the campaign in ``out`` wrote: the names its summary.json records
-    (``worst_files``) that are of the form ``runN.toml``; any other file of worst/ is the user's and stays."""
+def _holds(path: Path, text: str) -> bool:
+    """Whether ``path`` is a regular file (not a link) that holds ``text`` already (overwriting it loses nothing)."""
+    data = text.encode("utf-8")
     try:
-        names = json.loads((out / "summary.json").read_text(encoding="utf-8")).get("worst_files", [])
+        return path.lstat().st_size == len(data) and not path.is_symlink() and path.read_bytes() == data
+    except OSError:
+        return False
+
+
+def _earlier_worst(out: Path) -> set[str]:
+    """The worst/*.toml an earlier report of the campaign in ``out`` wrote: the names of the form ``runN.toml``
+    its summary.json records (``worst_files``: name -> size and sha256) whose file is still the one recorded;
+    any other file of worst/ is the user's and stays."""
+    from ._files import is_recorded
+
+    try:
+        names = json.loads((out / "summary.json").read_text(encoding="utf-8")).get("worst_files", {})
     except (OSError, ValueError, AttributeError):
         return set()
-    return {n for n in names if isinstance(n, str) and re.fullmatch(r"run[0-9]+\.toml", n)} \
-        if isinstance(names, list) else set()
+    if not isinstance(names, dict):
+        return set()
+    return {n for n, rec in names.items() if isinstance(n, str) and re.fullmatch(r"run[0-9]+\.toml", n)
+            and is_recorded(out / "worst" / n, rec)}
 
 
 __all__ = ["EXTRA_INSTALL", "GAMMA", "MAX_RUNS", "CHUNKS_PER_WORKER", "MAX_CHUNK", "WORST", "QUANTILES", "Z95",

@@ -258,12 +258,10 @@ def _cmd_sil(args: argparse.Namespace) -> int:
         with stop_signals(), StagedFiles(inputs=inputs, replace=out if replace else None,
                                          into=None if replace else out, owned=owned) as stage:
             try:
-                m, written = _sil_outputs(args, setup, out, stage, also=("report.txt",))
+                m, written = _sil_outputs(args, setup, out, stage, report=lambda m: _sil_report(m, sc.paper, [head]))
             except OSError as exc:  # a failure no write named (the staged files are deleted)
                 raise TsgError(f"cannot write the outputs in {out}: {exc.strerror or exc}; nothing written") from None
             report = _sil_report(m, sc.paper, [head])
-            stage.write_text(out / "report.txt", report)
-            written.append("report.txt")
             stage.commit()
             if not replace:  # --force: the earlier run's files (as it listed them) that this one did not write
                 remove_stale(out, owned, written)
@@ -299,12 +297,13 @@ def _sil_report(m: dict[str, Any], paper: Any, head: list[str]) -> str:
 
 
 def _sil_outputs(args: argparse.Namespace, setup: SilSetup, out: Path, stage: StagedFiles,
-                 also: tuple[str, ...] = ()) -> tuple[dict[str, Any], list[str]]:
+                 report: Callable[[dict[str, Any]], str] | None = None) -> tuple[dict[str, Any], list[str]]:
     """Run a prepared SIL run and write its outputs to the temporary files of ``stage``.
 
-    metrics.json, written last, lists under ``"files"`` the files of the run's folder:
-    those staged in ``out`` and ``also`` (written after); a later run deletes or
-    overwrites only these (see :func:`tsgyro_rt._files.earlier_run`)."""
+    ``report``: the text of report.txt from the metrics (None: no report.txt). metrics.json,
+    written last, maps under ``"files"`` each other file staged in ``out`` to its size and
+    sha256; a later run deletes or overwrites only these, and only while unchanged (see
+    :func:`tsgyro_rt._files.earlier_run`)."""
     from . import metrics, sil
     from .export import json_text
 
@@ -343,8 +342,10 @@ def _sil_outputs(args: argparse.Namespace, setup: SilSetup, out: Path, stage: St
         except Exception as exc:  # a plotting library failure: one line, nothing written
             raise TsgError(f"cannot draw the figures ({type(exc).__name__}: {exc}); nothing written "
                            "(--no-plots skips them)") from None
-    files = sorted({*stage.names_in(out), *also, "metrics.json"})
-    stage.write_text(out / "metrics.json", json_text({**m, "files": files}))
+    if report is not None:
+        stage.write_text(out / "report.txt", report(m))
+        written.append("report.txt")
+    stage.write_text(out / "metrics.json", json_text({**m, "files": stage.records(out)}))
     return m, written
 
 
