@@ -131,33 +131,47 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 
 def _cmd_vectors(args: argparse.Namespace) -> int:
     from .design import load_design
-    from .export import header_text, write_files
+    from .export import StagedFiles, check_output_dir, child_path, header_text, json_text
+    from ._files import earlier_run
     from .model import coefficients
     from .params import from_synthesis
     from .resources import csrc_dir
     from .synth import synthesize
     from .vectors import build_command, golden_vectors, vectors_c_source
 
-    from .export import check_output_dir, child_path
-
     if not 10 <= args.steps <= 1_000_000:
         raise TsgError(f"--steps: need at least 10 vectors (and at most 1,000,000), got {args.steps}")
     if args.seed < 0:
         raise TsgError(f"--seed: must be >= 0, got {args.seed}")
-    check_output_dir(Path(args.out))
+    out = Path(args.out)
+    check_output_dir(out)
     csrc = csrc_dir()  # for the build command printed at the end: fail before anything is written
     design = load_design(args.design)
+    hname = f"{design.name}.h"
+    header = child_path(out, hname)
+    # only files an earlier vectors run wrote (vectors.json records their size and sha256) are overwritten;
+    # any other file by an output's name, or a link, is refused before anything is computed
+    owned = earlier_run(out, (hname, "tsg_vectors.c", VECTORS_MARKER), VECTORS_MARKER)
+    with StagedFiles(inputs=[Path(args.design)], into=out, owned=owned) as stage:
+        for target in (header, out / "tsg_vectors.c", out / VECTORS_MARKER):
+            stage.path(target)
+        stage.discard()
     result = synthesize(design)
     vecs = golden_vectors(from_synthesis(result), coefficients(design.plant), args.steps, seed=args.seed)
-    out = Path(args.out)
-    hname = f"{design.name}.h"
-    write_files({child_path(out, hname): header_text(result),
-                 out / "tsg_vectors.c": vectors_c_source(vecs, hname, design.name, design.sha256)},
-                inputs=[Path(args.design)])
-    print(f"wrote {len(vecs)} golden vectors of {design.name} to {out}/tsg_vectors.c (+ {hname})")
+    with StagedFiles(inputs=[Path(args.design)], into=out, owned=owned) as stage:
+        stage.write_text(header, header_text(result))
+        stage.write_text(out / "tsg_vectors.c", vectors_c_source(vecs, hname, design.name, design.sha256))
+        stage.write_text(out / VECTORS_MARKER, json_text({"design": design.name, "steps": args.steps,
+                                                          "seed": args.seed, "files": stage.records(out)}))
+        stage.commit()
+    print(f"wrote {len(vecs)} golden vectors of {design.name} to {out}/tsg_vectors.c (+ {hname}, {VECTORS_MARKER})")
     print("build and run on the host:")
     print("  " + " ".join(build_command(out, csrc, out / "replay")) + f" && {out / 'replay'}")
     return 0
+
+
+#: The file of a vectors folder that records the files the run wrote (see :func:`tsgyro_rt._files.earlier_run`).
+VECTORS_MARKER = "vectors.json"
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
