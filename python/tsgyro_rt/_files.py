@@ -394,8 +394,8 @@ class StagedFiles:
             If the target cannot be written.
         """
         if self._in_place(target):  # never written through a link, never over a file of no earlier run
+            self._check(target)  # first: an input (also through a link) is named as such
             self._check_owned(target)
-            self._check(target)
         else:
             self._check(target)
             target = _write_target(target)  # a symbolic link is written through and stays a link
@@ -452,11 +452,6 @@ class StagedFiles:
         real = os.path.realpath(folder)
         return {t.name: file_record(tmp) for tmp, t in sorted(self._tmps, key=lambda x: x[1].name)
                 if os.path.realpath(t.parent) == real}
-
-    def names_in(self, folder: Path) -> list[str]:
-        """The names of the files staged so far for ``folder``."""
-        real = os.path.realpath(folder)
-        return [t.name for _, t in self._tmps if os.path.realpath(t.parent) == real]
 
     def commit(self) -> list[Path]:
         """Rename every temporary file into place (and the staged folder over the replaced one); returns the targets.
