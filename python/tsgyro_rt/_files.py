@@ -186,6 +186,21 @@ def check_output_path(path: Path, what: str = "output file") -> None:
             break
 
 
+def check_not_link(path: Path) -> None:
+    """Refuse ``path`` if it, or the folder it is in, is a symbolic link (a file the tool names in an output
+    folder is never written through a link: it could lead onto an input or a file outside the folder).
+
+    Raises
+    ------
+    InputError
+        Naming the link.
+    """
+    for p in (path, path.parent):
+        if p.is_symlink():
+            raise InputError(f"{p}: is a symbolic link (to {os.readlink(p)}), and an output of this folder is not "
+                             "written through a link; remove the link, or give another folder")
+
+
 def _write_target(path: Path) -> Path:
     """The file a write to ``path`` replaces: the target of a symbolic link (which stays a link), else ``path``."""
     return Path(os.path.realpath(path)) if path.is_symlink() else path
@@ -288,6 +303,9 @@ class StagedFiles:
     now) go with it: an entry that appears or changes meanwhile is kept (:func:`_swap_folder`).
     With ``into=FOLDER`` (``--force``) the files are written in place, never through a link
     nor over a file not in ``owned`` (refused, naming it, when staged and at the commit).
+    With ``no_links=True`` a target that is a symbolic link, or whose folder is one, is
+    refused (for files whose names the tool picks inside an output folder: a link there is
+    never written through; a file the user names, e.g. ``--header x.h``, may be a link).
 
     Examples
     --------
@@ -297,7 +315,8 @@ class StagedFiles:
     """
 
     def __init__(self, inputs: Iterable[str | Path | None] = (), replace: Path | None = None,
-                 into: Path | None = None, owned: dict[str, Ident] | None = None) -> None:
+                 into: Path | None = None, owned: dict[str, Ident] | None = None, no_links: bool = False) -> None:
+        self._no_links = no_links
         self._tmps: list[tuple[Path, Path]] = []
         self._made: list[Path] = []
         self._inputs = [Path(p) for p in inputs if p is not None]
@@ -323,6 +342,8 @@ class StagedFiles:
                 raise _write_error(target, exc) from None
 
     def _check(self, target: Path) -> None:
+        if self._no_links:
+            check_not_link(target)
         check_output_path(target)
         for _, other in self._tmps:
             if _same_file(other, target):
@@ -373,8 +394,8 @@ class StagedFiles:
             If the target cannot be written.
         """
         if self._in_place(target):  # never written through a link, never over a file of no earlier run
+            self._check(target)  # first: an input (also through a link) is named as such
             self._check_owned(target)
-            self._check(target)
         else:
             self._check(target)
             target = _write_target(target)  # a symbolic link is written through and stays a link
@@ -426,10 +447,11 @@ class StagedFiles:
         with self.open(target, "wb") as fh:
             fh.write(data)
 
-    def names_in(self, folder: Path) -> list[str]:
-        """The names of the files staged so far for ``folder``."""
+    def records(self, folder: Path) -> dict[str, dict[str, Any]]:
+        """Name -> :func:`file_record` of each file staged so far for ``folder`` (written and closed)."""
         real = os.path.realpath(folder)
-        return [t.name for _, t in self._tmps if os.path.realpath(t.parent) == real]
+        return {t.name: file_record(tmp) for tmp, t in sorted(self._tmps, key=lambda x: x[1].name)
+                if os.path.realpath(t.parent) == real}
 
     def commit(self) -> list[Path]:
         """Rename every temporary file into place (and the staged folder over the replaced one); returns the targets.
@@ -447,6 +469,8 @@ class StagedFiles:
         for tmp, target in self._tmps:  # a file that appeared meanwhile: refused before anything is renamed
             if self._in_place(target):
                 self._check_owned(target)
+            if self._no_links:
+                check_not_link(target)
         target = None
         try:
             for tmp, target in self._tmps:
@@ -559,13 +583,31 @@ def _swap_folder(new: Path, folder: Path, owned: dict[str, Ident]) -> list[str]:
     return notes
 
 
-def earlier_run(folder: Path, known: Iterable[str], marker: str) -> dict[str, Ident]:
-    """The files of an earlier run in ``folder``: name -> identity (empty: no earlier run).
+def file_record(path: Path) -> dict[str, Any]:
+    """``{"size": bytes, "sha256": hex}`` of a file (read in pieces: any size), as a run's marker records it."""
+    import hashlib
 
-    An earlier run is a ``marker`` (a regular file, e.g. ``metrics.json``) whose JSON
-    object lists the files that run wrote under ``"files"``; its files are those listed
-    that are named in ``known`` and are regular files (not links), and the marker.
-    """
+    h, size = hashlib.sha256(), 0
+    with open(path, "rb") as fh:
+        for piece in iter(lambda: fh.read(1 << 20), b""):
+            h.update(piece)
+            size += len(piece)
+    return {"size": size, "sha256": h.hexdigest()}
+
+
+def is_recorded(path: Path, record: Any) -> bool:
+    """Whether ``path`` is a regular file (not a link) with the size and sha256 of ``record`` (:func:`file_record`)."""
+    try:
+        st = path.lstat()
+        if not stat.S_ISREG(st.st_mode) or not isinstance(record, dict) or record.get("size") != st.st_size:
+            return False
+        return file_record(path)["sha256"] == record.get("sha256")
+    except OSError:
+        return False
+
+
+def _listed(folder: Path, marker: str) -> dict[str, Any]:
+    """The ``"files"`` mapping (name -> :func:`file_record`) of the marker in ``folder`` (empty: none readable)."""
     mark = folder / marker
     try:
         if mark.is_symlink() or not mark.is_file() or mark.stat().st_size > MAX_INPUT_BYTES:
@@ -573,12 +615,25 @@ def earlier_run(folder: Path, known: Iterable[str], marker: str) -> dict[str, Id
         listed = json.loads(mark.read_text(encoding="utf-8")).get("files")
     except (OSError, ValueError, AttributeError):
         return {}
-    if not isinstance(listed, list):
+    return {n: r for n, r in listed.items() if isinstance(n, str)} if isinstance(listed, dict) else {}
+
+
+def earlier_run(folder: Path, known: Iterable[str], marker: str) -> dict[str, Ident]:
+    """The files of an earlier run in ``folder``: name -> identity (empty: no earlier run).
+
+    An earlier run is a ``marker`` (a regular file, e.g. ``metrics.json``) whose JSON
+    object maps under ``"files"`` the name of each file that run wrote to its size and
+    sha256 (:func:`file_record`); its files are those listed that are named in ``known``
+    and are still the file recorded (a regular file, not a link, same size and sha256:
+    a file edited or replaced since is not the run's), and the marker.
+    """
+    listed = _listed(folder, marker)
+    if not listed:
         return {}
     known = set(known)
-    names = {n for n in listed if isinstance(n, str) and n in known} | {marker}
     ents = entries(folder)
-    return {n: ents[n] for n in names if n in ents and stat.S_ISREG(ents[n][2])}
+    names = {n for n, r in listed.items() if n in known and n in ents and is_recorded(folder / n, r)}
+    return {n: ents[n] for n in names | {marker} if n in ents and stat.S_ISREG(ents[n][2])}
 
 
 def plan_run_folder(folder: Path, known: Iterable[str], marker: str, force: bool = False,
@@ -622,6 +677,7 @@ def plan_run_folder(folder: Path, known: Iterable[str], marker: str, force: bool
     writes = set(known if writes is None else writes)
     ins = [Path(x) for x in inputs if x is not None]
     owned = earlier_run(folder, known, marker)
+    listed = _listed(folder, marker)
     names = sorted(p.name for p in folder.iterdir())
     foreign = [n for n in names if n not in owned]
     if names and force:  # asked for: written in place (also where the folder's parent is not writable)
@@ -631,9 +687,10 @@ def plan_run_folder(folder: Path, known: Iterable[str], marker: str, force: bool
                     raise InputError(f"{folder / n} is the input {inp}; writing it would overwrite the input")
             if n in writes:
                 link = " (a symbolic link)" if (folder / n).is_symlink() else ""
+                why = (f"the earlier run's {marker} lists it, but it is not the file that run wrote: now a folder, "
+                       "a link or other content" if n in listed else f"no earlier run's {marker} lists it")
                 raise InputError(f"{folder / n}{link}: has the name of an output but is not a file of an earlier "
-                                 f"run (no earlier run's {marker} lists it), and is not overwritten; move or rename "
-                                 "it, or give another folder")
+                                 f"run ({why}), and is not overwritten; move or rename it, or give another folder")
         return False, owned
     if foreign:
         other = [n for n in foreign if n not in known or (folder / n).is_symlink() or not (folder / n).is_file()]
@@ -644,7 +701,9 @@ def plan_run_folder(folder: Path, known: Iterable[str], marker: str, force: bool
         elif marker not in owned:
             what = f"a {marker} that lists no files of a run, so it is not the folder of an earlier run"
         else:
-            what = f"{foreign[0]!r}, which is not a file of the earlier run (its {marker} does not list it)"
+            what = f"{foreign[0]!r}, which is not a file of the earlier run (" + (
+                f"its {marker} lists it, but it changed since" if foreign[0] in listed
+                else f"its {marker} does not list it") + ")"
         raise InputError(f"{folder}: holds {what}; give an empty or new folder{hint}")
     real = Path(os.path.realpath(folder))
     for p in ins + [Path.cwd()]:
@@ -679,7 +738,8 @@ def remove_stale(folder: Path, owned: dict[str, Ident], written: Iterable[str]) 
     return gone
 
 
-def write_files(files: dict[Path, str | bytes], inputs: Iterable[str | Path | None] = ()) -> None:
+def write_files(files: dict[Path, str | bytes], inputs: Iterable[str | Path | None] = (),
+                no_links: bool = False) -> None:
     """Write several files so that either all appear or none is touched (see :class:`StagedFiles`).
 
     Every target is checked first (a regular file or a new one, not a folder, FIFO or
@@ -695,6 +755,9 @@ def write_files(files: dict[Path, str | bytes], inputs: Iterable[str | Path | No
     inputs : iterable of Path, optional
         The command's input files: a target that is one of them (also through a link
         inside an output folder) is refused.
+    no_links : bool
+        Refuse a target that is a symbolic link or in a folder that is one (:func:`check_not_link`):
+        for files whose names the tool picks.
 
     Raises
     ------
@@ -704,6 +767,8 @@ def write_files(files: dict[Path, str | bytes], inputs: Iterable[str | Path | No
     paths = list(files)
     ins = [Path(p) for p in inputs if p is not None]
     for i, path in enumerate(paths):
+        if no_links:
+            check_not_link(path)
         check_output_path(path)
         for other in paths[:i]:
             if _same_file(other, path):
@@ -711,7 +776,7 @@ def write_files(files: dict[Path, str | bytes], inputs: Iterable[str | Path | No
         for inp in ins:
             if _same_file(inp, path):
                 raise InputError(f"{path} is the input {inp}; writing it would overwrite the input")
-    with StagedFiles(ins) as st:
+    with StagedFiles(ins, no_links=no_links) as st:
         for path, data in files.items():
             if isinstance(data, bytes):
                 st.write_bytes(path, data)
@@ -721,5 +786,5 @@ def write_files(files: dict[Path, str | bytes], inputs: Iterable[str | Path | No
 
 
 __all__ = ["read_regular_file", "MAX_INPUT_BYTES", "file_hashes", "check_unchanged", "check_free_space", "json_text",
-           "check_output_path", "check_outputs", "child_path", "check_output_dir", "StagedFiles", "check_run_folder",
-           "plan_run_folder", "earlier_run", "entries", "Ident", "remove_stale", "write_files"]
+           "check_output_path", "check_not_link", "check_outputs", "child_path", "check_output_dir", "StagedFiles", "check_run_folder",
+           "plan_run_folder", "earlier_run", "file_record", "is_recorded", "entries", "Ident", "remove_stale", "write_files"]

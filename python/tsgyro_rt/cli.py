@@ -131,33 +131,47 @@ def _cmd_replay(args: argparse.Namespace) -> int:
 
 def _cmd_vectors(args: argparse.Namespace) -> int:
     from .design import load_design
-    from .export import header_text, write_files
+    from .export import StagedFiles, check_output_dir, child_path, header_text, json_text
+    from ._files import earlier_run
     from .model import coefficients
     from .params import from_synthesis
     from .resources import csrc_dir
     from .synth import synthesize
     from .vectors import build_command, golden_vectors, vectors_c_source
 
-    from .export import check_output_dir, child_path
-
     if not 10 <= args.steps <= 1_000_000:
         raise TsgError(f"--steps: need at least 10 vectors (and at most 1,000,000), got {args.steps}")
     if args.seed < 0:
         raise TsgError(f"--seed: must be >= 0, got {args.seed}")
-    check_output_dir(Path(args.out))
+    out = Path(args.out)
+    check_output_dir(out)
     csrc = csrc_dir()  # for the build command printed at the end: fail before anything is written
     design = load_design(args.design)
+    hname = f"{design.name}.h"
+    header = child_path(out, hname)
+    # only files an earlier vectors run wrote (vectors.json records their size and sha256) are overwritten;
+    # any other file by an output's name, or a link, is refused before anything is computed
+    owned = earlier_run(out, (hname, "tsg_vectors.c", VECTORS_MARKER), VECTORS_MARKER)
+    with StagedFiles(inputs=[Path(args.design)], into=out, owned=owned) as stage:
+        for target in (header, out / "tsg_vectors.c", out / VECTORS_MARKER):
+            stage.path(target)
+        stage.discard()
     result = synthesize(design)
     vecs = golden_vectors(from_synthesis(result), coefficients(design.plant), args.steps, seed=args.seed)
-    out = Path(args.out)
-    hname = f"{design.name}.h"
-    write_files({child_path(out, hname): header_text(result),
-                 out / "tsg_vectors.c": vectors_c_source(vecs, hname, design.name, design.sha256)},
-                inputs=[Path(args.design)])
-    print(f"wrote {len(vecs)} golden vectors of {design.name} to {out}/tsg_vectors.c (+ {hname})")
+    with StagedFiles(inputs=[Path(args.design)], into=out, owned=owned) as stage:
+        stage.write_text(header, header_text(result))
+        stage.write_text(out / "tsg_vectors.c", vectors_c_source(vecs, hname, design.name, design.sha256))
+        stage.write_text(out / VECTORS_MARKER, json_text({"design": design.name, "steps": args.steps,
+                                                          "seed": args.seed, "files": stage.records(out)}))
+        stage.commit()
+    print(f"wrote {len(vecs)} golden vectors of {design.name} to {out}/tsg_vectors.c (+ {hname}, {VECTORS_MARKER})")
     print("build and run on the host:")
     print("  " + " ".join(build_command(out, csrc, out / "replay")) + f" && {out / 'replay'}")
     return 0
+
+
+#: The file of a vectors folder that records the files the run wrote (see :func:`tsgyro_rt._files.earlier_run`).
+VECTORS_MARKER = "vectors.json"
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
@@ -258,12 +272,10 @@ def _cmd_sil(args: argparse.Namespace) -> int:
         with stop_signals(), StagedFiles(inputs=inputs, replace=out if replace else None,
                                          into=None if replace else out, owned=owned) as stage:
             try:
-                m, written = _sil_outputs(args, setup, out, stage, also=("report.txt",))
+                m, written = _sil_outputs(args, setup, out, stage, report=lambda m: _sil_report(m, sc.paper, [head]))
             except OSError as exc:  # a failure no write named (the staged files are deleted)
                 raise TsgError(f"cannot write the outputs in {out}: {exc.strerror or exc}; nothing written") from None
             report = _sil_report(m, sc.paper, [head])
-            stage.write_text(out / "report.txt", report)
-            written.append("report.txt")
             stage.commit()
             if not replace:  # --force: the earlier run's files (as it listed them) that this one did not write
                 remove_stale(out, owned, written)
@@ -299,12 +311,13 @@ def _sil_report(m: dict[str, Any], paper: Any, head: list[str]) -> str:
 
 
 def _sil_outputs(args: argparse.Namespace, setup: SilSetup, out: Path, stage: StagedFiles,
-                 also: tuple[str, ...] = ()) -> tuple[dict[str, Any], list[str]]:
+                 report: Callable[[dict[str, Any]], str] | None = None) -> tuple[dict[str, Any], list[str]]:
     """Run a prepared SIL run and write its outputs to the temporary files of ``stage``.
 
-    metrics.json, written last, lists under ``"files"`` the files of the run's folder:
-    those staged in ``out`` and ``also`` (written after); a later run deletes or
-    overwrites only these (see :func:`tsgyro_rt._files.earlier_run`)."""
+    ``report``: the text of report.txt from the metrics (None: no report.txt). metrics.json,
+    written last, maps under ``"files"`` each other file staged in ``out`` to its size and
+    sha256; a later run deletes or overwrites only these, and only while unchanged (see
+    :func:`tsgyro_rt._files.earlier_run`)."""
     from . import metrics, sil
     from .export import json_text
 
@@ -343,8 +356,10 @@ def _sil_outputs(args: argparse.Namespace, setup: SilSetup, out: Path, stage: St
         except Exception as exc:  # a plotting library failure: one line, nothing written
             raise TsgError(f"cannot draw the figures ({type(exc).__name__}: {exc}); nothing written "
                            "(--no-plots skips them)") from None
-    files = sorted({*stage.names_in(out), *also, "metrics.json"})
-    stage.write_text(out / "metrics.json", json_text({**m, "files": files}))
+    if report is not None:
+        stage.write_text(out / "report.txt", report(m))
+        written.append("report.txt")
+    stage.write_text(out / "metrics.json", json_text({**m, "files": stage.records(out)}))
     return m, written
 
 
