@@ -4,6 +4,7 @@ a key's domain, the code's identity on resume, ``--only`` folders, the scheduler
 from __future__ import annotations
 
 import json
+import shutil
 import socket
 import subprocess
 import sys
@@ -311,6 +312,27 @@ def test_the_report_never_writes_through_a_link_in_its_folder(tmp_path, name):
     with pytest.raises(TsgError, match="symbolic link"):
         campaign.run_campaign(f, out, workers=1, plots=False, resume=True)
     assert guarded.read_bytes() == before and target.is_symlink()
+
+
+@pytest.mark.parametrize("link", ["folder", "file"])
+def test_the_input_copies_are_never_written_through_a_link(tmp_path, link):
+    f = _write(tmp_path)
+    out = tmp_path / "out"
+    campaign.run_campaign(f, out, workers=1, plots=False)
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    copies = sorted((out / "inputs").iterdir())
+    for c in copies:
+        (mine / c.name).write_text("the user's own\n")
+    if link == "folder":
+        shutil.rmtree(out / "inputs")
+        (out / "inputs").symlink_to(mine)
+    else:
+        copies[0].unlink()
+        copies[0].symlink_to(mine / copies[0].name)
+    with pytest.raises(TsgError, match="symbolic link"):
+        campaign.run_campaign(f, out, workers=1, plots=False, resume=True)
+    assert all(p.read_text() == "the user's own\n" for p in mine.iterdir())
 
 
 def test_a_worst_file_edited_in_place_is_not_overwritten_on_resume(tmp_path):

@@ -160,6 +160,9 @@ def copy_inputs(out: Path, pins: tuple[Pinned, ...]) -> dict[str, str]:
         Role -> the copy's path relative to ``out``.
     """
     folder = out / INPUTS
+    if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
+        raise TsgError(f"{folder}: is a symbolic link or not a folder; the campaign writes its input copies there "
+                       "(move it away)")
     rel: dict[str, str] = {}
     used: set[str] = set()
     for p in pins:
@@ -168,6 +171,8 @@ def copy_inputs(out: Path, pins: tuple[Pinned, ...]) -> dict[str, str]:
         name = p.name if p.name not in used else f"{p.role}-{p.name}"
         used.add(name)
         target = folder / name
+        if target.is_symlink():
+            raise TsgError(f"{target}: is a symbolic link; the campaign writes its input copy there (move it away)")
         if not (target.is_file() and _sha(target.read_bytes()) == p.sha256):
             folder.mkdir(exist_ok=True)
             tmp = target.with_name(f".{name}.part")
