@@ -4,12 +4,15 @@ a file of the user's under an output's name, or a link, is refused before anythi
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
 
 from tsgyro_rt._files import file_record
 from tsgyro_rt.cli import main
+
+from conftest import GAINS
 
 DESIGN = str(Path(__file__).resolve().parents[1] / "gains" / "paper_case1.toml")
 
@@ -54,3 +57,15 @@ def test_vectors_rewrites_its_own_files_and_keeps_the_others(tmp_path, capsys):
     assert _vectors(out) == 2
     assert "tsg_vectors.c: is not a file of an earlier run" in capsys.readouterr().err
     assert (out / "tsg_vectors.c").read_text().endswith("/* my change */\n")
+
+
+@pytest.mark.parametrize("target", [False, True])
+def test_bench_json_cannot_overwrite_the_step_it_compiles(tmp_path, target):
+    """Third review: ``bench --specialized --json <the step file>`` replaced the C source with the JSON, exit 0."""
+    for name in ("paper_case1.h", "paper_case1_step.c"):
+        shutil.copy(GAINS / name, tmp_path / name)
+    step = tmp_path / "paper_case1_step.c"
+    before = step.read_bytes()
+    extra = ["--target", "cortex-m4f", "--steps", "1000"] if target else ["--steps", "100", "--trace-steps", "100"]
+    rc = main(["bench", "--header", str(tmp_path / "paper_case1.h"), "--specialized", *extra, "--json", str(step)])
+    assert rc == 2 and step.read_bytes() == before

@@ -519,7 +519,13 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     if args.json:
         from .export import check_outputs
 
-        check_outputs({"--json": args.json}, {"--header": args.header, "--design": args.design, "--trace": args.trace})
+        step = None  # the specialized step the bench compiles is an input too
+        if args.specialized and (args.header or args.target is not None):
+            from .target import default_header
+
+            step = _step_beside(Path(args.header) if args.header else default_header())
+        check_outputs({"--json": args.json}, {"--header": args.header, "--design": args.design, "--trace": args.trace,
+                                              "--specialized (its step file)": step})
     if args.target is not None:
         return _cmd_bench_target(args)
     for opt, given in (("--mhz", args.mhz is not None), ("--loop-hz", args.loop_hz is not None),
