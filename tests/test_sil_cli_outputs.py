@@ -71,7 +71,10 @@ def test_full_disk_leaves_nothing_and_keeps_the_previous_outputs(tmp_path, capsy
     out = tmp_path / "o"
     out.mkdir()
     (out / "traces.npz").write_bytes(b"previous run")
-    (out / "metrics.json").write_text('{"files": ["metrics.json", "traces.npz"]}')  # an earlier run
+    from tsgyro_rt._files import file_record
+
+    record = {"files": {"traces.npz": file_record(out / "traces.npz")}}  # an earlier run: its files, size and sha256
+    (out / "metrics.json").write_text(json.dumps(record))
 
     def full_disk(self, path):  # writes a part, then the disk is full
         path.write(b"PK\x03\x04partial")

@@ -30,9 +30,10 @@ def test_deviation_table_is_parsed():
 
 
 @pytest.mark.parametrize("defines", [[], ["-DTSG_EXAMPLE_FORCE"]])  # the ISR example's force variant too
-def test_cppcheck_misra_only_documented_deviations(defines):
+def test_cppcheck_misra_only_documented_deviations(defines, tmp_path):
     need("cppcheck")
-    p = subprocess.run(["cppcheck", "--addon=misra", "--std=c99", "--enable=warning,style,performance,portability",
+    # --cppcheck-build-dir: the addon's files go there, not beside the sources (a parallel wheel test copies csrc/)
+    p = subprocess.run(["cppcheck", "--addon=misra", f"--cppcheck-build-dir={tmp_path}", "--std=c99", "--enable=warning,style,performance,portability",
                         "--inline-suppr", "-q", f"-I{CSRC}", f"-I{GAINS}", *defines, *map(str, FIRMWARE)],
                        capture_output=True, text=True)
     findings = re.findall(r"^(\S+:\d+:\d+): \w+: .*\[([\w.-]+)\]$", p.stderr, re.MULTILINE)
@@ -53,13 +54,15 @@ def test_clang_tidy_analyzer_and_bugprone_clean():
 STEPS = sorted(GAINS.glob("*_step.c"))
 
 
-def test_cppcheck_misra_on_the_generated_steps():
+def test_cppcheck_misra_on_the_generated_steps(tmp_path):
     """The specialized steps (with the core, the fast powers and the example, as firmware builds them)."""
     need("cppcheck")
     assert len(STEPS) >= 3
     allowed = {f"misra-c2012-{r}" for r in deviations()}
     for step in STEPS:
-        p = subprocess.run(["cppcheck", "--addon=misra", "--std=c99",
+        build = tmp_path / step.stem
+        build.mkdir()
+        p = subprocess.run(["cppcheck", "--addon=misra", f"--cppcheck-build-dir={build}", "--std=c99",
                             "--enable=warning,style,performance,portability", "--inline-suppr", "-q",
                             "-DTSG_SPECIALIZED_STEP", "-DTSG_FAST_POW", f"-I{CSRC}", f"-I{GAINS}", str(step),
                             *map(str, FIRMWARE)], capture_output=True, text=True)
