@@ -19,6 +19,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any, Iterable, Iterator
 
+from ._cache import _sha256
 from .errors import InputError
 
 #: The identity of a folder entry: (device, inode, mode, size, mtime in ns), of the entry itself (a link not followed).
@@ -585,14 +586,7 @@ def _swap_folder(new: Path, folder: Path, owned: dict[str, Ident]) -> list[str]:
 
 def file_record(path: Path) -> dict[str, Any]:
     """``{"size": bytes, "sha256": hex}`` of a file (read in pieces: any size), as a run's marker records it."""
-    import hashlib
-
-    h, size = hashlib.sha256(), 0
-    with open(path, "rb") as fh:
-        for piece in iter(lambda: fh.read(1 << 20), b""):
-            h.update(piece)
-            size += len(piece)
-    return {"size": size, "sha256": h.hexdigest()}
+    return {"size": path.stat().st_size, "sha256": _sha256(path)}
 
 
 def is_recorded(path: Path, record: Any) -> bool:

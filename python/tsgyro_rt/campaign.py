@@ -1304,21 +1304,26 @@ def run_campaign(path: str | Path | Campaign, out: str | Path, executor: Any = N
         good, damaged = scan_chunks(out, camp.sha256, camp.runs, chunk, move_damaged=True, build=camp.build)
         todo = [i for i in range(nchunks) if i not in good]
         failed, evaluated, wall = _run_chunks(camp, chunk, todo, out, executor, nworkers, progress)
-        if todo and len(failed) == len(todo):
-            f = failed[0]
-            raise TsgError(f"every chunk of the campaign failed ({len(failed)} of {len(todo)}); the first: chunk "
-                           f"{f['chunk']} (runs {f['runs'][0]}..{f['runs'][1]}): {f['error']}")
-        changed = changed_inputs(camp.inputs)
-        if changed:
-            raise TsgError(f"{changed[0]}: an input changed during the campaign; its runs used the files as read at "
-                           f"the start (copies in {out / INPUTS}); restore the file and run --resume to write the "
-                           "report, or start anew in another --out" + "".join(f"; also {c}" for c in changed[1:]))
+        _check_chunks_and_inputs(camp, out, todo, failed)
         cols = read_rows(out, camp, chunk)
         _check_some_valid(cols)
         summary = summarize(cols, camp, failed, wall, nworkers, evaluated * setup.steps)
         summary["damaged_chunks"] = damaged
         files = _write_report(out, camp, cols, summary, plots, paths)
     return CampaignResult(summary=summary, dataset=out / "runs", out=out, files=files)
+
+
+def _check_chunks_and_inputs(camp: Campaign, out: Path, todo: list[int], failed: list[dict[str, Any]]) -> None:
+    """After the chunks: TsgError if every chunk failed (the first cause named) or an input changed meanwhile."""
+    if todo and len(failed) == len(todo):
+        f = failed[0]
+        raise TsgError(f"every chunk of the campaign failed ({len(failed)} of {len(todo)}); the first: chunk "
+                       f"{f['chunk']} (runs {f['runs'][0]}..{f['runs'][1]}): {f['error']}")
+    changed = changed_inputs(camp.inputs)
+    if changed:
+        raise TsgError(f"{changed[0]}: an input changed during the campaign; its runs used the files as read at "
+                       f"the start (copies in {out / INPUTS}); restore the file and run --resume to write the "
+                       "report, or start anew in another --out" + "".join(f"; also {c}" for c in changed[1:]))
 
 
 def _check_some_valid(cols: dict[str, np.ndarray]) -> None:
